@@ -1,13 +1,16 @@
-"""The ``airship-fc`` command: ``simulate`` one law, ``reproduce`` the paper's Section 5.
+"""The ``airship-fc`` command: ``simulate`` one law, ``reproduce`` the paper's Section 5,
+``run`` the control service, ``demo`` the whole product, ``plot`` a recorded flight.
 
 Errors the user can fix (bad file, bad key, bad value) print one line naming the problem
-and exit with status 2; they never print a traceback.
+and exit with status 2; they never print a traceback. ``-v`` / ``--quiet`` set how much the
+library reports on stderr (``airship_fc.console``); results go to stdout.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import sys
 import time
@@ -15,11 +18,19 @@ from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
 
+from airship_fc.analysis.metrics import compute_metrics, json_safe
+from airship_fc.analysis.plots import write_figures
+from airship_fc.analysis.report import write_report
+from airship_fc.console import add_verbosity_arguments, fail, setup_logging
 from airship_fc.core.laws import LAWS
 from airship_fc.core.observers import OBSERVERS
 from airship_fc.errors import AirshipFcError
-from airship_fc.metrics import compute_metrics, json_safe
-from airship_fc.progress import ProgressBar
+from airship_fc.progress import Progress
+from airship_fc.scenario import load_scenario
+from airship_fc.service.cli import add_run_arguments
+from airship_fc.simulation import simulate
+
+log = logging.getLogger(__name__)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -33,7 +44,7 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--observer", choices=sorted(OBSERVERS), default=None,
                         help="FTSDO variant (default: the scenario's, 'paper')")
         sp.add_argument("--out", type=Path, required=True, help="output folder (created)")
-        sp.add_argument("--quiet", action="store_true", help="no progress bar")
+        add_verbosity_arguments(sp, "no progress bar; warnings and errors only")
 
     s = sub.add_parser("simulate", help="fly one law in the lockstep simulation; write time series and metrics")
     s.add_argument("--controller", choices=sorted(LAWS), default=None, help="control law (default: the scenario's)")
@@ -42,20 +53,20 @@ def _parser() -> argparse.ArgumentParser:
     common(r)
     r.add_argument("--jobs", type=int, default=None, help="parallel simulations (default: min(3, cores))")
     r.add_argument("--save-timeseries", action="store_true", help="also write <law>.npz for every law")
-    from airship_fc.service import add_run_arguments
-
     run = sub.add_parser("run", help="the control service: fly a MAVLink vehicle (docs/mavlink.md)")
     add_run_arguments(run)
+    add_verbosity_arguments(run)
     pl = sub.add_parser("plot", help="figures of a recorded flight (.jsonl telemetry log, .tlog, .npz)")
     pl.add_argument("log", type=Path)
     pl.add_argument("--out", type=Path, required=True)
+    add_verbosity_arguments(pl)
     d = sub.add_parser("demo", help="SITL + service as two processes over MAVLink/UDP: fly, log, plot")
     d.add_argument("--duration", type=float, default=300.0, help="simulated seconds (default 300)")
     d.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default out/demo)")
     d.add_argument("--controller", choices=sorted(LAWS), default="ftss")
     d.add_argument("--observer", choices=sorted(OBSERVERS), default=None)
     d.add_argument("--scenario", type=Path, default=None)
-    d.add_argument("--quiet", action="store_true")
+    add_verbosity_arguments(d, "no progress bar; warnings and errors only")
     d.add_argument("--zenoh-listen", default="tcp/127.0.0.1:7447",
                    help="Zenoh endpoint of the service's telemetry (airship-gcs connects here)")
     return p
@@ -63,17 +74,19 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    prog = f"airship-fc {args.command}"
+    setup_logging(prog, args.verbose, args.quiet)
     try:
         if getattr(args, "duration", None) is not None and not (args.duration > 0):
             raise AirshipFcError(f"--duration must be > 0 s, got {args.duration}")
         if args.command == "simulate":
             return _simulate(args)
         if args.command == "run":
-            from airship_fc.service import run_main
+            from airship_fc.service.service import run_main  # the service needs zenoh; simulate does not
 
             return run_main(args)
         if args.command == "plot":
-            from airship_fc.logs import plot_flight
+            from airship_fc.analysis.flightlog import plot_flight
 
             figures, notes = plot_flight(args.log, args.out)
             for n in notes:
@@ -87,16 +100,13 @@ def main(argv: list[str] | None = None) -> int:
                             args.zenoh_listen)
         return _reproduce(args)
     except AirshipFcError as exc:
-        print(f"airship-fc: error: {exc}", file=sys.stderr)
-        return 2
+        return fail("airship-fc", exc)
     except KeyboardInterrupt:
         print("airship-fc: interrupted", file=sys.stderr)
         return 130
 
 
 def _load(args):
-    from airship_fc.scenario import load_scenario
-
     scenario = load_scenario(args.scenario)
     if args.duration is not None:
         scenario = scenario.with_overrides(duration_s=args.duration)
@@ -104,12 +114,11 @@ def _load(args):
 
 
 def _simulate(args) -> int:
-    from airship_fc.simulation import simulate
-
     scenario = _load(args)
     law = args.controller or scenario.law
-    bar = None if args.quiet else ProgressBar(f"simulate {law}", scenario.n_steps)
+    bar = Progress(f"simulate {law}", scenario.n_steps, disable=args.quiet)
     result = simulate(scenario, law=law, observer=args.observer, progress=bar)
+    bar.close()
     args.out.mkdir(parents=True, exist_ok=True)
     result.save_npz(args.out / "timeseries.npz")
     metrics = {law: compute_metrics(result)}
@@ -127,9 +136,6 @@ def _init_worker(shared) -> None:
 
 
 def _run_law(index: int, law: str, scenario_path, duration, observer):
-    from airship_fc.scenario import load_scenario
-    from airship_fc.simulation import simulate
-
     scenario = load_scenario(scenario_path)
     if duration is not None:
         scenario = scenario.with_overrides(duration_s=duration)
@@ -148,34 +154,26 @@ def _reproduce(args) -> int:
     ctx = get_context("spawn")
     shared = ctx.Array("q", len(laws))
     n = scenario.n_steps
-    bar = None if args.quiet else ProgressBar("reproduce ftss+ft+sm", n * len(laws))
+    bar = Progress("reproduce ftss+ft+sm", n * len(laws), disable=args.quiet)
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
                              initargs=(shared,)) as pool:
         futures = {law: pool.submit(_run_law, i, law, args.scenario, args.duration, args.observer)
                    for i, law in enumerate(laws)}
         while not all(f.done() for f in futures.values()):
-            if bar is not None:
-                bar.update(sum(shared[:]))
+            bar(sum(shared[:]))
             time.sleep(0.25)
         results = {law: f.result() for law, f in futures.items()}
-    if bar is not None:
-        bar.update(n * len(laws))
+    bar(n * len(laws))
+    bar.close()
     args.out.mkdir(parents=True, exist_ok=True)
     metrics = {law: compute_metrics(r) for law, r in results.items()}
     (args.out / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2) + "\n")
     if args.save_timeseries:
         for law, r in results.items():
             r.save_npz(args.out / f"{law}.npz")
-    try:
-        from airship_fc.plots import write_figures
-    except ImportError as exc:  # pragma: no cover - depends on the install
-        raise AirshipFcError(f"plotting needs matplotlib: pip install 'airship_fc[plots]' ({exc})") from None
-    if not args.quiet:
-        print("drawing figures...", file=sys.stderr)
+    log.info("drawing figures...")
     figures = write_figures(results, args.out)
-    from airship_fc.report import write_report
-
     report = write_report(json_safe(metrics), args.out, scenario.name, figures)
     wall = time.perf_counter() - t0
     print(f"wrote {len(figures)} figures, {args.out / 'metrics.json'} and {report} in {wall:.1f} s")

@@ -21,20 +21,19 @@ from pathlib import Path
 
 import numpy as np
 
+from airship_fc.analysis.metrics import compute_metrics, json_safe
+from airship_fc.analysis.plots import write_figures
+from airship_fc.analysis.report import write_report
 from airship_fc.errors import AirshipFcError
-from airship_fc.progress import ProgressBar
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from airship_fc.mavlink.link import mavlink
+from airship_fc.progress import Progress
+from airship_fc.runtime.processes import free_port, wait_for_line
+from airship_fc.scenario import load_scenario
+from airship_fc.simulation import SimulationResult
 
 
 def merge_flight(record_path, truth_path):
     """The service's record plus the SITL's truth, as a SimulationResult (rows matched by step)."""
-    from airship_fc.simulation import SimulationResult
-
     with np.load(record_path) as rec, np.load(truth_path) as tru:
         rec = {k: rec[k] for k in rec.files}
         tru = {k: tru[k] for k in tru.files}
@@ -55,13 +54,10 @@ def merge_flight(record_path, truth_path):
 
 def run_demo(out: Path, duration_s: float, law: str, observer: str | None, quiet: bool, scenario=None,
              zenoh_listen: str = "tcp/127.0.0.1:7447") -> int:
-    from airship_fc.mavlink.link import mavlink
-    from airship_fc.metrics import compute_metrics, json_safe
-
     out.mkdir(parents=True, exist_ok=True)
     for name in ("flight.tlog", "flight.npz", "truth.npz", "telemetry.jsonl"):
         (out / name).unlink(missing_ok=True)
-    port, gcs_port = free_udp_port(), free_udp_port()
+    port, gcs_port = free_port(), free_port()
     gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     gcs.bind(("127.0.0.1", gcs_port))
     gcs.settimeout(0.2)
@@ -77,14 +73,12 @@ def run_demo(out: Path, duration_s: float, law: str, observer: str | None, quiet
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     t0 = time.monotonic()
     sitl = subprocess.Popen(sitl_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    time.sleep(0.3)
+    wait_for_line(sitl, "listening on")  # then the service's first heartbeat reaches it
     fc = subprocess.Popen(fc_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     mav = mavlink.MAVLink(None)
     mav.robust_parsing = True
-    from airship_fc.scenario import load_scenario
-
     n_total = load_scenario(scenario).with_overrides(duration_s=duration_s).n_steps
-    bar = None if quiet else ProgressBar(f"demo {law} over MAVLink/UDP", n_total)
+    bar = Progress(f"demo {law} over MAVLink/UDP", n_total, disable=quiet)
     last = 0
     try:
         while sitl.poll() is None or fc.poll() is None:
@@ -95,8 +89,7 @@ def run_demo(out: Path, duration_s: float, law: str, observer: str | None, quiet
             for m in (mav.parse_buffer(data) or []) if data else []:
                 if m.get_type() == "AIRSHIP_STATE":
                     last = max(last, int(m.step))
-            if bar is not None:
-                bar.update(last)
+            bar(last)
             if time.monotonic() - t0 > 60 + 10 * duration_s:
                 raise AirshipFcError("demo timed out")
             if fc.poll() not in (None, 0) or sitl.poll() not in (None, 0):
@@ -111,8 +104,8 @@ def run_demo(out: Path, duration_s: float, law: str, observer: str | None, quiet
     if fc.returncode != 0 or sitl.returncode != 0:
         raise AirshipFcError(f"a process failed:\n service (exit {fc.returncode}): {fc_err.strip()[-2000:]}\n"
                              f" sitl (exit {sitl.returncode}): {sitl_err.strip()[-2000:]}")
-    if bar is not None:
-        bar.update(n_total)
+    bar(n_total)
+    bar.close()
     wall = time.monotonic() - t0
     summary = json.loads(fc_out)
     result = merge_flight(out / "flight.npz", out / "truth.npz")
@@ -121,9 +114,6 @@ def run_demo(out: Path, duration_s: float, law: str, observer: str | None, quiet
     metrics = {law: compute_metrics(result)}
     metrics[law]["service"] = summary
     (out / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2) + "\n")
-    from airship_fc.plots import write_figures
-    from airship_fc.report import write_report
-
     figures = write_figures({law: result}, out)
     report = write_report(json_safe({law: metrics[law]}), out, f"{result.meta.get('scenario')} (demo over MAVLink)",
                           figures)

@@ -19,6 +19,10 @@ class ConfigError(AirshipFcError, ValueError):
         what = f"'{key}': " if key else ""
         super().__init__(f"{where}{what}{message}")
 
+    def with_source(self, source) -> "ConfigError":
+        """The same error (same class, message and key), naming the file it came from."""
+        return type(self)(self.message, key=self.key, source=str(source))
+
 
 class ParameterError(ConfigError):
     """An airship parameter file is wrong (missing/unknown key, wrong unit, bad value)."""
@@ -30,6 +34,11 @@ class ScenarioError(ConfigError):
 
 class InvalidStateError(AirshipFcError, ValueError):
     """A vehicle state handed to the controller is not usable (NaN, inf, wrong shape)."""
+
+
+class LinkError(AirshipFcError, OSError):
+    """A MAVLink endpoint cannot be opened (bad URL, port in use, unreachable), or a MAVLink
+    log cannot be read past a point (the message names the byte offset)."""
 
 
 def read_toml(path, error_cls: type[ConfigError], what: str) -> dict:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from airship_fc.core.model import AirshipParams
 from airship_fc.errors import ParameterError, read_toml
+from airship_fc.validate import known_keys
 
 SCHEMA = "airship_fc.params/1"
 
@@ -33,8 +34,6 @@ EXPECTED_UNITS: dict[str, str] = {
     "roll_damping_n_m_s_rad": "N*m*s/rad",
 }
 
-_VECTOR_FIELDS = {"cg_offset_frd_m", "inertia_kg_m2", "added_mass_kg", "added_inertia_kg_m2"}
-
 
 def default_params_path() -> Path:
     return Path(str(resources.files("airship_fc") / "data" / "airship_19km.toml"))
@@ -48,16 +47,16 @@ def load_params(path: str | Path | None = None) -> AirshipParams:
 
 
 def params_from_dict(doc: dict, source: str | None = None) -> AirshipParams:
-    """Validate a parsed parameter document and build the dataclass."""
+    """Validate a parsed parameter document and build the dataclass (whose fields check the
+    values themselves: form, sign, finiteness)."""
     schema = doc.get("schema")
     if schema != SCHEMA:
         raise ParameterError(f"expected schema = \"{SCHEMA}\", got {schema!r}", key="schema", source=source)
     names = {f.name for f in fields(AirshipParams)}
-    unknown = sorted(set(doc) - names - {"schema", "name"})
-    if unknown:
-        raise ParameterError(
-            f"unknown parameter (expected one of: {', '.join(sorted(names))})", key=unknown[0], source=source
-        )
+    try:
+        known_keys(doc, names | {"schema", "name"}, error=ParameterError, what="parameter")
+    except ParameterError as exc:
+        raise exc.with_source(source) if source else exc from None
     values = {}
     for name in sorted(names):
         if name not in doc:
@@ -75,16 +74,8 @@ def params_from_dict(doc: dict, source: str | None = None) -> AirshipParams:
         if entry["unit"] != EXPECTED_UNITS[name]:
             raise ParameterError(f"unit must be \"{EXPECTED_UNITS[name]}\", got {entry['unit']!r}",
                                  key=name, source=source)
-        value = entry["value"]
-        if name in _VECTOR_FIELDS:
-            if not isinstance(value, list) or len(value) != 3:
-                raise ParameterError(f"expected a list of 3 numbers in {EXPECTED_UNITS[name]}, got {value!r}",
-                                     key=name, source=source)
-            value = tuple(value)
-        elif isinstance(value, list):
-            raise ParameterError(f"expected one number in {EXPECTED_UNITS[name]}, got a list", key=name, source=source)
-        values[name] = value
+        values[name] = entry["value"]
     try:
         return AirshipParams(**values)
     except ParameterError as exc:
-        raise ParameterError(str(exc).split(": ", 1)[-1], key=exc.key, source=source) from None
+        raise exc.with_source(source) if source else exc from None

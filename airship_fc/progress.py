@@ -1,42 +1,30 @@
-"""A small progress bar on stderr (no dependency). Redraws in place on a terminal and
-prints a line every 10 % otherwise (logs, CI)."""
+"""Progress of long runs (simulations, reproductions, the demo) on stderr, drawn by tqdm: the
+bar, the rate and the ETA. On a terminal it redraws in place; in a log (CI) it writes a new
+state at most every 10 s. ``--quiet`` turns it off."""
 
 from __future__ import annotations
 
 import sys
-import time
+
+from tqdm import tqdm
 
 
-class ProgressBar:
-    def __init__(self, label: str, total: int, stream=None, width: int = 30):
-        self.label = label
-        self.total = max(1, int(total))
-        self.stream = stream or sys.stderr
-        self.width = width
-        self.t0 = time.monotonic()
-        self._tty = hasattr(self.stream, "isatty") and self.stream.isatty()
-        self._last_decile = -1
+class Progress:
+    """A callable ``progress(done, total=None)`` with absolute counts, as the simulation
+    reports them; ``close()`` ends the bar."""
 
-    def update(self, done: int, extra: str = "") -> None:
-        frac = min(1.0, done / self.total)
-        elapsed = time.monotonic() - self.t0
-        eta = f"{elapsed * (1 - frac) / frac:5.1f} s" if frac > 0 else "  -- s"
-        fill = int(round(frac * self.width))
-        text = (f"{self.label} [{'#' * fill}{'.' * (self.width - fill)}] {100 * frac:5.1f}%  "
-                f"{elapsed:6.1f} s elapsed, ETA {eta} {extra}")
-        if self._tty:
-            self.stream.write("\r" + text)
-            if frac >= 1.0:
-                self.stream.write("\n")
-            self.stream.flush()
-        else:
-            decile = int(frac * 10)
-            if decile != self._last_decile:
-                self._last_decile = decile
-                self.stream.write(text.rstrip() + "\n")
-                self.stream.flush()
+    def __init__(self, label: str, total: int, unit: str = "step", disable: bool = False, stream=None):
+        stream = stream or sys.stderr
+        tty = hasattr(stream, "isatty") and stream.isatty()
+        self.bar = tqdm(total=max(1, int(total)), desc=label, unit=unit, unit_scale=True, disable=disable,
+                        file=stream, mininterval=0.2 if tty else 10.0, dynamic_ncols=tty, leave=True)
 
     def __call__(self, done: int, total: int | None = None) -> None:
         if total is not None:
-            self.total = max(1, int(total))
-        self.update(done)
+            self.bar.total = max(1, int(total))
+        done = min(int(done), self.bar.total)
+        if done > self.bar.n:
+            self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        self.bar.close()

@@ -4,6 +4,8 @@ A scenario file is TOML (``schema = "airship_fc.scenario/1"``, format in docs/sc
 :func:`load_scenario` validates it into a frozen :class:`Scenario`. Unknown keys, wrong
 types, a physics rate that is not an integer multiple of the control rate, or an initial
 error outside its bound raise :class:`~airship_fc.errors.ScenarioError` naming the key.
+:func:`build_controller` makes the controller a scenario describes (on its nominal model),
+for the in-process simulation, the service and the offline rerun alike.
 """
 
 from __future__ import annotations
@@ -18,14 +20,17 @@ from pathlib import Path
 import numpy as np
 
 from airship_fc.core.bounds import PrescribedBound
-from airship_fc.core.laws import LAWS
-from airship_fc.core.limits import WrenchLimits
-from airship_fc.core.model import AirshipParams
-from airship_fc.core.observers import OBSERVERS
+from airship_fc.core.controller import Controller
+from airship_fc.core.kinematics import MAX_PITCH_RAD, wrap_angle
+from airship_fc.core.laws import LAWS, make_law
+from airship_fc.core.limits import WrenchLimiter, WrenchLimits
+from airship_fc.core.model import AirshipModel, AirshipParams
+from airship_fc.core.observers import OBSERVERS, make_observer
 from airship_fc.core.reference import RoseTrajectory, SplineTrajectory, Trajectory
 from airship_fc.errors import ConfigError, ParameterError, ScenarioError, read_toml
 from airship_fc.params import load_params
-from sitl.disturbance import Disturbance, make_disturbance
+from airship_fc.sim.disturbance import Disturbance, make_disturbance
+from airship_fc.validate import known_keys, number, numbers, one_of
 
 SCHEMA = "airship_fc.scenario/1"
 
@@ -85,7 +90,7 @@ class Scenario:
     def with_overrides(self, **changes) -> "Scenario":
         """A copy with fields replaced, re-validated (e.g. ``law="ft"``, ``duration_s=60``)."""
         new = dataclasses.replace(self, **changes)
-        validate(new)
+        validate_scenario(new)
         return new
 
 
@@ -113,20 +118,16 @@ def _vec(table: dict, key: str, section: str, n: int) -> tuple[float, ...]:
     v = table.get(key)
     if v is None:
         raise ScenarioError(f"missing (expected a list of {n} numbers)", key=f"{section}.{key}")
-    if (not isinstance(v, list) or len(v) != n
-            or not all(isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a) for a in v)):
-        raise ScenarioError(f"expected a list of {n} finite numbers, got {v!r}", key=f"{section}.{key}")
-    return tuple(float(a) for a in v)
+    return numbers(v, f"{section}.{key}", n, error=ScenarioError)
 
 
 def _num(table: dict, key: str, section: str, default=None, positive=True) -> float:
     v = table.get(key, default)
     if v is None:
         raise ScenarioError("missing (expected a number)", key=f"{section}.{key}")
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (positive and v <= 0):
-        raise ScenarioError(f"expected a {'positive ' if positive else ''}finite number, got {v!r}",
-                            key=f"{section}.{key}")
-    return float(v)
+    if positive:
+        return number(v, f"{section}.{key}", gt=0, error=ScenarioError, expected="a positive finite number")
+    return number(v, f"{section}.{key}", error=ScenarioError)
 
 
 def _trajectory(table: dict, base_dir: Path | None) -> Trajectory:
@@ -135,10 +136,7 @@ def _trajectory(table: dict, base_dir: Path | None) -> Trajectory:
     if kind not in _TRAJECTORY_KEYS:
         raise ScenarioError(f"unknown kind {kind!r} (expected one of: {', '.join(_TRAJECTORY_KEYS)})",
                             key="trajectory.kind")
-    for key in table:
-        if key not in _TRAJECTORY_KEYS[kind]:
-            raise ScenarioError(f"unknown key for kind '{kind}' (expected one of: "
-                                f"{', '.join(sorted(_TRAJECTORY_KEYS[kind]))})", key=f"trajectory.{key}")
+    known_keys(table, _TRAJECTORY_KEYS[kind], "trajectory", error=ScenarioError, what=f"key for kind '{kind}'")
     if kind == "rose":
         args = {k: _num(table, k, "trajectory", positive=k != "climb_rate_m_s") for k in table}
         return RoseTrajectory(**args)
@@ -193,13 +191,10 @@ def _params(model: dict, base_dir: Path | None) -> tuple[AirshipParams, AirshipP
         raise ScenarioError("expected a table of multipliers", key="model.truth_scale")
     if scale:
         names = {f.name for f in dataclasses.fields(AirshipParams)}
+        known_keys(scale, names, "model.truth_scale", error=ScenarioError, what="parameter")
         changes = {}
         for key, factor in scale.items():
-            if key not in names:
-                raise ScenarioError(f"unknown parameter (expected one of: {', '.join(sorted(names))})",
-                                    key=f"model.truth_scale.{key}")
-            if isinstance(factor, bool) or not isinstance(factor, (int, float)) or not math.isfinite(factor):
-                raise ScenarioError(f"expected a number, got {factor!r}", key=f"model.truth_scale.{key}")
+            factor = number(factor, f"model.truth_scale.{key}", error=ScenarioError)
             value = getattr(truth, key)
             changes[key] = tuple(factor * a for a in value) if isinstance(value, tuple) else factor * value
         try:
@@ -219,12 +214,8 @@ def scenario_from_dict(doc: dict, base_dir: Path | None = None, source: str | No
             raise ScenarioError(f"unknown section (expected one of: {', '.join(_SECTIONS)})", key=section)
         if not isinstance(value, dict):
             raise ScenarioError("expected a table", key=section)
-        allowed = _SECTIONS[section]
-        if allowed is not None:
-            for key in value:
-                if key not in allowed:
-                    raise ScenarioError(f"unknown key (expected one of: {', '.join(sorted(allowed))})",
-                                        key=f"{section}.{key}")
+        if _SECTIONS[section] is not None:
+            known_keys(value, _SECTIONS[section], section, error=ScenarioError)
     sc = doc.get("scenario", {})
     name = sc.get("name", "unnamed")
     if not isinstance(name, str):
@@ -258,7 +249,7 @@ def scenario_from_dict(doc: dict, base_dir: Path | None = None, source: str | No
         limits=_limits(doc.get("limits")),
         source=source,
     )
-    validate(scenario)
+    validate_scenario(scenario)
     return scenario
 
 
@@ -272,25 +263,22 @@ def _limits(table) -> WrenchLimits:
 COMPONENTS = ("north", "east", "down", "roll", "pitch", "yaw")
 
 
-def validate(s: Scenario) -> None:
+def validate_scenario(s: Scenario) -> None:
     """Cross-field checks: rates, law/observer names, initial error inside its bound."""
     ratio = s.physics_rate_hz / s.control_rate_hz
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
         raise ScenarioError(f"physics rate {s.physics_rate_hz} Hz must be an integer multiple of the control "
                             f"rate {s.control_rate_hz} Hz", key="scenario.physics_rate_hz")
-    if s.law not in LAWS:
-        raise ScenarioError(f"unknown law {s.law!r} (expected one of: {', '.join(LAWS)})", key="controller.law")
-    if s.observer not in OBSERVERS:
-        raise ScenarioError(f"unknown observer {s.observer!r} (expected one of: {', '.join(OBSERVERS)})",
-                            key="controller.observer")
+    one_of(s.law, "controller.law", LAWS, error=ScenarioError, what="law")
+    one_of(s.observer, "controller.observer", OBSERVERS, error=ScenarioError, what="observer")
     if s.y0.shape != (6,) or s.x0.shape != (6,) or not (np.all(np.isfinite(s.y0)) and np.all(np.isfinite(s.x0))):
         raise ScenarioError("initial state must be finite", key="initial")
-    if abs(s.y0[4]) >= math.radians(85.0):
-        raise ScenarioError(f"initial pitch {s.y0[4]} rad is beyond the model's domain (|pitch| < 85°)",
-                            key="initial.attitude_rad")
+    if abs(s.y0[4]) >= MAX_PITCH_RAD:
+        raise ScenarioError(f"initial pitch {s.y0[4]} rad is beyond the model's domain "
+                            f"(|pitch| < {math.degrees(MAX_PITCH_RAD):.0f}°)", key="initial.attitude_rad")
     y_c = s.trajectory.evaluate(0.0)[0]
     e1 = s.y0 - y_c
-    e1[3:] = (e1[3:] + math.pi) % (2 * math.pi) - math.pi
+    e1[3:] = wrap_angle(e1[3:])
     varpi0 = s.bound.evaluate(0.0)[0]
     for i, (e, w) in enumerate(zip(e1, varpi0)):
         if abs(e) >= w:
@@ -298,3 +286,20 @@ def validate(s: Scenario) -> None:
             raise ScenarioError(
                 f"initial {COMPONENTS[i]} error |{e:.6g}| {unit} is not inside its bound {w:.6g} {unit}: the error "
                 f"transformation (eq. 33) needs |e1(0)| < ϖ(0)", key="bounds.initial")
+
+
+def build_controller(scenario: Scenario, law: str | None = None, observer: str | None = None) -> Controller:
+    """The controller the scenario describes, on the *nominal* model (law and observer by
+    name, default the scenario's)."""
+    law = law or scenario.law
+    observer = observer or scenario.observer
+    dt = scenario.control_dt
+    return Controller(
+        model=AirshipModel(scenario.nominal_params),
+        reference=scenario.trajectory,
+        bound=scenario.bound,
+        law=make_law(law, scenario.gains.get(law)),
+        observer=make_observer(observer, dt, scenario.gains.get("observer")),
+        dt=dt,
+        limiter=None if scenario.limits.unlimited else WrenchLimiter(scenario.limits, dt),
+    )

@@ -14,13 +14,9 @@ from typing import Callable
 
 import numpy as np
 
-from airship_fc.core.controller import Controller
-from airship_fc.core.laws import make_law
-from airship_fc.core.limits import WrenchLimiter
 from airship_fc.core.model import AirshipModel
-from airship_fc.core.observers import make_observer
-from airship_fc.scenario import Scenario
-from sitl.plant import Plant
+from airship_fc.scenario import Scenario, build_controller
+from airship_fc.sim.plant import Plant
 
 
 @dataclass
@@ -64,22 +60,6 @@ class SimulationResult:
 
         with np.load(path) as z:
             return cls(**{k: z[k] for k in cls.ARRAYS}, meta=json.loads(str(z["meta"])))
-
-
-def build_controller(scenario: Scenario, law: str | None = None, observer: str | None = None) -> Controller:
-    """The controller the scenario describes, on the *nominal* model."""
-    law = law or scenario.law
-    observer = observer or scenario.observer
-    dt = scenario.control_dt
-    return Controller(
-        model=AirshipModel(scenario.nominal_params),
-        reference=scenario.trajectory,
-        bound=scenario.bound,
-        law=make_law(law, scenario.gains.get(law)),
-        observer=make_observer(observer, dt, scenario.gains.get("observer")),
-        dt=dt,
-        limiter=None if scenario.limits.unlimited else WrenchLimiter(scenario.limits, dt),
-    )
 
 
 def simulate(scenario: Scenario, law: str | None = None, observer: str | None = None,

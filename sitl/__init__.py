@@ -1,4 +1,5 @@
-"""The simulated airship: truth plant (RK4 over the core's model) and its disturbances.
+"""The SITL airship: the simulated truth (``airship_fc.sim``) as a MAVLink vehicle on UDP.
 
-``sitl`` uses ``airship_fc.core`` (the one model) and never the control service.
+``sitl`` uses ``airship_fc`` (the model, the truth plant, the MAVLink adapter, the loop
+clock) and is imported by nothing in ``airship_fc``; it never uses the control service.
 """

@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import logging
 import math
 import signal
 import sys
@@ -31,24 +32,22 @@ from pathlib import Path
 
 import numpy as np
 
+from airship_fc.console import add_verbosity_arguments, fail, setup_logging
+from airship_fc.core.kinematics import rot_zeta
 from airship_fc.core.model import AirshipModel
 from airship_fc.errors import AirshipFcError
-from airship_fc.mavlink.link import MavlinkEndpoint, mavlink
-from airship_fc.mavlink.state import Home, euler_to_quaternion, ned_to_global
+from airship_fc.mavlink import messages
+from airship_fc.mavlink.enums import COMP_ID_AUTOPILOT, MAV_FRAME_BODY_FRD
+from airship_fc.mavlink.link import MavlinkEndpoint
 from airship_fc.mavlink.signing import load_key, signing_counters
-from airship_fc.realtime import check_priority, prepare_loop
-from sitl.plant import Plant, PlantError
+from airship_fc.mavlink.state import Home
+from airship_fc.runtime.clock import FixedRateClock
+from airship_fc.runtime.realtime import check_priority, prepare_loop
+from airship_fc.scenario import load_scenario
+from airship_fc.sim.plant import Plant
 
-MAV_FRAME_LOCAL_NED = 1
-MAV_FRAME_BODY_FRD = 12
-NAN_COVARIANCE = [float("nan")] + [0.0] * 20
+log = logging.getLogger(__name__)
 STREAMS = ("airship_state", "odometry", "attitude", "local_position", "global_position", "sys_status")
-
-
-def _int(value: float, bits: int) -> int:
-    """Round and saturate to a signed integer field of ``bits`` + 1 bits (never overflow a frame)."""
-    limit = (1 << bits) - 1
-    return max(-limit, min(limit, int(round(value))))
 
 
 class SimVehicle:
@@ -84,8 +83,8 @@ class SimVehicle:
         self.rng = np.random.default_rng(seed)
         self.n_steps = None if duration_s is None else int(math.floor(duration_s / self.dt + 1e-9))
         # with a key: sends signed, accepts setpoints and commands only with a good signature
-        self.endpoint = MavlinkEndpoint(listen, system_id, 1, on_message=self._on_message, outputs=tuple(outputs),
-                                        signing_key=signing_key)
+        self.endpoint = MavlinkEndpoint(listen, system_id, COMP_ID_AUTOPILOT, on_message=self._on_message,
+                                        outputs=tuple(outputs), signing_key=signing_key)
         self.step = 0
         self.wrench = np.zeros(6)
         self.wrench_step = None  # step at which the held setpoint was received
@@ -101,7 +100,7 @@ class SimVehicle:
     def _on_message(self, msg, addr) -> None:
         target_sys = getattr(msg, "target_system", 0)
         target_comp = getattr(msg, "target_component", 0)
-        if not (target_sys == self.system_id and target_comp == 1):
+        if not (target_sys == self.system_id and target_comp == COMP_ID_AUTOPILOT):
             # not for this vehicle alone: route it to the other links (a GCS reaches the
             # companion controller through the vehicle, and sees it, as with ArduPilot)
             self.endpoint.forward(bytes(msg.get_msgbuf()), exclude=addr)
@@ -139,7 +138,6 @@ class SimVehicle:
     def _send_state(self) -> None:
         q = self.plant.q
         k = self.step
-        t_us = int(round(k * self.dt * 1e6))
         y, x = q[:6], q[6:]
         if self.noise_std is not None:
             y = y + self.rng.normal(size=6) * self.noise_std[:6]
@@ -147,38 +145,26 @@ class SimVehicle:
         ep = self.endpoint
         batch = []
         if k % self.heartbeat_every == 0:
-            batch.append(self._heartbeat_msg())
+            batch.append(messages.vehicle_heartbeat())
             if "sys_status" in self.streams:
-                batch.append(mavlink.MAVLink_sys_status_message(0, 0, 0, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0))
+                batch.append(messages.vehicle_sys_status())
         if "airship_state" in self.streams:
             # alone and first: in lockstep the controller answers this one, so nothing else is
             # packed, sent or parsed before it
-            ep.send(mavlink.MAVLink_airship_state_message(t_us, k, y[:3].tolist(), y[3:].tolist(), x[:3].tolist(),
-                                                          x[3:].tolist()))
+            ep.send(messages.airship_state(k, self.dt, y, x))
         if "odometry" in self.streams:
-            batch.append(mavlink.MAVLink_odometry_message(
-                t_us, MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_FRD, y[0], y[1], y[2], euler_to_quaternion(*y[3:]),
-                x[0], x[1], x[2], x[3], x[4], x[5], NAN_COVARIANCE, NAN_COVARIANCE, 0, 0, 100))
+            batch.append(messages.odometry(k, self.dt, y, x))
         if k % self.telemetry_every == 0:
             t_ms = int(round(k * self.dt * 1e3)) & 0xFFFFFFFF
-            from airship_fc.core.kinematics import rot_zeta
-
             v_ned = rot_zeta(*y[3:]) @ x[:3]
             if "attitude" in self.streams:
-                batch.append(mavlink.MAVLink_attitude_message(t_ms, y[3], y[4], y[5], x[3], x[4], x[5]))
+                batch.append(messages.attitude(t_ms, y, x))
             if "local_position" in self.streams:
-                batch.append(mavlink.MAVLink_local_position_ned_message(t_ms, y[0], y[1], y[2], *v_ned))
+                batch.append(messages.local_position_ned(t_ms, y, v_ned))
             if "global_position" in self.streams:
-                lat, lon, alt = ned_to_global(y[0], y[1], y[2], self.home)
-                batch.append(mavlink.MAVLink_global_position_int_message(
-                    t_ms, _int(lat * 1e7, 31), _int(lon * 1e7, 31), _int(alt * 1e3, 31), _int(-y[2] * 1e3, 31),
-                    *(_int(c * 100, 15) for c in v_ned), int(round(math.degrees(y[5]) % 360 * 100)) % 36000))
+                batch.append(messages.global_position_int(t_ms, y, v_ned, self.home))
         if batch:
             ep.send_batch(batch)
-
-    def _heartbeat_msg(self):
-        return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_AIRSHIP, mavlink.MAV_AUTOPILOT_GENERIC,
-                                                 mavlink.MAV_MODE_FLAG_GUIDED_ENABLED, 0, mavlink.MAV_STATE_ACTIVE, 3)
 
     # -- the clock ---------------------------------------------------------------------
     def _advance(self) -> None:
@@ -194,8 +180,7 @@ class SimVehicle:
     async def run(self) -> None:
         await self.endpoint.open()
         host, port = self.endpoint.local_address
-        print(f"airship-sitl: listening on {host}:{port} ({'lockstep' if self.lockstep else 'real time'})",
-              file=sys.stderr, flush=True)
+        log.info("listening on %s:%s (%s)", host, port, "lockstep" if self.lockstep else "real time")
         self.scheduling = prepare_loop(self.realtime_priority, "airship-sitl")
         try:
             if self.lockstep:
@@ -260,31 +245,18 @@ class SimVehicle:
         self._advance()
 
     async def _run_realtime(self) -> None:
-        """One control period of physics per period of wall time / speedup, on a timerfd
-        (microsecond wake-ups) where available, else on asyncio.sleep."""
-        from airship_fc.timer import PeriodicTimerFd, run_periodic
-
-        loop = asyncio.get_running_loop()
+        """One control period of physics per period of wall time / speedup, on the fixed-rate
+        clock (a timerfd where available)."""
         period = self.dt / self.speedup
-        t0 = loop.time() + period
-        try:
-            timer = PeriodicTimerFd(period)
-        except OSError:
-            timer = None
-        if timer is None:
-            while not self._done():
-                self._realtime_period()
-                delay = t0 + self.step * period - loop.time()
-                await asyncio.sleep(max(0.0, delay))
-            return
+        clock = FixedRateClock(period)
 
-        def on_timer(expirations: int) -> None:
+        def on_tick() -> None:
             if not self._done():
                 self._realtime_period()
             if self._done():
                 self._stop.set()
 
-        await run_periodic(timer, t0, on_timer, self._stop)
+        await clock.run(time.monotonic() + period, on_tick, self._stop)
 
     def write_truth_log(self) -> None:
         if not self.truth_log or not self._truth["t"]:
@@ -297,6 +269,7 @@ class SimVehicle:
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="airship-sitl", description="The simulated airship as a MAVLink vehicle.")
+    add_verbosity_arguments(p)
     p.add_argument("--listen", default="udpin:127.0.0.1:14560", help="where the controller connects (udpin:HOST:PORT)")
     p.add_argument("--out", action="append", default=[], help="extra output for a GCS, e.g. udp:127.0.0.1:14550")
     p.add_argument("--scenario", type=Path, default=None, help="scenario TOML (default: the paper's)")
@@ -324,9 +297,8 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    setup_logging("airship-sitl", args.verbose, args.quiet)
     try:
-        from airship_fc.scenario import load_scenario
-
         scenario = load_scenario(args.scenario)
         if args.rate is not None:
             if not args.rate > 0:
@@ -351,9 +323,8 @@ def main(argv: list[str] | None = None) -> int:
                              realtime_priority=args.realtime_priority,
                              signing_key=load_key(args.signing_key) if args.signing_key else None)
         return asyncio.run(_serve(vehicle))
-    except (AirshipFcError, PlantError) as exc:
-        print(f"airship-sitl: error: {exc}", file=sys.stderr)
-        return 2
+    except AirshipFcError as exc:  # PlantError too: the vehicle left the model's domain
+        return fail("airship-sitl", exc)
 
 
 async def _serve(vehicle: SimVehicle) -> int:
@@ -362,10 +333,9 @@ async def _serve(vehicle: SimVehicle) -> int:
         loop.add_signal_handler(sig, vehicle.stop)
     t0 = time.monotonic()
     await vehicle.run()
-    print(f"airship-sitl: {vehicle.step} steps ({vehicle.step * vehicle.dt:.2f} s simulated) in "
-          f"{time.monotonic() - t0:.2f} s; setpoints applied {vehicle.setpoints}, ignored {dict(vehicle.ignored)}, "
-          f"rejected frames {dict(vehicle.endpoint.rejected)}, signing {signing_counters(vehicle.endpoint.mav)}",
-          file=sys.stderr)
+    log.info("%d steps (%.2f s simulated) in %.2f s; setpoints applied %d, ignored %s, rejected frames %s, "
+             "signing %s", vehicle.step, vehicle.step * vehicle.dt, time.monotonic() - t0, vehicle.setpoints,
+             dict(vehicle.ignored), dict(vehicle.endpoint.rejected), signing_counters(vehicle.endpoint.mav))
     return 0
 
 

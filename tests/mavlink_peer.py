@@ -8,23 +8,15 @@ import subprocess
 import sys
 import time
 
-os.environ.setdefault("MAVLINK20", "1")
+from airship_fc.mavlink import airship_dialect as mavlink
+from airship_fc.runtime.processes import LOOPBACK, free_port, wait_for_line
 
-from airship_fc.mavlink import airship_dialect as mavlink  # noqa: E402
-
-LOOPBACK = "127.0.0.1"
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((LOOPBACK, 0))
-        return s.getsockname()[1]
+__all__ = ["LOOPBACK", "Peer", "finish", "free_port", "mavlink", "start", "start_service", "start_sitl", "summary",
+           "wait_ready", "zenoh_endpoint"]
 
 
 def free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((LOOPBACK, 0))
-        return s.getsockname()[1]
+    return free_port(socket.SOCK_STREAM)
 
 
 def zenoh_endpoint() -> str:
@@ -85,20 +77,7 @@ def start(module_args, **kw):
 
 def wait_ready(proc, marker: str, timeout: float = 20.0) -> str:
     """Read the process's stderr until a line containing ``marker``; return that line."""
-    import select
-
-    end = time.monotonic() + timeout
-    seen = []
-    while time.monotonic() < end:
-        ready, _, _ = select.select([proc.stderr], [], [], 0.1)
-        if ready:
-            line = proc.stderr.readline()
-            if not line and proc.poll() is not None:
-                break
-            seen.append(line)
-            if marker in line:
-                return line
-    raise AssertionError(f"process did not print {marker!r}; stderr so far: {''.join(seen)}")
+    return wait_for_line(proc, marker, timeout)
 
 
 def start_sitl(port, *args, ready=True):

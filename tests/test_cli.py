@@ -7,8 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from airship_fc.metrics import compute_metrics
-from airship_fc.plots import figure_files
+from airship_fc.analysis.metrics import compute_metrics
+from airship_fc.analysis.plots import figure_files
 from airship_fc.simulation import SimulationResult
 
 METRIC_KEYS = {"max_normalized_error", "bound_violations", "convergence_time_s", "convergence_spread", "steady_rms",

@@ -7,7 +7,7 @@ is over well before 60 s.
 import numpy as np
 import pytest
 
-from airship_fc.metrics import compute_metrics
+from airship_fc.analysis.metrics import compute_metrics
 from airship_fc.scenario import paper_scenario, scenario_from_dict
 from airship_fc.simulation import simulate
 

@@ -5,8 +5,9 @@ import os
 import signal
 import time
 
-from airship_fc.mavlink.link import LinkError, read_tlog
-from airship_fc.telemetry.schema import TelemetryLogError, read_telemetry_log
+from airship_fc.errors import LinkError
+from airship_fc.mavlink.tlog import read_tlog
+from airship_fc.telemetry.jsonl import TelemetryLogError, read_telemetry_log
 from tests.mavlink_peer import finish, free_port, start_service, start_sitl, wait_ready
 
 

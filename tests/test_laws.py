@@ -12,8 +12,8 @@ from airship_fc.core.nns import sig, sig_elementwise
 from airship_fc.core.observers import make_observer
 from airship_fc.core.reference import RoseTrajectory
 from airship_fc.errors import ConfigError, InvalidStateError
-from sitl.disturbance import NoDisturbance
-from sitl.plant import Plant
+from airship_fc.sim.disturbance import NoDisturbance
+from airship_fc.sim.plant import Plant
 
 BOUND = PrescribedBound.paper()
 AMP = np.array([0.6, -0.5, 0.4, 0.7, -0.3, 0.5])

@@ -10,12 +10,12 @@ import pytest
 
 from airship_fc.core.limits import WrenchLimiter, WrenchLimits
 from airship_fc.errors import ConfigError, ScenarioError
-from airship_fc.mavlink.link import read_tlog
+from airship_fc.mavlink.tlog import read_tlog
 from airship_fc.scenario import load_scenario, paper_scenario, scenario_from_dict
-from airship_fc.simulation import build_controller
-from airship_fc.telemetry.schema import read_telemetry_log
-from sitl.disturbance import GustDisturbance
-from sitl.plant import Plant
+from airship_fc.scenario import build_controller
+from airship_fc.telemetry.jsonl import read_telemetry_log
+from airship_fc.sim.disturbance import GustDisturbance
+from airship_fc.sim.plant import Plant
 from airship_fc.core.model import AirshipModel
 from tests.mavlink_peer import LOOPBACK, finish, free_port, start
 
@@ -79,7 +79,7 @@ def test_bad_limits_are_named(table, key):
     ({"kind": "gust", "wrench_body": [1] * 6, "start_s": 1, "duration_s": 3, "gain": 2}, "disturbance.gain"),
 ])
 def test_bad_gust_is_named(table, key):
-    from sitl.disturbance import make_disturbance
+    from airship_fc.sim.disturbance import make_disturbance
 
     with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
         make_disturbance(table)

@@ -7,7 +7,7 @@ import time
 import numpy as np
 
 from airship_fc.scenario import load_scenario
-from airship_fc.telemetry.schema import read_telemetry_log
+from airship_fc.telemetry.jsonl import read_telemetry_log
 from tests.mavlink_peer import finish, free_port, mavlink, start_service, start_sitl, summary, wait_ready
 from tests.udp_proxy import Faults, UdpProxy
 

@@ -9,7 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from airship_fc.core.kinematics import rot_zeta
-from airship_fc.mavlink.link import read_tlog
+from airship_fc.mavlink.tlog import read_tlog
 from airship_fc.mavlink.state import (
     Home,
     StateAssembler,

@@ -9,8 +9,8 @@ import pytest
 from airship_fc.core.kinematics import rot_zeta
 from airship_fc.core.model import AirshipModel
 from airship_fc.errors import ParameterError
-from sitl.disturbance import NoDisturbance
-from sitl.plant import Plant
+from airship_fc.sim.disturbance import NoDisturbance
+from airship_fc.sim.plant import Plant
 
 
 def test_mass_matrix_symmetric_positive_definite(model):

@@ -6,11 +6,11 @@ import os
 import subprocess
 import sys
 
-from airship_fc.realtime import SWITCH_INTERVAL_S, GcMonitor
+from airship_fc.runtime.realtime import SWITCH_INTERVAL_S, GcMonitor
 
 _PREPARE = """
 import gc, os, sys
-from airship_fc.realtime import prepare_loop
+from airship_fc.runtime.realtime import prepare_loop
 junk = [[i] for i in range(20000)]
 policy = prepare_loop({priority}, "probe")
 actual = os.sched_getscheduler(0)

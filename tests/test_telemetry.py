@@ -9,9 +9,10 @@ import time
 import numpy as np
 import pytest
 
-from airship_fc.logs import load_flight
-from airship_fc.mavlink.link import LinkError, read_tlog
-from airship_fc.telemetry.schema import TelemetryLogError, read_telemetry_log
+from airship_fc.analysis.flightlog import load_flight
+from airship_fc.errors import LinkError
+from airship_fc.mavlink.tlog import read_tlog
+from airship_fc.telemetry.jsonl import TelemetryLogError, read_telemetry_log
 from airship_fc.telemetry.zenoh_bus import open_session, subscribe
 from tests.mavlink_peer import (
     LOOPBACK,

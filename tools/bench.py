@@ -29,6 +29,14 @@ import sys
 import time
 
 import numpy as np
+import scipy
+
+from airship_fc.core.model import AirshipModel
+from airship_fc.runtime.processes import free_port, wait_for_line
+from airship_fc.scenario import build_controller, paper_scenario
+from airship_fc.sim.plant import Plant
+from airship_fc.simulation import simulate
+from airship_fc.telemetry.zenoh_bus import open_session, subscribe
 
 PY = sys.executable
 
@@ -39,21 +47,12 @@ def _pct(samples_s) -> dict:
             "n": int(a.size)}
 
 
-def _free_port(kind=socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _env():
     return dict(os.environ, PYTHONUNBUFFERED="1")
 
 
 # -- in-process ------------------------------------------------------------------------
 def bench_step(law: str, observer: str, n_states: int, repeats: int) -> dict:
-    from airship_fc.scenario import paper_scenario
-    from airship_fc.simulation import build_controller, simulate
-
     s = paper_scenario()
     run = simulate(s, law=law, observer=observer, duration_s=n_states * s.control_dt)
     ctrl = build_controller(s, law, observer)
@@ -71,10 +70,6 @@ def bench_step(law: str, observer: str, n_states: int, repeats: int) -> dict:
 
 
 def bench_plant(n: int) -> dict:
-    from airship_fc.core.model import AirshipModel
-    from airship_fc.scenario import paper_scenario
-    from sitl.plant import Plant
-
     s = paper_scenario()
     plant = Plant(AirshipModel(s.truth_params), s.disturbance, 1 / s.physics_rate_hz, np.concatenate([s.y0, s.x0]))
     tau = np.zeros(6)
@@ -87,9 +82,6 @@ def bench_plant(n: int) -> dict:
 
 
 def bench_sim(durations) -> dict:
-    from airship_fc.scenario import paper_scenario
-    from airship_fc.simulation import simulate
-
     rows = []
     for d in durations:
         r = simulate(paper_scenario(), law="ftss", duration_s=d)
@@ -111,14 +103,7 @@ def _service(port, *args):
 
 
 def _ready(proc, marker="listening on", timeout=30.0):
-    import select
-
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        r, _, _ = select.select([proc.stderr], [], [], 0.1)
-        if r and marker in proc.stderr.readline():
-            return
-    raise RuntimeError(f"process did not become ready: {proc.args}")
+    wait_for_line(proc, marker, timeout)
 
 
 def _summary(proc, timeout=600):
@@ -129,7 +114,7 @@ def _summary(proc, timeout=600):
 
 
 def bench_mavlink_lockstep(sim_s: float) -> dict:
-    port = _free_port()
+    port = free_port()
     sitl = _sitl(port, "--lockstep", "--duration", str(sim_s))
     _ready(sitl)
     fc = _service(port, "--lockstep", "--no-telemetry", "--duration", str(sim_s))
@@ -154,15 +139,13 @@ def _prio_args(priority):
 
 
 def bench_realtime(seconds: float, rate_hz: float = 100.0, gcs: bool = False, priority: int | None = None) -> dict:
-    port = _free_port()
-    endpoint = f"tcp/127.0.0.1:{_free_port(socket.SOCK_STREAM)}"
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
     sitl = _sitl(port, "--duration", str(seconds + 30), "--rate", str(rate_hz), *_prio_args(priority))
     _ready(sitl)
     latencies = []
     session = sub = gcs_proc = None
     if gcs:
-        from airship_fc.telemetry.zenoh_bus import open_session, subscribe
-
         gcs_proc = subprocess.Popen([PY, "-m", "tools.gcs", "--connect", endpoint, "--duration", str(seconds + 10)],
                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=_env())
         session = open_session("peer", (), [endpoint])
@@ -189,11 +172,11 @@ def bench_realtime(seconds: float, rate_hz: float = 100.0, gcs: bool = False, pr
 
 
 def bench_memory(sim_s: float) -> dict:
-    port = _free_port()
+    port = free_port()
     sitl = _sitl(port, "--lockstep", "--duration", str(sim_s))
     _ready(sitl)
     fc = _service(port, "--lockstep", "--duration", str(sim_s), "--zenoh-listen",
-                  f"tcp/127.0.0.1:{_free_port(socket.SOCK_STREAM)}")
+                  f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}")
     samples = []
     t0 = time.monotonic()
     while fc.poll() is None:
@@ -215,7 +198,7 @@ def bench_memory(sim_s: float) -> dict:
 
 _FLOOR = """
 import gc, json, os, select, sys, time
-from airship_fc.timer import PeriodicTimerFd
+from airship_fc.runtime.clock import PeriodicTimerFd
 period, seconds, priority = float(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
 gc.disable()
 if priority:
@@ -253,7 +236,7 @@ def bench_timer_floor(seconds: float, rate_hz: float = 100.0, priority: int | No
 def bench_pairs(n: int, seconds: float, priority: int | None = None) -> dict:
     procs = []
     for _ in range(n):
-        port = _free_port()
+        port = free_port()
         sitl = _sitl(port, "--duration", str(seconds + 60), *_prio_args(priority))
         procs.append((port, sitl))
     for _, sitl in procs:
@@ -281,8 +264,6 @@ SIZES = {
 
 def run_all(size: str = "full", only: set | None = None, out=print, overrides: dict | None = None) -> dict:
     z = {**SIZES[size], **(overrides or {})}
-    import scipy
-
     res = {"machine": {"cores": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
                        "scipy": scipy.__version__, "platform": platform.platform()}, "size": size}
     out(f"cores {os.cpu_count()}, Python {platform.python_version()}, numpy {np.__version__}, size {size}")

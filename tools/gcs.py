@@ -3,23 +3,27 @@
 Subscribes to ``airship/**`` (or ``--key``) and shows, per vehicle, a live terminal dashboard:
 errors against their bounds (bars and sparklines of |e|/ϖ), wrench, disturbance estimate,
 mode, link health and loop timing. ``--json`` prints one JSON line per sample instead (for
-scripts); ``--record FILE`` writes what it hears as a telemetry log. It may start before or
-after the vehicle, and says so when nothing is heard.
+scripts; ``--count N`` exits after N samples); ``--record FILE`` writes what it hears as a
+telemetry log. It may start before or after the vehicle, and says so when nothing is heard.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import sys
 import threading
 import time
 from collections import defaultdict, deque
 
+from airship_fc.console import add_verbosity_arguments, fail, setup_logging
 from airship_fc.errors import AirshipFcError
-from airship_fc.telemetry.schema import TelemetryLogWriter
+from airship_fc.telemetry.jsonl import TelemetryLogWriter
 from airship_fc.telemetry.zenoh_bus import DEFAULT_ENDPOINT, open_session, subscribe
+
+log = logging.getLogger(__name__)
 
 SPARK = "▁▂▃▄▅▆▇█"
 COMPONENTS = ("north", "east", "down", "roll", "pitch", "yaw")
@@ -119,16 +123,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", action="store_true", help="one JSON line per sample on stdout")
     p.add_argument("--record", default=None, help="write the samples to this telemetry log (.jsonl)")
     p.add_argument("--duration", type=float, default=None, help="exit after this many seconds")
+    p.add_argument("--count", type=int, default=None, metavar="N", help="exit after N samples")
     p.add_argument("--silence-warning", type=float, default=3.0, help="say so after this long without samples (s)")
+    add_verbosity_arguments(p)
     args = p.parse_args(argv)
+    setup_logging("airship-gcs", args.verbose, args.quiet)
     connect = args.connect if args.connect is not None else [DEFAULT_ENDPOINT]
     try:
+        if args.count is not None and args.count < 1:
+            raise AirshipFcError(f"--count must be >= 1, got {args.count}")
         session = open_session(args.mode, args.listen or (), connect)
     except AirshipFcError as exc:
-        print(f"airship-gcs: error: {exc}", file=sys.stderr)
-        return 2
+        return fail("airship-gcs", exc)
     vehicles: dict[str, Vehicle] = {}
     lock = threading.Lock()
+    enough = threading.Event()  # --count samples heard
     writers: dict[str, TelemetryLogWriter] = {}
     counts = defaultdict(int)
     out = sys.stdout
@@ -141,7 +150,11 @@ def main(argv: list[str] | None = None) -> int:
             return
         vid = str(payload.get("vehicle_id", key_expr.split("/")[1] if "/" in key_expr else "?"))
         with lock:
+            if enough.is_set():
+                return  # --count reached: the rest is not ours to print
             counts["samples"] += 1
+            if args.count is not None and counts["samples"] >= args.count:
+                enough.set()
             if args.json:
                 out.write(json.dumps({"key": key_expr, "rx_unix_s": t_rx, "payload": payload}) + "\n")
                 out.flush()
@@ -168,15 +181,13 @@ def main(argv: list[str] | None = None) -> int:
     endpoint = ", ".join(connect)
     interactive = not args.json and out.isatty()
     try:
-        while args.duration is None or time.time() - started < args.duration:
-            time.sleep(0.2)
+        while (args.duration is None or time.time() - started < args.duration) and not enough.wait(0.2):
             now = time.time()
             with lock:
                 newest = max((v.last_rx for v in vehicles.values()), default=0.0)
                 if now - max(newest, started) > args.silence_warning and now - last_warn > args.silence_warning:
                     last_warn = now
-                    print(f"airship-gcs: nothing heard on {args.key} via {endpoint} for "
-                          f"{now - max(newest, started):.1f} s", file=sys.stderr, flush=True)
+                    log.warning("nothing heard on %s via %s for %.1f s", args.key, endpoint, now - max(newest, started))
                 if not args.json:
                     screen = render(vehicles, endpoint, started)
                     if interactive:
@@ -196,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
             with lock:
                 out.write(render(vehicles, endpoint, started) + "\n")
                 out.flush()
-    print(f"airship-gcs: {counts['samples']} samples from {len(vehicles)} vehicle(s)", file=sys.stderr)
+    log.info("%d samples from %d vehicle(s)", counts["samples"], len(vehicles))
     return 0
 
 

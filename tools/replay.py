@@ -15,16 +15,27 @@ A damaged log is replayed up to the damage, and the error names the byte offset.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import json
+import logging
 import sys
 import time
 from pathlib import Path
 
+from airship_fc.analysis.flightlog import LogError, rerun_tlog
+from airship_fc.console import add_verbosity_arguments, fail, setup_logging
 from airship_fc.errors import AirshipFcError
-from airship_fc.logs import LogError
-from airship_fc.mavlink.state import NON_VEHICLE_TYPES
+from airship_fc.mavlink.enums import COMP_ID_ONBOARD_COMPUTER, NON_VEHICLE_TYPES
+from airship_fc.mavlink.link import MavlinkEndpoint
+from airship_fc.mavlink.state import StateAssembler
+from airship_fc.mavlink.tlog import TlogFlight
+from airship_fc.scenario import load_scenario
+from airship_fc.telemetry import payloads
+from airship_fc.telemetry.jsonl import read_telemetry_log
+from airship_fc.telemetry.schema import key
+from airship_fc.telemetry.zenoh_bus import DEFAULT_ENDPOINT, open_session
 
-ONBOARD_COMPUTER = 191
+log = logging.getLogger(__name__)
 
 
 def _wait_until(t_target: float) -> None:
@@ -37,11 +48,9 @@ def _wait_until(t_target: float) -> None:
 
 def telemetry_samples(path: Path):
     """``(t_s relative, key, payload_json)`` from a telemetry log, and the damage (or None)."""
-    from airship_fc.telemetry.schema import read_telemetry_log
-
     out = []
-    for key, payload in read_telemetry_log(path, strict=False):
-        out.append((payload.get("wall_time_unix_s", 0.0), key, json.dumps(payload)))
+    for key_expr, payload in read_telemetry_log(path, strict=False):
+        out.append((payload.get("wall_time_unix_s", 0.0), key_expr, json.dumps(payload)))
     damage = read_telemetry_log.error
     if out:
         t0 = out[0][0]
@@ -50,55 +59,30 @@ def telemetry_samples(path: Path):
 
 
 def tlog_samples(path: Path, vehicle_id: str):
-    """Telemetry samples made from a tlog's vehicle state and heartbeats."""
-    from airship_fc.mavlink.link import LinkError, read_tlog
-    from airship_fc.mavlink.state import StateAssembler
-    from airship_fc.telemetry.schema import SCHEMA, key
-
-    damage = None
-    msgs = []
-    try:
-        for t, m in read_tlog(path):
-            msgs.append((t, m))
-    except LinkError as exc:
-        damage = exc
-    vehicle, vtype = None, None
-    for _, m in msgs:
-        if m.get_type() == "HEARTBEAT" and m.type not in NON_VEHICLE_TYPES:
-            vehicle, vtype = m.get_srcSystem(), m.type
-            break
+    """Telemetry samples made from a tlog's vehicle state and heartbeats (any MAVLink vehicle)."""
+    flight = TlogFlight.read(path)
     asm = StateAssembler(accept_null_fix=True)
     out, seq = [], {"state": 0, "status": 0}
-    t0 = msgs[0][0] if msgs else 0.0
-    note = None if vtype in (None, 7) else f"not an airship: MAV_TYPE {vtype}"
-    for t, m in msgs:
-        if vehicle is not None and m.get_srcSystem() != vehicle:
+    t0 = flight.messages[0][0] if flight.messages else 0.0
+    note = None if flight.is_airship in (None, True) else f"not an airship: MAV_TYPE {flight.vehicle_type}"
+    for t, m, s in flight.vehicle_states(asm):
+        if m.get_type() == "HEARTBEAT" and m.get_srcComponent() != COMP_ID_ONBOARD_COMPUTER \
+                and m.type not in NON_VEHICLE_TYPES:
+            fields = payloads.status(mode=f"custom {m.custom_mode}", failsafe_flags=[], lockstep=False,
+                                     state_source=asm.best_source(t), replayed_from=str(path), note=note)
+            topic, fields_ = "status", fields
+        elif s is not None:
+            topic, fields_ = "state", payloads.state(s.y, s.x, s.source)
+        else:
             continue
-        common = {"schema": SCHEMA, "vehicle_id": vehicle_id, "t_s": t - t0, "wall_time_unix_s": t}
-        if m.get_type() == "HEARTBEAT" and m.get_srcComponent() != ONBOARD_COMPUTER and m.type not in NON_VEHICLE_TYPES:
-            p = {**common, "topic": "status", "seq": seq["status"], "step": None, "mode": f"custom {m.custom_mode}",
-                 "failsafe_flags": [], "law": None, "observer": None, "lockstep": False, "control_rate_hz": None,
-                 "periods": None, "overruns": None, "period_jitter_p99_ms": None, "compute_p99_ms": None,
-                 "state_source": asm.best_source(t), "state_age_s": None, "frames_received": None,
-                 "frames_rejected": None, "telemetry_published": None, "telemetry_dropped": None,
-                 "replayed_from": str(path), "note": note}
-            seq["status"] += 1
-            out.append((t - t0, key(vehicle_id, "status"), json.dumps(p)))
-            continue
-        s = asm.feed(m, t)
-        if s is not None:
-            p = {**common, "topic": "state", "seq": seq["state"], "step": s.step, "position_ned_m": s.y[:3].tolist(),
-                 "attitude_rad": s.y[3:].tolist(), "velocity_frd_m_s": s.x[:3].tolist(),
-                 "rates_frd_rad_s": s.x[3:].tolist(), "source": s.source}
-            seq["state"] += 1
-            out.append((t - t0, key(vehicle_id, "state"), json.dumps(p)))
-    return out, damage
+        p = payloads.envelope(topic, vehicle_id, seq[topic], s.step if topic == "state" else None, t - t0, t, fields_)
+        seq[topic] += 1
+        out.append((t - t0, key(vehicle_id, topic), json.dumps(p)))
+    return out, flight.damage
 
 
 def replay_zenoh(samples, speed: float, start: float, end: float | None, listen, connect, quiet: bool,
                  wait_s: float = 5.0) -> int:
-    from airship_fc.telemetry.zenoh_bus import open_session
-
     chosen = [s for s in samples if s[0] >= start and (end is None or s[0] <= end)]
     session = open_session("peer", listen, connect)
     pubs = {k: session.declare_publisher(k) for k in sorted({s[1] for s in chosen})}
@@ -118,27 +102,16 @@ def replay_zenoh(samples, speed: float, start: float, end: float | None, listen,
             p.undeclare()
         session.close()
     if not quiet:
-        print(f"airship-replay: {len(chosen)} samples replayed onto Zenoh at {speed:g}x", file=sys.stderr)
+        log.info("%d samples replayed onto Zenoh at %gx", len(chosen), speed)
     return len(chosen)
 
 
 def replay_mavlink(path: Path, url: str, speed: float, start: float, end: float | None, quiet: bool) -> int:
-    import asyncio
-
-    from airship_fc.mavlink.link import LinkError, MavlinkEndpoint, read_tlog
-
-    frames, damage = [], None
-    try:
-        for t, m in read_tlog(path):
-            frames.append((t, m))
-    except LinkError as exc:
-        damage = exc
-    vehicle = next((m.get_srcSystem() for _, m in frames if m.get_type() == "HEARTBEAT"
-                    and m.type not in NON_VEHICLE_TYPES), None)
-    t0 = frames[0][0] if frames else 0.0
-    chosen = [(t - t0, bytes(m.get_msgbuf())) for t, m in frames
-              if (vehicle is None or m.get_srcSystem() == vehicle) and m.get_srcComponent() != ONBOARD_COMPUTER
-              and t - t0 >= start and (end is None or t - t0 <= end)]
+    flight = TlogFlight.read(path)
+    vehicle = flight.vehicle_system
+    t0 = flight.messages[0][0] if flight.messages else 0.0
+    chosen = [(t - t0, bytes(m.get_msgbuf())) for t, m in flight.of_vehicle()
+              if t - t0 >= start and (end is None or t - t0 <= end)]
 
     async def play():
         ep = MavlinkEndpoint(url, 255, 0)
@@ -158,10 +131,9 @@ def replay_mavlink(path: Path, url: str, speed: float, start: float, end: float 
 
     asyncio.run(play())
     if not quiet:
-        print(f"airship-replay: {len(chosen)} frames of system {vehicle} replayed onto {url} at {speed:g}x",
-              file=sys.stderr)
-    if damage is not None:
-        raise damage
+        log.info("%d frames of system %s replayed onto %s at %gx", len(chosen), vehicle, url, speed)
+    if flight.damage is not None:
+        raise flight.damage
     return len(chosen)
 
 
@@ -181,8 +153,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--zenoh-connect", action="append", default=None)
     p.add_argument("--vehicle-id", default="1", help="vehicle id for samples made from a tlog")
     p.add_argument("--wait", type=float, default=5.0, help="wait up to this long for a subscriber (s)")
-    p.add_argument("--quiet", action="store_true")
+    add_verbosity_arguments(p)
     args = p.parse_args(argv)
+    setup_logging("airship-replay", args.verbose, args.quiet)
     try:
         if args.speed <= 0:
             raise AirshipFcError(f"--speed must be > 0, got {args.speed}")
@@ -193,8 +166,6 @@ def main(argv: list[str] | None = None) -> int:
         if args.mavlink:
             replay_mavlink(args.log, args.mavlink, args.speed, args.start, args.end, args.quiet)
             return 0
-        from airship_fc.telemetry.zenoh_bus import DEFAULT_ENDPOINT
-
         if args.log.suffix.lower() == ".tlog":
             samples, damage = tlog_samples(args.log, args.vehicle_id)
         else:
@@ -205,24 +176,19 @@ def main(argv: list[str] | None = None) -> int:
         replay_zenoh(samples, args.speed, args.start, args.end, listen, args.zenoh_connect or (), args.quiet,
                      args.wait)
         if damage is not None:
-            print(f"airship-replay: warning: {damage}; replayed the {len(samples)} samples before it",
-                  file=sys.stderr)
+            log.warning("%s; replayed the %d samples before it", damage, len(samples))
             return 1
         return 0
     except AirshipFcError as exc:
-        print(f"airship-replay: error: {exc}", file=sys.stderr)
-        return 2
+        return fail("airship-replay", exc)
 
 
 def _rerun(args) -> int:
-    from airship_fc.logs import rerun_tlog
-    from airship_fc.scenario import load_scenario
-
     scenario = load_scenario(args.scenario) if args.scenario else None
     _, report = rerun_tlog(args.log, scenario, args.law, args.observer)
     print(json.dumps(report, indent=2))
     if report["damaged"]:
-        print(f"airship-replay: warning: {report['damaged']}; compared the part before it", file=sys.stderr)
+        log.warning("%s; compared the part before it", report["damaged"])
         return 1
     return 0
 

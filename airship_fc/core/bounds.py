@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from airship_fc.errors import ScenarioError
+from airship_fc.validate import numbers
 
 #: |e1|/ϖ at which the ETF is clamped (ξ1 = tan(0.999 π/2) ≈ 637).
 MAX_NORMALIZED_ERROR = 0.999
@@ -33,9 +34,7 @@ class PrescribedBound:
 
     def __post_init__(self) -> None:
         for name in ("initial", "final", "decay_rate_per_s"):
-            vals = getattr(self, name)
-            if len(vals) != 6 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals):
-                raise ScenarioError(f"expected 6 finite numbers, got {vals!r}", key=f"bounds.{name}")
+            object.__setattr__(self, name, numbers(getattr(self, name), f"bounds.{name}", 6, error=ScenarioError))
         if any(v <= 0 for v in self.final):
             raise ScenarioError(f"final bounds must be positive, got {self.final}", key="bounds.final")
         if any(i < f for i, f in zip(self.initial, self.final)):
@@ -44,7 +43,7 @@ class PrescribedBound:
         if any(v < 0 for v in self.decay_rate_per_s):
             raise ScenarioError(f"decay rates must be >= 0, got {self.decay_rate_per_s}", key="bounds.decay_rate_per_s")
         # (Ω_t, Ω_0 - Ω_t, λ) per component, for evaluate_lists
-        object.__setattr__(self, "_rows", tuple((float(wt), float(w0) - float(wt), float(lam)) for w0, wt, lam
+        object.__setattr__(self, "_rows", tuple((wt, w0 - wt, lam) for w0, wt, lam
                                                 in zip(self.initial, self.final, self.decay_rate_per_s)))
 
     @classmethod

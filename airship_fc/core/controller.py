@@ -12,15 +12,13 @@ import math
 import numpy as np
 
 from airship_fc.core.bounds import MAX_NORMALIZED_ERROR, PrescribedBound
-from airship_fc.core.kinematics import FrameTerms
+from airship_fc.core.kinematics import FrameTerms, wrap_angle
 from airship_fc.core.model import AirshipModel
 from airship_fc.core.observers import DisturbanceObserver
 from airship_fc.core.laws import ControlLaw
 from airship_fc.core.limits import WrenchLimiter
 from airship_fc.core.reference import Trajectory
 from airship_fc.errors import InvalidStateError
-
-_TWO_PI = 2.0 * math.pi
 
 
 class StepContext:
@@ -51,7 +49,8 @@ class Controller:
     :meth:`step` takes the step counter ``k`` (time ``k·dt``) and the state, and returns the
     body-frame wrench ``τ`` (6,) in N, N·m — after the actuator ``limiter`` when there is one;
     the observer is advanced with that applied wrench. After a step, ``ctx`` and ``delta_hat``
-    describe it.
+    describe it. ``bound`` is the prescribed bound in force: ``base_bound`` (the scenario's) as
+    the paper starts it at k = 0, or restarted by :meth:`start_tracking` / :meth:`rearm_bound`.
     """
 
     def __init__(self, model: AirshipModel, reference: Trajectory, bound: PrescribedBound,
@@ -64,6 +63,7 @@ class Controller:
         self.observer = observer
         self.dt = float(dt)
         self.limiter = limiter
+        self.base_bound = bound
         self.ctx = StepContext()
         self.frame = FrameTerms()
         self.delta_hat = np.zeros(6)
@@ -81,6 +81,22 @@ class Controller:
             # the vehicle still holds the last applied wrench: the rate limit goes on from it
             # (a new limiter starts from zero, what a vehicle holds before any setpoint)
             self.limiter.saturated = ()
+
+    def start_tracking(self, k: int, y: np.ndarray) -> None:
+        """(Re)start observer and law at reference step ``k`` from position/attitude ``y``
+        (6,): the bound restarts at k, widened where the current error would not be strictly
+        inside it (eq. 33 needs |e1(0)| < ϖ(0)); it is the paper's start when the error is."""
+        self.reset()
+        e1 = y - self.reference.evaluate(k * self.dt)[0]
+        e1[3:] = wrap_angle(e1[3:])
+        self.rearm_bound(k, e1)
+
+    def rearm_bound(self, k: int, e1: np.ndarray) -> None:
+        """Restart the prescribed bound at step ``k`` around the error ``e1``; observer and law
+        keep their state. After a breach the funnel then shrinks again from where the vehicle
+        is, instead of holding the ETF clamped against a bound it has left (docs/decisions.md)."""
+        self.bound = self.base_bound.containing(e1)
+        self.bound_origin_k = k
 
     def step(self, k: int, y: np.ndarray, x: np.ndarray) -> np.ndarray:
         if y.shape != (6,) or x.shape != (6,):
@@ -101,9 +117,8 @@ class Controller:
         w, wd, wdd = self.bound.evaluate_lists((k - self.bound_origin_k) * self.dt)
         e1 = [yl[i] - r0[i] for i in range(6)]
         ne = 0.0
+        e1[3], e1[4], e1[5] = wrap_angle(e1[3]), wrap_angle(e1[4]), wrap_angle(e1[5])
         for i in range(6):
-            if i >= 3:
-                e1[i] = (e1[i] + math.pi) % _TWO_PI - math.pi
             a = abs(e1[i]) / w[i]
             if a > ne:
                 ne = a

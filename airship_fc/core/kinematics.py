@@ -1,9 +1,11 @@
 """Kinematics of eq. (9)-(11): NED earth frame, FRD body frame, ZYX Euler angles.
 
 ``R_ζ`` maps body-FRD velocity to NED position rate, ``R_γ`` maps body rates to Euler-angle
-rates. Both and their time derivatives live here once; the model and the controller call
-these functions. Attitude ``γ = (φ, θ, ψ)`` = (roll, pitch, yaw) in rad; singular at
-``|θ| = π/2`` (an airship never flies there; the plant refuses it).
+rates. Each is written once, in the unrolled form the hot paths use (``*_entries``, from the
+sines and cosines of the angles); the matrix functions, the plant's rates and the
+controller's :class:`FrameTerms` are built from those entries. Attitude ``γ = (φ, θ, ψ)`` =
+(roll, pitch, yaw) in rad; singular at ``|θ| = π/2``: the model's domain is
+``|θ| < MAX_PITCH_RAD`` (the plant, the scenario loader and the state decoder refuse more).
 """
 
 from __future__ import annotations
@@ -12,57 +14,118 @@ import math
 
 import numpy as np
 
+#: The Euler-angle state is singular at ±90° pitch; an airship never flies near it, and the
+#: software refuses |pitch| at or beyond this (plant, scenario loader, state decoder).
+MAX_PITCH_RAD = math.radians(85.0)
+_TWO_PI = 2.0 * math.pi
+
+
+def wrap_angle(a):
+    """Wrap an angle in rad (a float, or a numpy array element-wise) to [-π, π)."""
+    if isinstance(a, (list, tuple)):
+        a = np.asarray(a, dtype=float)
+    return (a + math.pi) % _TWO_PI - math.pi
+
 
 def skew(w: np.ndarray) -> np.ndarray:
     """The matrix ``S(w)`` with ``S(w) a = w × a`` (eq. 18)."""
     return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 
 
+# -- the one written form of each matrix ----------------------------------------------------
+def rot_zeta_entries(sf: float, cf: float, st: float, ct: float, sp: float, cp: float) -> tuple:
+    """eq. (11): ``R_ζ`` (body FRD -> earth NED) row by row, from sin/cos of roll, pitch, yaw::
+
+        [[cθcψ, sθcψsφ - cφsψ, sφsψ + sθcψcφ],
+         [cθsψ, cφcψ + sθsψsφ, -sφcψ + sθsψcφ],
+         [-sθ,  cθsφ,           cθcφ         ]]
+    """
+    return (ct * cp, st * cp * sf - cf * sp, sf * sp + st * cp * cf,
+            ct * sp, cf * cp + st * sp * sf, -sf * cp + st * sp * cf,
+            -st, ct * sf, ct * cf)
+
+
+def rot_gamma_entries(sf: float, cf: float, st: float, ct: float) -> tuple:
+    """eq. (10): the entries of ``R_γ = [[1, tθ sφ, tθ cφ], [0, cφ, -sφ], [0, sφ/cθ, cφ/cθ]]``
+    that are not 0 or 1, as (r01, r02, r11, r12, r21, r22)."""
+    tt = st / ct
+    return tt * sf, tt * cf, cf, -sf, sf / ct, cf / ct
+
+
+def rot_gamma_inv_entries(sf: float, cf: float, st: float, ct: float) -> tuple:
+    """eq. (20): ``R_γ⁻¹ = [[1, 0, -sθ], [0, cφ, sφ cθ], [0, -sφ, cφ cθ]]``, its entries that
+    are not 0 or 1, as (r02, r11, r12, r21, r22)."""
+    return -st, cf, sf * ct, -sf, cf * ct
+
+
+def euler_rates(sf: float, cf: float, st: float, ct: float, p: float, q: float, r: float) -> tuple:
+    """eq. (10) applied: ``γ̇ = R_γ ω`` = (φ̇, θ̇, ψ̇) for body rates (p, q, r), factored as
+    ``φ̇ = p + tθ (sφ q + cφ r)``, ``θ̇ = cφ q - sφ r``, ``ψ̇ = (sφ q + cφ r)/cθ``."""
+    return p + (st / ct) * (sf * q + cf * r), cf * q - sf * r, (sf * q + cf * r) / ct
+
+
+def euler_rate_derivative_times_omega(sf, cf, st, ct, phi_dot, theta_dot, q, r) -> tuple:
+    """``Ṙ_γ ω`` (eq. 21): the time derivative of ``R_γ`` (given φ̇, θ̇) applied to the body
+    rates; its first column is zero, so only (q, r) enter."""
+    tt = st / ct
+    sec2 = 1.0 / (ct * ct)
+    return ((sec2 * theta_dot * sf + tt * cf * phi_dot) * q + (sec2 * theta_dot * cf - tt * sf * phi_dot) * r,
+            -sf * phi_dot * q - cf * phi_dot * r,
+            ((cf * phi_dot * ct + sf * st * theta_dot) * q + (-sf * phi_dot * ct + cf * st * theta_dot) * r) * sec2)
+
+
+# -- quaternions (MAVLink's attitude form) ----------------------------------------------------
+def quaternion_to_euler(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """Unit quaternion (body FRD -> NED) to ZYX roll, pitch, yaw (rad)."""
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> list[float]:
+    """ZYX roll, pitch, yaw (rad) to the unit quaternion [w, x, y, z] (body FRD -> NED)."""
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy]
+
+
+# -- readable forms (numpy matrices) --------------------------------------------------------
+def _trig(*angles) -> list[float]:
+    out = []
+    for a in angles:
+        out += (math.sin(a), math.cos(a))
+    return out
+
+
 def rot_zeta(phi: float, theta: float, psi: float) -> np.ndarray:
-    """eq. (11): rotation body FRD -> earth NED, ``ζ̇ = R_ζ v``."""
-    sf, cf = math.sin(phi), math.cos(phi)
-    st, ct = math.sin(theta), math.cos(theta)
-    sp, cp = math.sin(psi), math.cos(psi)
-    return np.array(
-        [
-            [ct * cp, st * cp * sf - cf * sp, sf * sp + st * cp * cf],
-            [ct * sp, cf * cp + st * sp * sf, -sf * cp + st * sp * cf],
-            [-st, ct * sf, ct * cf],
-        ]
-    )
+    """eq. (11): rotation body FRD -> earth NED, ``ζ̇ = R_ζ v`` (3, 3)."""
+    return np.array(rot_zeta_entries(*_trig(phi, theta, psi))).reshape(3, 3)
 
 
 def rot_gamma(phi: float, theta: float) -> np.ndarray:
-    """eq. (10): body rates -> Euler-angle rates, ``γ̇ = R_γ ω``."""
-    sf, cf = math.sin(phi), math.cos(phi)
-    tt, ct = math.tan(theta), math.cos(theta)
-    return np.array([[1.0, tt * sf, tt * cf], [0.0, cf, -sf], [0.0, sf / ct, cf / ct]])
+    """eq. (10): body rates -> Euler-angle rates, ``γ̇ = R_γ ω`` (3, 3)."""
+    r01, r02, r11, r12, r21, r22 = rot_gamma_entries(*_trig(phi, theta))
+    return np.array([[1.0, r01, r02], [0.0, r11, r12], [0.0, r21, r22]])
 
 
 def rot_gamma_inv(phi: float, theta: float) -> np.ndarray:
-    """eq. (20): Euler-angle rates -> body rates, ``ω = R_γ⁻¹ γ̇``."""
-    sf, cf = math.sin(phi), math.cos(phi)
-    st, ct = math.sin(theta), math.cos(theta)
-    return np.array([[1.0, 0.0, -st], [0.0, cf, sf * ct], [0.0, -sf, cf * ct]])
+    """eq. (20): Euler-angle rates -> body rates, ``ω = R_γ⁻¹ γ̇`` (3, 3)."""
+    r02, r11, r12, r21, r22 = rot_gamma_inv_entries(*_trig(phi, theta))
+    return np.array([[1.0, 0.0, r02], [0.0, r11, r12], [0.0, r21, r22]])
 
 
 def rot_gamma_dot(phi: float, theta: float, phi_dot: float, theta_dot: float) -> np.ndarray:
-    """Time derivative of ``R_γ`` (eq. 21), given the Euler-angle rates ``φ̇, θ̇``."""
-    sf, cf = math.sin(phi), math.cos(phi)
-    st, ct = math.sin(theta), math.cos(theta)
-    tt = st / ct
-    sec2 = 1.0 / (ct * ct)
-    return np.array(
-        [
-            [0.0, sec2 * theta_dot * sf + tt * cf * phi_dot, sec2 * theta_dot * cf - tt * sf * phi_dot],
-            [0.0, -sf * phi_dot, -cf * phi_dot],
-            [
-                0.0,
-                (cf * phi_dot * ct + sf * st * theta_dot) * sec2,
-                (-sf * phi_dot * ct + cf * st * theta_dot) * sec2,
-            ],
-        ]
-    )
+    """Time derivative of ``R_γ`` (eq. 21), given the Euler-angle rates ``φ̇, θ̇`` (3, 3):
+    its columns are :func:`euler_rate_derivative_times_omega` for ω = e2 and e3."""
+    t = _trig(phi, theta)
+    col1 = euler_rate_derivative_times_omega(*t, phi_dot, theta_dot, 1.0, 0.0)
+    col2 = euler_rate_derivative_times_omega(*t, phi_dot, theta_dot, 0.0, 1.0)
+    return np.array([[0.0, col1[0], col2[0]], [0.0, col1[1], col2[1]], [0.0, col1[2], col2[2]]])
 
 
 def rot_zeta_dot(r_zeta: np.ndarray, omega_frd: np.ndarray) -> np.ndarray:
@@ -70,29 +133,19 @@ def rot_zeta_dot(r_zeta: np.ndarray, omega_frd: np.ndarray) -> np.ndarray:
     return r_zeta @ skew(omega_frd)
 
 
-def wrap_angle(a):
-    """Wrap an angle (or array of angles) to [-π, π)."""
-    return (np.asarray(a) + math.pi) % (2.0 * math.pi) - math.pi
-
-
+# -- the fast paths -------------------------------------------------------------------------
 def kinematic_rates(phi: float, theta: float, psi: float, x) -> list[float]:
-    """eq. (9): ``[ζ̇; γ̇] = [R_ζ v; R_γ ω]`` as six floats (the plant's fast path); ``x`` an
-    array or 6 floats."""
+    """eq. (9): ``[ζ̇; γ̇] = [R_ζ v; R_γ ω]`` as six floats; ``x`` an array or 6 floats."""
     u, v, w, p, q, r = x.tolist() if hasattr(x, "tolist") else x
-    return kinematic_rates_trig(math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta), math.sin(psi),
-                                math.cos(psi), u, v, w, p, q, r)
+    return kinematic_rates_trig(*_trig(phi, theta, psi), u, v, w, p, q, r)
 
 
 def kinematic_rates_trig(sf, cf, st, ct, sp, cp, u, v, w, p, q, r) -> list[float]:
-    """:func:`kinematic_rates` from precomputed sines and cosines of roll, pitch, yaw."""
-    return [
-        ct * cp * u + (st * cp * sf - cf * sp) * v + (sf * sp + st * cp * cf) * w,
-        ct * sp * u + (cf * cp + st * sp * sf) * v + (-sf * cp + st * sp * cf) * w,
-        -st * u + ct * sf * v + ct * cf * w,
-        p + (st / ct) * (sf * q + cf * r),
-        cf * q - sf * r,
-        (sf * q + cf * r) / ct,
-    ]
+    """:func:`kinematic_rates` from precomputed sines and cosines of roll, pitch, yaw (the
+    plant's fast path)."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot_zeta_entries(sf, cf, st, ct, sp, cp)
+    return [r00 * u + r01 * v + r02 * w, r10 * u + r11 * v + r12 * w, r20 * u + r21 * v + r22 * w,
+            *euler_rates(sf, cf, st, ct, p, q, r)]
 
 
 class FrameTerms:
@@ -108,6 +161,7 @@ class FrameTerms:
     def __init__(self) -> None:
         self.R = np.zeros((6, 6))
         self.R_inv = np.zeros((6, 6))
+        self.R[3, 3] = self.R_inv[3, 3] = 1.0
         self.y_dot = np.zeros(6)
         self.rdot_x = np.zeros(6)
 
@@ -116,45 +170,30 @@ class FrameTerms:
         sf, cf = math.sin(phi), math.cos(phi)
         st, ct = math.sin(theta), math.cos(theta)
         sp, cp = math.sin(psi), math.cos(psi)
-        tt = st / ct
         u, v, w, p, q, r = x.tolist()
         R = self.R
         Ri = self.R_inv
-        # eq. (11)
-        r00, r01, r02 = ct * cp, st * cp * sf - cf * sp, sf * sp + st * cp * cf
-        r10, r11, r12 = ct * sp, cf * cp + st * sp * sf, -sf * cp + st * sp * cf
-        r20, r21, r22 = -st, ct * sf, ct * cf
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot_zeta_entries(sf, cf, st, ct, sp, cp)
         R[0, 0], R[0, 1], R[0, 2] = r00, r01, r02
         R[1, 0], R[1, 1], R[1, 2] = r10, r11, r12
         R[2, 0], R[2, 1], R[2, 2] = r20, r21, r22
-        Ri[0, 0], Ri[0, 1], Ri[0, 2] = r00, r10, r20
+        Ri[0, 0], Ri[0, 1], Ri[0, 2] = r00, r10, r20  # R_ζ⁻¹ = R_ζᵀ
         Ri[1, 0], Ri[1, 1], Ri[1, 2] = r01, r11, r21
         Ri[2, 0], Ri[2, 1], Ri[2, 2] = r02, r12, r22
-        # eq. (10) and its inverse (20)
-        R[3, 3], R[3, 4], R[3, 5] = 1.0, tt * sf, tt * cf
-        R[4, 4], R[4, 5] = cf, -sf
-        R[5, 4], R[5, 5] = sf / ct, cf / ct
-        Ri[3, 3], Ri[3, 5] = 1.0, -st
-        Ri[4, 4], Ri[4, 5] = cf, sf * ct
-        Ri[5, 4], Ri[5, 5] = -sf, cf * ct
+        R[3, 4], R[3, 5], R[4, 4], R[4, 5], R[5, 4], R[5, 5] = rot_gamma_entries(sf, cf, st, ct)
+        Ri[3, 5], Ri[4, 4], Ri[4, 5], Ri[5, 4], Ri[5, 5] = rot_gamma_inv_entries(sf, cf, st, ct)
         # ζ̇ = R_ζ v, γ̇ = R_γ ω
         yd = self.y_dot
         yd[0] = r00 * u + r01 * v + r02 * w
         yd[1] = r10 * u + r11 * v + r12 * w
         yd[2] = r20 * u + r21 * v + r22 * w
-        phi_dot = p + tt * (sf * q + cf * r)
-        theta_dot = cf * q - sf * r
+        phi_dot, theta_dot, yd[5] = euler_rates(sf, cf, st, ct, p, q, r)
         yd[3] = phi_dot
         yd[4] = theta_dot
-        yd[5] = (sf * q + cf * r) / ct
         # Ṙ_ζ v = R_ζ (ω × v)   (eq. 17)
         cx, cy, cz = q * w - r * v, r * u - p * w, p * v - q * u
         rx = self.rdot_x
         rx[0] = r00 * cx + r01 * cy + r02 * cz
         rx[1] = r10 * cx + r11 * cy + r12 * cz
         rx[2] = r20 * cx + r21 * cy + r22 * cz
-        # Ṙ_γ ω (eq. 21)
-        sec2 = 1.0 / (ct * ct)
-        rx[3] = (sec2 * theta_dot * sf + tt * cf * phi_dot) * q + (sec2 * theta_dot * cf - tt * sf * phi_dot) * r
-        rx[4] = -sf * phi_dot * q - cf * phi_dot * r
-        rx[5] = ((cf * phi_dot * ct + sf * st * theta_dot) * q + (-sf * phi_dot * ct + cf * st * theta_dot) * r) * sec2
+        rx[3], rx[4], rx[5] = euler_rate_derivative_times_omega(sf, cf, st, ct, phi_dot, theta_dot, q, r)

@@ -13,15 +13,18 @@ controller reports that as ``ctx.violation``).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
 from airship_fc.core.bounds import MAX_NORMALIZED_ERROR
+from airship_fc.core.nns import sig_elementwise, sig_pair_gain, sig_pair_gains
 from airship_fc.errors import ConfigError
+from airship_fc.validate import Number, check, check_fields, from_table, one_of
 
 _HALF_PI = 0.5 * math.pi
+POSITIVE = Number(gt=0)
 
 
 class ControlLaw(Protocol):
@@ -36,15 +39,17 @@ class ControlLaw(Protocol):
 
 
 def gains_from_dict(cls, values: dict | None, section: str):
-    """Build a gains dataclass from defaults overridden by ``values``; unknown keys raise."""
-    values = dict(values or {})
-    names = {f.name for f in fields(cls)}
-    for key, value in values.items():
-        if key not in names:
-            raise ConfigError(f"unknown gain (expected one of: {', '.join(sorted(names))})", key=f"{section}.{key}")
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError(f"expected a finite number, got {value!r}", key=f"{section}.{key}")
-    return cls(**values)
+    """Build a gains dataclass from its defaults overridden by ``values``; unknown keys and
+    bad values raise naming ``section.key``."""
+    return from_table(cls, values, section, what="gain")
+
+
+def lemma3_exponents(gains, section: str, *pairs) -> None:
+    """Lemma 3 needs ``0 < p < 1 < g`` for each (p, g) pair of field names."""
+    for p, g in pairs:
+        if not (0 < getattr(gains, p) < 1 < getattr(gains, g)):
+            raise ConfigError(f"Lemma 3 needs 0 < {p} < 1 < {g}, got {getattr(gains, p)}, {getattr(gains, g)}",
+                              key=f"{section}.{p}")
 
 
 @dataclass(frozen=True)
@@ -52,26 +57,19 @@ class FTSSGains:
     """Table 1 (FTSS). ``p < 1 < g`` (Lemma 3); ``nns_epsilon`` regularises ``‖ξ‖^(p-1)``
     (airship_fc.core.nns)."""
 
-    alpha1: float = 0.3
-    alpha2: float = 0.6
-    beta1: float = 0.3
-    beta2: float = 0.6
-    p1: float = 0.65
-    p2: float = 0.65
-    g1: float = 1.1
-    g2: float = 1.1
-    nns_epsilon: float = 1e-4
+    alpha1: float = check(0.3, POSITIVE)
+    alpha2: float = check(0.6, POSITIVE)
+    beta1: float = check(0.3, POSITIVE)
+    beta2: float = check(0.6, POSITIVE)
+    p1: float = check(0.65, Number())
+    p2: float = check(0.65, Number())
+    g1: float = check(1.1, Number())
+    g2: float = check(1.1, Number())
+    nns_epsilon: float = check(1e-4, Number(ge=0))
 
     def __post_init__(self) -> None:
-        for k in ("alpha1", "alpha2", "beta1", "beta2"):
-            if getattr(self, k) <= 0:
-                raise ConfigError(f"must be > 0, got {getattr(self, k)}", key=f"gains.ftss.{k}")
-        for p, g in (("p1", "g1"), ("p2", "g2")):
-            if not (0 < getattr(self, p) < 1 < getattr(self, g)):
-                raise ConfigError(f"Lemma 3 needs 0 < {p} < 1 < {g}, got {getattr(self, p)}, {getattr(self, g)}",
-                                  key=f"gains.ftss.{p}")
-        if self.nns_epsilon < 0:
-            raise ConfigError(f"must be >= 0, got {self.nns_epsilon}", key="gains.ftss.nns_epsilon")
+        check_fields(self, "gains.ftss.")
+        lemma3_exponents(self, "gains.ftss", ("p1", "g1"), ("p2", "g2"))
 
 
 class FTSSLaw:
@@ -122,10 +120,7 @@ class FTSSLaw:
             sec2[i] = 1.0 + t * t
             xi1[i] = t  # eq. (33)-(34)
             n2 += t * t
-        kp = G.alpha1 * n2 ** (0.5 * (G.p1 - 1.0))
-        kg = G.beta1 * n2 ** (0.5 * (G.g1 - 1.0))
-        k = kp + kg
-        rho1 = ((G.p1 - 1.0) * kp + (G.g1 - 1.0) * kg) / n2  # eq. (46)
+        k, rho1 = sig_pair_gains(n2, G.alpha1, G.p1, G.beta1, G.g1)  # ψ1 = -k ξ1 (36); ρ1 of eq. (46)
         omega, omega_dot, psi1, xi1_dot = [0.0] * 6, [0.0] * 6, [0.0] * 6, [0.0] * 6
         e2s, xi2 = [0.0] * 6, [0.0] * 6
         dot = 0.0
@@ -156,7 +151,7 @@ class FTSSLaw:
         m2 = G.nns_epsilon * G.nns_epsilon
         for v in xi2:
             m2 += v * v
-        c2 = -(G.alpha2 * m2 ** (0.5 * (G.p2 - 1.0)) + G.beta2 * m2 ** (0.5 * (G.g2 - 1.0)))  # eq. (44): ψ2 = c2 ξ2
+        c2 = -sig_pair_gain(m2, G.alpha2, G.p2, G.beta2, G.g2)  # eq. (44): ψ2 = c2 ξ2
         F = ctx.F.tolist()
         acc = [e2s_dot[i] + c2 * xi2[i] - F[i] for i in range(6)]
         self.xi1 = xi1
@@ -170,19 +165,14 @@ class FTGains:
     ``c`` of the sliding variable are not recoverable from the text (docs/decisions.md):
     ``c = 1/(2 - a)`` makes the closed loop homogeneous of negative degree (finite-time)."""
 
-    k_a: float = 0.8
-    a: float = 0.5
-    k_b: float = 0.8
-    b: float = 0.5
-    k_c: float = 0.8
+    k_a: float = check(0.8, POSITIVE)
+    a: float = check(0.5, Number(gt=0, lt=1))
+    k_b: float = check(0.8, POSITIVE)
+    b: float = check(0.5, Number(gt=0, lt=1))
+    k_c: float = check(0.8, POSITIVE)
 
     def __post_init__(self) -> None:
-        for k in ("k_a", "k_b", "k_c"):
-            if getattr(self, k) <= 0:
-                raise ConfigError(f"must be > 0, got {getattr(self, k)}", key=f"gains.ft.{k}")
-        for k in ("a", "b"):
-            if not 0 < getattr(self, k) < 1:
-                raise ConfigError(f"must be in (0, 1), got {getattr(self, k)}", key=f"gains.ft.{k}")
+        check_fields(self, "gains.ft.")
 
     @property
     def c(self) -> float:
@@ -205,8 +195,8 @@ class FTLaw:
     def command(self, ctx, delta_hat: np.ndarray) -> np.ndarray:
         G = self.gains
         e1, e2 = ctx.e1, ctx.e2
-        eps = e2 + G.k_c * np.abs(e1) ** self._c * np.sign(e1)  # eq. (66)
-        v = G.k_a * np.abs(e2) ** G.a * np.sign(e2) + G.k_b * np.abs(eps) ** G.b * np.sign(eps)
+        eps = e2 + G.k_c * sig_elementwise(e1, self._c)  # eq. (66)
+        v = G.k_a * sig_elementwise(e2, G.a) + G.k_b * sig_elementwise(eps, G.b)
         return ctx.MRinv @ (-v - ctx.F) - delta_hat  # eq. (65)
 
 
@@ -214,15 +204,13 @@ class FTLaw:
 class SMGains:
     """Table 1 (SM): ``c``, ``ρ``, ``k``, exponent ``ð``."""
 
-    c: float = 0.8
-    rho: float = 0.4
-    k: float = 2.0
-    eth: float = 2.0
+    c: float = check(0.8, POSITIVE)
+    rho: float = check(0.4, POSITIVE)
+    k: float = check(2.0, POSITIVE)
+    eth: float = check(2.0, POSITIVE)
 
     def __post_init__(self) -> None:
-        for k in ("c", "rho", "k", "eth"):
-            if getattr(self, k) <= 0:
-                raise ConfigError(f"must be > 0, got {getattr(self, k)}", key=f"gains.sm.{k}")
+        check_fields(self, "gains.sm.")
 
 
 class SMLaw:
@@ -241,7 +229,7 @@ class SMLaw:
         G = self.gains
         e1, e2 = ctx.e1, ctx.e2
         s = e2 + G.c * e1  # eq. (68)
-        v = G.c * e2 + G.rho * s + G.k * np.abs(s) ** G.eth * np.sign(s)
+        v = G.c * e2 + G.rho * s + G.k * sig_elementwise(s, G.eth)
         return ctx.MRinv @ (-v - ctx.F) - delta_hat  # eq. (67)
 
 
@@ -255,7 +243,5 @@ LAWS = {
 
 def make_law(name: str, gains: dict | None = None) -> ControlLaw:
     """Build a law by name with Table 1 gains, overridden by ``gains``."""
-    if name not in LAWS:
-        raise ConfigError(f"unknown control law {name!r} (expected one of: {', '.join(LAWS)})", key="controller.law")
-    law_cls, gains_cls = LAWS[name]
+    law_cls, gains_cls = LAWS[one_of(name, "controller.law", LAWS, what="control law")]
     return law_cls(gains_from_dict(gains_cls, gains, f"gains.{name}"))

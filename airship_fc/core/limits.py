@@ -13,20 +13,17 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from airship_fc.errors import ConfigError
+from airship_fc.validate import known_keys, numbers
 
 INF = math.inf
 AXES = ("fx", "fy", "fz", "mx", "my", "mz")
 
 
 def _axes(value, key: str) -> tuple[float, ...]:
-    """Three positive numbers (or "inf") for a force or torque triple."""
+    """Three positive numbers (or ``inf``) for a force or torque triple (body x, y, z)."""
     if value is None:
         return (INF, INF, INF)
-    if (not isinstance(value, (list, tuple)) or len(value) != 3
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in value)):
-        raise ConfigError(f"expected a list of 3 numbers > 0 (body x, y, z), got {value!r}", key=key)
-    return tuple(float(v) for v in value)
+    return numbers(value, key, 3, gt=0, finite=False, expected="a list of 3 numbers > 0 (body x, y, z)")
 
 
 @dataclass(frozen=True)
@@ -41,9 +38,7 @@ class WrenchLimits:
     def from_table(cls, table: dict | None, section: str = "limits") -> "WrenchLimits":
         table = dict(table or {})
         known = ("force_n", "torque_n_m", "force_rate_n_s", "torque_rate_n_m_s")
-        for k in table:
-            if k not in known:
-                raise ConfigError(f"unknown key (expected one of: {', '.join(known)})", key=f"{section}.{k}")
+        known_keys(table, known, section)
         get = {k: _axes(table.get(k), f"{section}.{k}") for k in known}
         return cls(get["force_n"] + get["torque_n_m"], get["force_rate_n_s"] + get["torque_rate_n_m_s"])
 

@@ -15,12 +15,17 @@ includes the Munk moment ``v × (M_O v)`` the paper's text leaves out; with it N
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
 from airship_fc.core.kinematics import kinematic_rates_trig
 from airship_fc.errors import ParameterError
+from airship_fc.validate import Number, Numbers, check, check_fields
+
+
+_POSITIVE = Number(gt=0, expected="a positive value")
+_NON_NEGATIVE = Number(ge=0, expected="a non-negative value")
 
 
 @dataclass(frozen=True)
@@ -31,37 +36,22 @@ class AirshipParams:
     set (``airship_fc/data/airship_19km.toml``) documents the source of every value.
     """
 
-    air_density_kg_m3: float
-    gravity_m_s2: float
-    hull_length_m: float
-    hull_diameter_m: float
-    volume_m3: float
-    mass_kg: float
-    cg_offset_frd_m: tuple[float, float, float]
-    inertia_kg_m2: tuple[float, float, float]
-    added_mass_kg: tuple[float, float, float]
-    added_inertia_kg_m2: tuple[float, float, float]
-    axial_drag_coefficient: float
-    crossflow_drag_coefficient: float
-    roll_damping_n_m_s_rad: float
+    air_density_kg_m3: float = check(rule=_POSITIVE)
+    gravity_m_s2: float = check(rule=_POSITIVE)
+    hull_length_m: float = check(rule=_POSITIVE)
+    hull_diameter_m: float = check(rule=_POSITIVE)
+    volume_m3: float = check(rule=_POSITIVE)
+    mass_kg: float = check(rule=_POSITIVE)
+    cg_offset_frd_m: tuple[float, float, float] = check(rule=Numbers(3))
+    inertia_kg_m2: tuple[float, float, float] = check(rule=Numbers(3, gt=0, expected="3 positive values"))
+    added_mass_kg: tuple[float, float, float] = check(rule=Numbers(3, ge=0, expected="3 non-negative values"))
+    added_inertia_kg_m2: tuple[float, float, float] = check(rule=Numbers(3, ge=0, expected="3 non-negative values"))
+    axial_drag_coefficient: float = check(rule=_NON_NEGATIVE)
+    crossflow_drag_coefficient: float = check(rule=_NON_NEGATIVE)
+    roll_damping_n_m_s_rad: float = check(rule=_NON_NEGATIVE)
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            values = value if isinstance(value, tuple) else (value,)
-            if isinstance(value, tuple) and len(value) != 3:
-                raise ParameterError(f"expected 3 values, got {len(value)}", key=f.name)
-            for item in values:
-                if isinstance(item, bool) or not isinstance(item, (int, float)) or not math.isfinite(item):
-                    raise ParameterError(f"expected a finite number, got {item!r}", key=f.name)
-            if f.name == "cg_offset_frd_m":
-                continue
-            allow_zero = f.name in ("added_mass_kg", "added_inertia_kg_m2", "roll_damping_n_m_s_rad",
-                                    "axial_drag_coefficient", "crossflow_drag_coefficient")
-            for item in values:
-                if item < 0.0 or (item == 0.0 and not allow_zero):
-                    raise ParameterError(f"expected a {'non-negative' if allow_zero else 'positive'} value, got {item!r}",
-                                         key=f.name)
+        check_fields(self, error=ParameterError)
 
     @property
     def weight_n(self) -> float:

@@ -9,6 +9,12 @@ z -> 0, and so is the Jacobian. Every function here takes ``eps`` and uses
 its Jacobian below is its *exact* derivative (so finite differences check it), and for
 ``‖z‖ >> eps`` it equals the paper's function to relative order ``(eps/‖z‖)²``.
 ``eps = 0`` gives the paper's functions exactly (and 0 at z = 0, as Definition 1 says).
+
+Two forms of the same definition: the readable numpy functions (:func:`sig`, :func:`sig_rate`,
+...) and the scalar gains the per-step code uses on lists of floats (:func:`sig_gain`,
+:func:`sig_pair_gain`, :func:`sig_pair_gains`): ``sig^n(z) = sig_gain(‖z‖_eps², n) z``. The
+numpy functions are written with the scalar ones, and the tests check both against finite
+differences and against each other.
 """
 
 from __future__ import annotations
@@ -16,6 +22,25 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+
+def sig_gain(sq_norm: float, n: float) -> float:
+    """``‖z‖_eps^(n-1)`` from ``sq_norm = ‖z‖² + eps²``: the scalar with ``sig^n(z) = gain·z``."""
+    return sq_norm ** (0.5 * (n - 1.0))
+
+
+def sig_pair_gain(sq_norm: float, c1: float, n1: float, c2: float, n2: float) -> float:
+    """The scalar ``g`` with ``c1 sig^n1(z) + c2 sig^n2(z) = g·z`` (one norm for both terms)."""
+    return c1 * sig_gain(sq_norm, n1) + c2 * sig_gain(sq_norm, n2)
+
+
+def sig_pair_gains(sq_norm: float, c1: float, n1: float, c2: float, n2: float) -> tuple[float, float]:
+    """``(g, ρ)`` for ``f(z) = c1 sig^n1(z) + c2 sig^n2(z) = g·z``: ``g`` as :func:`sig_pair_gain`
+    and ``ρ = ((n1-1) c1 ‖z‖^(n1-1) + (n2-1) c2 ‖z‖^(n2-1)) / ‖z‖²``, so that the rate is
+    ``d/dt f(z(t)) = ρ (zᵀż) z + g ż`` (Remark 2; eq. 45-47 for ψ̇1)."""
+    k1 = c1 * sig_gain(sq_norm, n1)
+    k2 = c2 * sig_gain(sq_norm, n2)
+    return k1 + k2, ((n1 - 1.0) * k1 + (n2 - 1.0) * k2) / sq_norm
 
 
 def sign_n(z: np.ndarray) -> np.ndarray:
@@ -29,7 +54,7 @@ def sig(z: np.ndarray, n: float, eps: float = 0.0) -> np.ndarray:
     n2 = float(z @ z) + eps * eps
     if n2 == 0.0:
         return np.zeros_like(z)
-    return n2 ** (0.5 * (n - 1.0)) * z
+    return sig_gain(n2, n) * z
 
 
 def sig_jacobian(z: np.ndarray, n: float, eps: float = 0.0) -> np.ndarray:
@@ -37,15 +62,15 @@ def sig_jacobian(z: np.ndarray, n: float, eps: float = 0.0) -> np.ndarray:
     n2 = float(z @ z) + eps * eps
     if n2 == 0.0:
         raise ZeroDivisionError("sig^n has no Jacobian at z = 0 without regularisation (eps > 0)")
-    return (n - 1.0) * n2 ** (0.5 * (n - 3.0)) * np.outer(z, z) + n2 ** (0.5 * (n - 1.0)) * np.eye(
-        z.shape[0]
-    )
+    g = sig_gain(n2, n)
+    return (n - 1.0) * (g / n2) * np.outer(z, z) + g * np.eye(z.shape[0])
 
 
 def sig_rate(z: np.ndarray, z_dot: np.ndarray, n: float, eps: float = 0.0) -> np.ndarray:
     """Time derivative of ``sig^n(z(t))``: ``(n-1)‖z‖^(n-3) z (zᵀż) + ‖z‖^(n-1) ż``."""
     n2 = float(z @ z) + eps * eps
-    return (n - 1.0) * n2 ** (0.5 * (n - 3.0)) * float(z @ z_dot) * z + n2 ** (0.5 * (n - 1.0)) * z_dot
+    g = sig_gain(n2, n)
+    return (n - 1.0) * (g / n2) * float(z @ z_dot) * z + g * z_dot
 
 
 def sig_elementwise(z: np.ndarray, n: float) -> np.ndarray:

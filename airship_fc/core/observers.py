@@ -22,8 +22,10 @@ from typing import Protocol
 
 import numpy as np
 
-from airship_fc.core.laws import gains_from_dict
+from airship_fc.core.laws import POSITIVE, gains_from_dict, lemma3_exponents
+from airship_fc.core.nns import sig_pair_gain
 from airship_fc.errors import ConfigError
+from airship_fc.validate import Number, check, check_fields, one_of
 
 
 class DisturbanceObserver(Protocol):
@@ -39,30 +41,21 @@ class DisturbanceObserver(Protocol):
         ...
 
 
-def _nns_pair(z: np.ndarray, c1: float, n1: float, c2: float, n2: float, eps2: float) -> np.ndarray:
-    """``c1 sig^n1(z) + c2 sig^n2(z)`` with one norm evaluation (regularised)."""
-    q = float(z @ z) + eps2
-    return (c1 * q ** (0.5 * (n1 - 1.0)) + c2 * q ** (0.5 * (n2 - 1.0))) * z
-
-
 @dataclass(frozen=True)
 class PaperFTSDOGains:
     """Table 1 (FTSDO): α, β, p, g, k1, k2."""
 
-    alpha: float = 2.0
-    beta: float = 2.0
-    p: float = 0.65
-    g: float = 1.1
-    k1: float = 0.05
-    k2: float = 3.0
-    nns_epsilon: float = 1e-6
+    alpha: float = check(2.0, POSITIVE)
+    beta: float = check(2.0, POSITIVE)
+    p: float = check(0.65, Number())
+    g: float = check(1.1, Number())
+    k1: float = check(0.05, POSITIVE)
+    k2: float = check(3.0, POSITIVE)
+    nns_epsilon: float = check(1e-6, Number(ge=0))
 
     def __post_init__(self) -> None:
-        for k in ("alpha", "beta", "k1", "k2"):
-            if getattr(self, k) <= 0:
-                raise ConfigError(f"must be > 0, got {getattr(self, k)}", key=f"gains.observer.{k}")
-        if not 0 < self.p < 1 < self.g:
-            raise ConfigError(f"Lemma 3 needs 0 < p < 1 < g, got {self.p}, {self.g}", key="gains.observer.p")
+        check_fields(self, "gains.observer.")
+        lemma3_exponents(self, "gains.observer", ("p", "g"))
 
 
 class PaperFTSDO:
@@ -118,7 +111,7 @@ class PaperFTSDO:
         q = G.nns_epsilon * G.nns_epsilon
         for v in tilde_prev:
             q += v * v
-        c = G.alpha * q ** (0.5 * (G.p - 1.0)) + G.beta * q ** (0.5 * (G.g - 1.0))  # α sig^p + β sig^g = c s̃
+        c = sig_pair_gain(q, G.alpha, G.p, G.beta, G.g)  # α sig^p + β sig^g = c s̃
         s1_hat = [s1_hat_prev[i] + dt * (s1_dot[i] + c * tilde_prev[i]) for i in range(6)]  # eq. (29), line 1
         F = ctx.F.tolist()
         h = 0.5 * k1
@@ -138,18 +131,16 @@ class PaperFTSDO:
 class AccelFreeGains:
     """Gains of the extended-state FTSDO (PAPER_NOTES, variant 2). ``p, g`` as Table 1."""
 
-    l1: float = 2.0
-    l2: float = 2.0
-    l3: float = 1.0
-    l4: float = 1.0
-    p: float = 0.65
-    g: float = 1.1
-    nns_epsilon: float = 1e-6
+    l1: float = check(2.0, POSITIVE)
+    l2: float = check(2.0, POSITIVE)
+    l3: float = check(1.0, POSITIVE)
+    l4: float = check(1.0, POSITIVE)
+    p: float = check(0.65, Number())
+    g: float = check(1.1, Number())
+    nns_epsilon: float = check(1e-6, Number(ge=0))
 
     def __post_init__(self) -> None:
-        for k in ("l1", "l2", "l3", "l4"):
-            if getattr(self, k) <= 0:
-                raise ConfigError(f"must be > 0, got {getattr(self, k)}", key=f"gains.observer.{k}")
+        check_fields(self, "gains.observer.")
         if not 0.5 < self.p < 1 < self.g:
             raise ConfigError(f"needs 0.5 < p < 1 < g (so 2p-1 > 0), got {self.p}, {self.g}", key="gains.observer.p")
 
@@ -185,8 +176,9 @@ class AccelFreeFTSDO:
         err = self._err
         eps2 = G.nns_epsilon**2
         dt = self.dt
-        z1_dot = ctx.F + ctx.RMinv @ wrench_applied + self.z2 + _nns_pair(err, G.l1, G.p, G.l2, G.g, eps2)
-        z2_dot = _nns_pair(err, G.l3, 2.0 * G.p - 1.0, G.l4, 2.0 * G.g - 1.0, eps2)
+        q = float(err @ err) + eps2
+        z1_dot = ctx.F + ctx.RMinv @ wrench_applied + self.z2 + sig_pair_gain(q, G.l1, G.p, G.l2, G.g) * err
+        z2_dot = sig_pair_gain(q, G.l3, 2.0 * G.p - 1.0, G.l4, 2.0 * G.g - 1.0) * err
         self.z1 = self.z1 + dt * z1_dot
         self.z2 = self.z2 + dt * z2_dot
 
@@ -198,8 +190,5 @@ OBSERVERS = {
 
 
 def make_observer(name: str, dt: float, gains: dict | None = None) -> DisturbanceObserver:
-    if name not in OBSERVERS:
-        raise ConfigError(f"unknown observer {name!r} (expected one of: {', '.join(OBSERVERS)})",
-                          key="controller.observer")
-    obs_cls, gains_cls = OBSERVERS[name]
+    obs_cls, gains_cls = OBSERVERS[one_of(name, "controller.observer", OBSERVERS, what="observer")]
     return obs_cls(dt, gains_from_dict(gains_cls, gains, "gains.observer"))

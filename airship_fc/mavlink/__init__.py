@@ -1,4 +1,10 @@
-"""MAVLink adapter: the airship dialect, UDP endpoints on the asyncio loop, state decoding.
+"""MAVLink adapter: the airship dialect and its enums, UDP endpoints on the asyncio loop,
+state decoding, message encoding, tlogs, signing.
 
-The math core never sees a MAVLink message: this package translates at the boundary.
+The math core never sees a MAVLink message: this package translates at the boundary. It is
+the only place that imports pymavlink or writes a protocol number.
 """
+
+import os
+
+os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported anywhere below

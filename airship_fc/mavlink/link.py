@@ -6,8 +6,7 @@ URLs (as mavutil spells them):
 Extra send-only outputs (``udp:HOST:PORT`` / ``udpout:HOST:PORT``) copy everything sent, so a
 ground station or MAVProxy can watch.
 
-Every frame sent and received can go to a tlog (MAVProxy's format: an 8-byte big-endian
-microsecond UNIX timestamp, then the raw frame), flushed at most every second.
+Every frame sent and received can go to a tlog (``airship_fc.mavlink.tlog``).
 Malformed frames are counted by reason in ``rejected``, never raised.
 """
 
@@ -15,28 +14,21 @@ from __future__ import annotations
 
 import asyncio
 import ipaddress
-import os
+import logging
 import socket
-import struct
-import sys
 import time
 from collections import Counter
 from dataclasses import dataclass
 from typing import Callable
 
-os.environ.setdefault("MAVLINK20", "1")
+from airship_fc.errors import LinkError
+from airship_fc.mavlink import airship_dialect as mavlink
+from airship_fc.mavlink.signing import enable_signing
+from airship_fc.mavlink.tlog import TlogWriter
 
-from airship_fc.errors import AirshipFcError  # noqa: E402
-from airship_fc.logfile import FlushingFile  # noqa: E402
-from airship_fc.mavlink import airship_dialect as mavlink  # noqa: E402
-from airship_fc.mavlink.signing import enable_signing  # noqa: E402
-
-
+log = logging.getLogger(__name__)
 MAX_PEERS = 16
-
-
-class LinkError(AirshipFcError, OSError):
-    """A MAVLink endpoint cannot be opened (bad URL, port in use, unreachable)."""
+__all__ = ["LinkError", "MavlinkEndpoint", "Url", "parse_url", "mavlink", "MAX_PEERS"]
 
 
 @dataclass(frozen=True)
@@ -73,23 +65,6 @@ def parse_url(url: str) -> Url:
     if not 0 < port < 65536 and not (kind == "udpin" and port == 0):
         raise LinkError(f"bad MAVLink URL {url!r}: port must be 1-65535, got {port_s!r}")
     return Url(kind, host, port)
-
-
-class TlogWriter:
-    """Appends frames to a tlog; flushes at most once a second (a crash loses ≤ 1 s)."""
-
-    def __init__(self, path):
-        self.path = path
-        self._fh = FlushingFile(path, "ab")
-        self.frames = 0
-
-    def write(self, frame: bytes, t_unix: float | None = None) -> None:
-        usec = int((time.time() if t_unix is None else t_unix) * 1e6)
-        self._fh.write(struct.pack(">Q", usec) + frame)
-        self.frames += 1
-
-    def close(self) -> None:
-        self._fh.close()
 
 
 class _Protocol(asyncio.DatagramProtocol):
@@ -229,10 +204,7 @@ class MavlinkEndpoint:
     def _internal_error(self, name: str, exc: Exception) -> None:
         key = f"internal_error:{type(exc).__name__}"
         if key not in self.rejected:  # loudly, once per kind: it is a bug to fix, not input to count
-            import traceback
-
-            print(f"airship_fc: internal error handling {name} (counted as {key}, link kept up):\n"
-                  + "".join(traceback.format_exception(exc)), file=sys.stderr, flush=True)
+            log.error("internal error handling %s (counted as %s, link kept up)", name, key, exc_info=exc)
         self.rejected[key] += 1
 
     # -- sending -----------------------------------------------------------------------
@@ -285,39 +257,3 @@ def _bad_data_reason(reason: str) -> str:
 
 def _same(a, b) -> bool:
     return a is not None and b is not None and a[0] == b[0] and a[1] == b[1]
-
-
-def read_tlog(path):
-    """Yield ``(t_unix_s, message)`` from a tlog; raises ``LinkError`` naming the offset of a
-    truncated record (what was read before it is still yielded)."""
-    mav = mavlink.MAVLink(None)
-    mav.robust_parsing = True
-    with open(path, "rb") as fh:
-        data = fh.read()
-    off = 0
-    while off < len(data):
-        if off + 8 > len(data):
-            raise LinkError(f"{path}: truncated timestamp at byte offset {off}")
-        (usec,) = struct.unpack(">Q", data[off:off + 8])
-        start = off + 8
-        if start >= len(data):
-            raise LinkError(f"{path}: timestamp without a frame at byte offset {off}")
-        magic = data[start]
-        if magic == 0xFD:
-            if start + 10 > len(data):
-                raise LinkError(f"{path}: truncated MAVLink 2 header at byte offset {start}")
-            length = data[start + 1]
-            size = 12 + length + (13 if data[start + 2] & 0x01 else 0)
-        elif magic == 0xFE:
-            if start + 6 > len(data):
-                raise LinkError(f"{path}: truncated MAVLink 1 header at byte offset {start}")
-            size = 8 + data[start + 1]
-        else:
-            raise LinkError(f"{path}: no MAVLink frame at byte offset {start} (byte 0x{magic:02x})")
-        if start + size > len(data):
-            raise LinkError(f"{path}: truncated frame at byte offset {start} ({len(data) - start} of {size} bytes)")
-        frame = data[start:start + size]
-        off = start + size
-        msgs = mav.parse_buffer(frame) or []
-        for m in msgs:
-            yield usec * 1e-6, m

@@ -21,11 +21,12 @@ import time
 from pathlib import Path
 
 from airship_fc.errors import ConfigError
+from airship_fc.mavlink import airship_dialect as mavlink
 
-#: Messages that carry telemetry only (never a command): HEARTBEAT, ATTITUDE,
-#: LOCAL_POSITION_NED, GLOBAL_POSITION_INT, RADIO_STATUS, ODOMETRY, SYS_STATUS, the dialect's
-#: AIRSHIP_STATE and AIRSHIP_CONTROL_STATUS.
-TELEMETRY_IDS = frozenset({0, 1, 30, 32, 33, 109, 331, 44001, 44002})
+#: Messages that carry telemetry only (never a command): they may arrive unsigned.
+TELEMETRY_IDS = frozenset(getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in (
+    "HEARTBEAT", "SYS_STATUS", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "RADIO_STATUS", "ODOMETRY",
+    "AIRSHIP_STATE", "AIRSHIP_CONTROL_STATUS"))
 #: MAVLink 2 signing timestamps count 10 µs units since 2015-01-01 00:00 UTC.
 _EPOCH_2015 = 1420070400
 

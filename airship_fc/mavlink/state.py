@@ -18,11 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from airship_fc.core.kinematics import rot_zeta
+from airship_fc.core.kinematics import MAX_PITCH_RAD, euler_to_quaternion, quaternion_to_euler, rot_zeta
+from airship_fc.mavlink.enums import BODY_VELOCITY_FRAMES
 
 EARTH_RADIUS_M = 6378137.0  # WGS-84 equatorial radius (local tangent-plane approximation)
-#: HEARTBEAT types that are never "the vehicle": GCS, onboard controller, gimbal, ADS-B, camera
-NON_VEHICLE_TYPES = frozenset({6, 18, 26, 27, 30})
+__all__ = ["Home", "VehicleState", "StateAssembler", "SOURCES", "airship_state_vectors", "global_to_ned",
+           "ned_to_global", "euler_to_quaternion", "quaternion_to_euler"]
 SOURCES = ("AIRSHIP_STATE", "ODOMETRY", "LOCAL_POSITION_NED+ATTITUDE", "GLOBAL_POSITION_INT+ATTITUDE")
 
 #: Physical plausibility of a decoded state (docs/reliability.md): beyond these it is a bad frame.
@@ -64,23 +65,10 @@ class VehicleState:
     step: int | None = None
 
 
-def quaternion_to_euler(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    """Unit quaternion (body FRD -> NED) to ZYX roll, pitch, yaw (rad)."""
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
-def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> list[float]:
-    """ZYX roll, pitch, yaw (rad) to the unit quaternion [w, x, y, z] (body FRD -> NED)."""
-    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy]
+def airship_state_vectors(msg) -> tuple[list[float], list[float]]:
+    """AIRSHIP_STATE -> (``y`` = [NED position m; roll, pitch, yaw rad], ``x`` = [body FRD
+    velocity m/s; rates rad/s]) as lists of 6 floats, exactly as sent (doubles)."""
+    return list(msg.position_ned) + list(msg.attitude), list(msg.velocity_frd) + list(msg.rates_frd)
 
 
 def global_to_ned(lat_deg: float, lon_deg: float, alt_m: float, home: Home) -> tuple[float, float, float]:
@@ -143,7 +131,7 @@ class StateAssembler:
         if not (math.isfinite(float(y.sum())) and math.isfinite(float(x.sum()))):
             self._reject(f"non_finite:{source}")
             return None
-        if abs(y[4]) >= math.radians(85.0):
+        if abs(y[4]) >= MAX_PITCH_RAD:
             self._reject(f"pitch_out_of_range:{source}")
             return None
         if max(abs(y[0]), abs(y[1]), abs(y[2])) > MAX_POSITION_M:
@@ -183,9 +171,8 @@ class StateAssembler:
     def feed(self, msg, now_s: float) -> VehicleState | None:
         name = msg.get_type()
         if name == "AIRSHIP_STATE":
-            return self._accept("AIRSHIP_STATE", list(msg.position_ned) + list(msg.attitude),
-                                list(msg.velocity_frd) + list(msg.rates_frd), msg.time_usec * 1e-6, now_s,
-                                step=int(msg.step))
+            y, x = airship_state_vectors(msg)
+            return self._accept("AIRSHIP_STATE", y, x, msg.time_usec * 1e-6, now_s, step=int(msg.step))
         if name == "ODOMETRY":
             t = self._seen.get("AIRSHIP_STATE")
             if t is not None and now_s - t <= self.source_timeout_s and msg.x == msg.x:
@@ -226,7 +213,7 @@ class StateAssembler:
             return None
         roll, pitch, yaw = quaternion_to_euler(*msg.q)
         v = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
-        if msg.child_frame_id not in (12, 20, 8):  # MAV_FRAME_BODY_FRD, LOCAL_FRD, BODY_NED (legacy)
+        if msg.child_frame_id not in BODY_VELOCITY_FRAMES:
             v = rot_zeta(roll, pitch, yaw).T @ v  # velocity given in the NED frame
         return self._accept("ODOMETRY", [msg.x, msg.y, msg.z, roll, pitch, yaw],
                             [v[0], v[1], v[2], msg.rollspeed, msg.pitchspeed, msg.yawspeed],

@@ -16,14 +16,16 @@ service keeps the thread.
 from __future__ import annotations
 
 import json
-import math
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from airship_fc.errors import AirshipFcError, ConfigError
-from airship_fc.telemetry.schema import SCHEMA, TOPICS, TelemetryLogWriter, key
+from airship_fc.telemetry.jsonl import TelemetryLogWriter
+from airship_fc.telemetry.payloads import envelope
+from airship_fc.telemetry.schema import TOPICS, key
+from airship_fc.validate import Custom, Flag, Integer, Items, Text, check, check_fields, number
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_RATES_HZ = {"state": 25.0, "reference": 10.0, "errors": 25.0, "observer": 10.0, "wrench": 25.0,
@@ -34,40 +36,42 @@ class TelemetryError(AirshipFcError, RuntimeError):
     """A Zenoh session cannot be opened (bad endpoint, port in use...)."""
 
 
+def _rates(value, key_, error) -> dict:
+    if not isinstance(value, dict):
+        raise error(f"expected a table of topic = rate in Hz, got {value!r}", key=key_)
+    rates = dict(DEFAULT_RATES_HZ)
+    for topic, rate in value.items():
+        if topic not in DEFAULT_RATES_HZ:
+            raise error(f"unknown topic (expected one of: {', '.join(DEFAULT_RATES_HZ)})", key=f"{key_}.{topic}")
+        rates[topic] = number(rate, f"{key_}.{topic}", ge=0, expected="a rate >= 0 Hz", error=error)
+    return rates
+
+
+def _vehicle_id(value, key_, error) -> str:
+    if not isinstance(value, str) or not value or any(c in value for c in "/*$?#"):
+        raise error(f"expected a non-empty key chunk without / * $ ? #, got {value!r}", key=key_)
+    return value
+
+
 @dataclass(frozen=True)
 class TelemetryConfig:
     """``[telemetry]``: ``enabled``, ``vehicle_id``, ``mode`` (peer | client), ``listen`` and
     ``connect`` endpoint lists, ``rates_hz`` per topic, ``queue_size`` of the hand-off, ``log``
     (telemetry log path)."""
 
-    enabled: bool = True
-    vehicle_id: str = "1"
-    mode: str = "peer"
-    listen: tuple[str, ...] = (DEFAULT_ENDPOINT,)
-    connect: tuple[str, ...] = ()
-    rates_hz: dict = field(default_factory=lambda: dict(DEFAULT_RATES_HZ))
-    queue_size: int = 1000
-    log: str | None = None
+    enabled: bool = check(True, Flag())
+    vehicle_id: str = check("1", Custom(_vehicle_id))
+    mode: str = check("peer", Text(choices=("peer", "client")))
+    listen: tuple[str, ...] = check((DEFAULT_ENDPOINT,), Items('endpoint strings like "tcp/127.0.0.1:7447"'))
+    connect: tuple[str, ...] = check((), Items('endpoint strings like "tcp/127.0.0.1:7447"'))
+    rates_hz: dict = check(rule=Custom(_rates), default_factory=lambda: dict(DEFAULT_RATES_HZ))
+    queue_size: int = check(1000, Integer(ge=1))
+    log: str | None = check(None, Text(optional=True))
 
     def __post_init__(self) -> None:
-        if self.mode not in ("peer", "client"):
-            raise ConfigError(f"expected 'peer' or 'client', got {self.mode!r}", key="telemetry.mode")
+        check_fields(self, "telemetry.")
         if self.mode == "client" and not self.connect:
             raise ConfigError("client mode needs a router address in connect", key="telemetry.connect")
-        if not isinstance(self.vehicle_id, str) or not self.vehicle_id or any(c in self.vehicle_id for c in "/*$?#"):
-            raise ConfigError(f"expected a non-empty key chunk without / * $ ? #, got {self.vehicle_id!r}",
-                              key="telemetry.vehicle_id")
-        rates = dict(DEFAULT_RATES_HZ)
-        for topic, rate in dict(self.rates_hz).items():
-            if topic not in DEFAULT_RATES_HZ:
-                raise ConfigError(f"unknown topic (expected one of: {', '.join(DEFAULT_RATES_HZ)})",
-                                  key=f"telemetry.rates_hz.{topic}")
-            if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate < 0:
-                raise ConfigError(f"expected a rate >= 0 Hz, got {rate!r}", key=f"telemetry.rates_hz.{topic}")
-            rates[topic] = float(rate)
-        object.__setattr__(self, "rates_hz", rates)
-        if not isinstance(self.queue_size, int) or self.queue_size < 1:
-            raise ConfigError(f"expected an integer >= 1, got {self.queue_size!r}", key="telemetry.queue_size")
 
 
 def session_config(mode: str = "peer", listen=(), connect=()):
@@ -151,8 +155,7 @@ class TelemetryPublisher:
         for topic, step, t_s, wall, fields in batch:
             seq = self._seq[topic]
             self._seq[topic] = seq + 1
-            payload = {"schema": SCHEMA, "topic": topic, "vehicle_id": self.vehicle_id, "seq": seq,
-                       "step": step, "t_s": t_s, "wall_time_unix_s": wall, **fields}
+            payload = envelope(topic, self.vehicle_id, seq, step, t_s, wall, fields)
             try:
                 text = json.dumps(payload, allow_nan=False, default=_jsonable)
             except (TypeError, ValueError):  # a non-finite number slipped through: skip, count
@@ -185,11 +188,6 @@ def _jsonable(v):
     if hasattr(v, "tolist"):
         return v.tolist()
     raise TypeError(f"not JSON serializable: {type(v).__name__}")
-
-
-def finite(values) -> list:
-    """JSON has no NaN/inf: non-finite numbers become null."""
-    return [float(v) if math.isfinite(v) else None for v in values]
 
 
 def subscribe(session, key_expr: str, callback):

@@ -13,11 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
+from airship_fc.analysis.plots import write_figures, write_overview
 from airship_fc.errors import AirshipFcError
-from airship_fc.mavlink.state import NON_VEHICLE_TYPES
+from airship_fc.mavlink.state import StateAssembler
+from airship_fc.mavlink.tlog import TlogFlight
+from airship_fc.scenario import build_controller, paper_scenario
 from airship_fc.simulation import SimulationResult
-
-LAW_NAMES = {0: "ftss", 1: "ft", 2: "sm"}
+from airship_fc.telemetry.jsonl import read_telemetry_log
 
 
 class LogError(AirshipFcError, ValueError):
@@ -66,8 +68,6 @@ def _load_npz(path):
 
 
 def _load_telemetry(path):
-    from airship_fc.telemetry.schema import read_telemetry_log
-
     by_step: dict[int, dict] = {}
     meta = {}
     notes = []
@@ -110,40 +110,25 @@ def _rows_to_result(by_step, steps, meta):
 
 
 def _load_tlog(path):
-    from airship_fc.mavlink.link import LinkError, read_tlog
-    from airship_fc.mavlink.state import StateAssembler
-
+    flight = TlogFlight.read(path)
     notes: list[str] = []
-    msgs = []
-    try:
-        for t, m in read_tlog(path):
-            msgs.append((t, m))
-    except LinkError as exc:
-        notes.append(f"log damaged, read up to the damage: {exc}")
-    if not msgs:
+    if flight.damage is not None:
+        notes.append(f"log damaged, read up to the damage: {flight.damage}")
+    if not flight.messages:
         raise LogError(f"{path}: no MAVLink frame could be read")
-    vehicle = None
-    vehicle_type = None
-    for _, m in msgs:
-        if m.get_type() == "HEARTBEAT" and m.type not in NON_VEHICLE_TYPES:
-            vehicle, vehicle_type = m.get_srcSystem(), m.type
-            break
-    if vehicle_type is not None and vehicle_type != 7:
-        notes.append(f"the vehicle is not an airship (MAV_TYPE {vehicle_type}); its state is shown as recorded, "
+    if flight.is_airship is False:
+        notes.append(f"the vehicle is not an airship (MAV_TYPE {flight.vehicle_type}); its state is shown as recorded, "
                      "there is no reference, bound or airship controller in this log")
-    own = [m for _, m in msgs if m.get_type() == "AIRSHIP_STATE"]
-    if own:
-        return _our_tlog(msgs, notes)
-    asm = StateAssembler(accept_null_fix=True)
+    own = flight.own_records()
+    if own.states:
+        return _our_tlog(own, notes)
     rows = {"t": [], "y": [], "x": []}
-    t0 = msgs[0][0]
+    t0 = flight.messages[0][0]
     null_fix = False
-    for t, m in msgs:
-        if vehicle is not None and m.get_srcSystem() != vehicle:
-            continue
+    asm = StateAssembler(accept_null_fix=True)
+    for t, m, s in flight.vehicle_states(asm):
         if m.get_type() == "GLOBAL_POSITION_INT" and m.lat == 0 and m.lon == 0:
             null_fix = True
-        s = asm.feed(m, t)
         if s is not None:
             rows["t"].append(t - t0)
             rows["y"].append(s.y)
@@ -154,27 +139,18 @@ def _load_tlog(path):
     if null_fix:
         notes.append("GLOBAL_POSITION_INT reports lat = lon = 0 (no position fix): horizontal position is "
                      "shown as 0, altitude relative to the first sample")
-    sources = {asm.best_source(t) for t, _ in msgs[-5:]}
+    sources = {asm.best_source(t) for t, _ in flight.messages[-5:]}
     return _result(rows, {"law": None, "source": sorted(s for s in sources if s)}), notes
 
 
-def _our_tlog(msgs, notes):
-    states, setpoints, law = {}, {}, None
-    for _, m in msgs:
-        name = m.get_type()
-        if name == "AIRSHIP_STATE":
-            states[int(m.step)] = (list(m.position_ned) + list(m.attitude), list(m.velocity_frd) + list(m.rates_frd),
-                                   m.time_usec * 1e-6)
-        elif name == "AIRSHIP_WRENCH_SETPOINT":
-            setpoints[int(m.step)] = list(m.force) + list(m.torque)
-        elif name == "AIRSHIP_CONTROL_STATUS" and law is None:
-            law = LAW_NAMES.get(m.law)
-    steps = sorted(states)
-    rows = {"t": [states[s][2] for s in steps], "y": [states[s][0] for s in steps], "x": [states[s][1] for s in steps],
-            "wrench": [setpoints.get(s, [np.nan] * 6) for s in steps]}
+def _our_tlog(own, notes):
+    steps = sorted(own.states)
+    rows = {"t": [own.states[s][2] for s in steps], "y": [own.states[s][0] for s in steps],
+            "x": [own.states[s][1] for s in steps],
+            "wrench": [own.setpoints[s][0] if s in own.setpoints else [np.nan] * 6 for s in steps]}
     notes.append("a tlog holds state and setpoints; reference, errors and bounds are recomputed from the scenario "
                  "by `airship-replay --rerun`, not read")
-    return _result(rows, {"law": law}), notes
+    return _result(rows, {"law": own.law}), notes
 
 
 def rerun_tlog(path, scenario=None, law: str | None = None, observer: str | None = None):
@@ -185,34 +161,19 @@ def rerun_tlog(path, scenario=None, law: str | None = None, observer: str | None
     ``(result, report)``: the recomputed flight (reference, errors, bounds, estimates) and
     ``report`` = {steps, compared, bit_exact, max_abs_difference, law, observer, lockstep}.
     """
-    from airship_fc.mavlink.link import LinkError, read_tlog
-    from airship_fc.scenario import paper_scenario
-    from airship_fc.service import start_tracking
-    from airship_fc.simulation import build_controller
-
-    states, setpoints, law_seen = {}, {}, None
-    damaged = None
-    try:
-        for _, m in read_tlog(path):
-            name = m.get_type()
-            if name == "AIRSHIP_STATE":
-                states.setdefault(int(m.step), (np.array(list(m.position_ned) + list(m.attitude)),
-                                                np.array(list(m.velocity_frd) + list(m.rates_frd))))
-            elif name == "AIRSHIP_WRENCH_SETPOINT" and m.valid_mask:
-                setpoints[int(m.step)] = np.array(list(m.force) + list(m.torque))
-            elif name == "AIRSHIP_CONTROL_STATUS" and law_seen is None:
-                law_seen = LAW_NAMES.get(m.law)
-    except LinkError as exc:
-        damaged = str(exc)
+    flight = TlogFlight.read(path)
+    own = flight.own_records()
+    states = {k: (np.array(y), np.array(x)) for k, (y, x, _) in own.states.items()}
+    setpoints = {k: np.array(w) for k, (w, mask) in own.setpoints.items() if mask}
     if not states:
         raise LogError(f"{path}: no AIRSHIP_STATE in this tlog: --rerun needs a flight of airship_fc's own SITL")
     scenario = scenario or paper_scenario()
-    law = law or law_seen or scenario.law
+    law = law or own.law or scenario.law
     lockstep = all(s in states for s in setpoints) and len(setpoints) > 0
     observer = observer or (scenario.observer if lockstep else "accel-free")
     ctrl = build_controller(scenario, law, observer)
     steps = sorted(states)
-    start_tracking(ctrl, scenario.bound, steps[0], states[steps[0]][0])
+    ctrl.start_tracking(steps[0], states[steps[0]][0])
     n = len(steps)
     out = {k: np.full((n, 6), np.nan) for k in ("y", "x", "y_ref", "y_ref_dot", "e1", "e2", "varpi", "wrench",
                                                   "disturbance", "delta_hat")}
@@ -231,7 +192,7 @@ def rerun_tlog(path, scenario=None, law: str | None = None, observer: str | None
     d = np.asarray(diffs)
     report = {"steps": n, "compared": int(d.size), "bit_exact": bool(d.size and not d.any()),
               "max_abs_difference": float(d.max()) if d.size else None, "law": law, "observer": observer,
-              "lockstep": lockstep, "damaged": damaged}
+              "lockstep": lockstep, "damaged": None if flight.damage is None else str(flight.damage)}
     result = SimulationResult(t=np.asarray(steps) * scenario.control_dt, violation=viol,
                               meta={"law": law, "observer": observer, "rerun_of": str(path)}, **out)
     return result, report
@@ -240,8 +201,6 @@ def rerun_tlog(path, scenario=None, law: str | None = None, observer: str | None
 def plot_flight(path, out_dir, rerun: bool = True) -> tuple[list, list[str]]:
     """Figures of any recorded flight: the reproduction figures where the log allows them,
     a state overview otherwise. Returns (figure paths, notes)."""
-    from airship_fc.plots import write_figures, write_overview
-
     result, notes = load_flight(path)
     if Path(path).suffix.lower() == ".tlog" and np.isnan(result.e1).all() and rerun:
         try:

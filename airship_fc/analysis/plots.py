@@ -11,7 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from airship_fc.metrics import body_velocity_error
+from airship_fc.analysis.metrics import body_velocity_error
+from airship_fc.errors import AirshipFcError
 
 LAW_LABELS = {"ftss": "FTSS", "ft": "FT", "sm": "SM"}
 LAW_STYLES = {"ftss": dict(color="tab:red", lw=1.4), "ft": dict(color="tab:blue", lw=1.0, ls="--"),
@@ -22,8 +23,11 @@ MAX_POINTS = 6000
 
 
 def _plt():
-    import matplotlib
-
+    """matplotlib's pyplot on the Agg backend (imported here: it is the optional ``plots`` extra)."""
+    try:
+        import matplotlib
+    except ImportError as exc:
+        raise AirshipFcError(f"plotting needs matplotlib: pip install 'airship_fc[plots]' ({exc})") from None
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 

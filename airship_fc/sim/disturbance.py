@@ -1,7 +1,8 @@
 """Disturbance wrenches δ(t) acting on the truth plant (body FRD, N and N·m).
 
-Every disturbance is a frozen dataclass with ``wrench(t) -> (6,)``; :func:`make_disturbance`
-builds one from a scenario table.
+Every disturbance is a frozen dataclass with ``wrench(t) -> (6,)`` whose fields check their
+values; :func:`make_disturbance` builds one from a scenario's ``[disturbance]`` table by its
+``kind`` (:data:`KINDS`).
 """
 
 from __future__ import annotations
@@ -13,6 +14,9 @@ from typing import Protocol
 import numpy as np
 
 from airship_fc.errors import ScenarioError
+from airship_fc.validate import Number, Numbers, Text, check, check_fields, from_table
+
+_SECONDS = Number(ge=0, expected="a finite number >= 0 s")
 
 
 class Disturbance(Protocol):
@@ -40,22 +44,15 @@ class NoDisturbance:
 class SinusoidalDisturbance:
     """``δ_i(t) = offset_i + amplitude_i sin(ω t + phase_i)`` (N for i < 3, N·m after)."""
 
-    offset_body: tuple[float, ...]
-    amplitude_body: tuple[float, ...]
-    frequency_rad_s: float
-    phase_rad: tuple[float, ...] = (0.0,) * 6
+    offset_body: tuple[float, ...] = check(rule=Numbers(6))
+    amplitude_body: tuple[float, ...] = check(rule=Numbers(6))
+    frequency_rad_s: float = check(rule=Number(ge=0, expected="a finite frequency >= 0 rad/s"))
+    phase_rad: tuple[float, ...] = check((0.0,) * 6, Numbers(6))
     kind = "sinusoid"
 
     def __post_init__(self) -> None:
-        for name in ("offset_body", "amplitude_body", "phase_rad"):
-            v = getattr(self, name)
-            if len(v) != 6 or not all(isinstance(a, (int, float)) and math.isfinite(a) for a in v):
-                raise ScenarioError(f"expected 6 finite numbers, got {v!r}", key=f"disturbance.{name}")
-        if not math.isfinite(self.frequency_rad_s) or self.frequency_rad_s < 0:
-            raise ScenarioError(f"expected a finite frequency >= 0 rad/s, got {self.frequency_rad_s!r}",
-                                key="disturbance.frequency_rad_s")
-        object.__setattr__(self, "_rows", tuple(zip(map(float, self.offset_body), map(float, self.amplitude_body),
-                                                    map(float, self.phase_rad))))
+        check_fields(self, "disturbance.", ScenarioError)
+        object.__setattr__(self, "_rows", tuple(zip(self.offset_body, self.amplitude_body, self.phase_rad)))
 
     @classmethod
     def paper(cls) -> "SinusoidalDisturbance":
@@ -89,28 +86,20 @@ class GustDisturbance:
     ``start_s`` for ``duration_s``, ramped in and out over ``ramp_s`` with raised cosines (so
     δ stays continuous, as the observer assumes). For bound-breach and saturation scenarios."""
 
-    wrench_body: tuple[float, ...]
-    start_s: float
-    duration_s: float
-    ramp_s: float = 2.0
-    base: str = "paper"
+    wrench_body: tuple[float, ...] = check(rule=Numbers(6))
+    start_s: float = check(rule=_SECONDS)
+    duration_s: float = check(rule=_SECONDS)
+    ramp_s: float = check(2.0, _SECONDS)
+    base: str = check("paper", Text(choices=("paper", "none")))
     kind = "gust"
 
     def __post_init__(self) -> None:
-        v = self.wrench_body
-        if len(v) != 6 or not all(isinstance(a, (int, float)) and math.isfinite(a) for a in v):
-            raise ScenarioError(f"expected 6 finite numbers, got {v!r}", key="disturbance.wrench_body")
-        for name in ("start_s", "duration_s", "ramp_s"):
-            x = getattr(self, name)
-            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or x < 0:
-                raise ScenarioError(f"expected a finite number >= 0 s, got {x!r}", key=f"disturbance.{name}")
+        check_fields(self, "disturbance.", ScenarioError)
         if 2 * self.ramp_s > self.duration_s:
             raise ScenarioError(f"the two ramps ({self.ramp_s} s each) do not fit in duration_s = {self.duration_s}",
                                 key="disturbance.ramp_s")
-        if self.base not in ("paper", "none"):
-            raise ScenarioError(f"expected 'paper' or 'none', got {self.base!r}", key="disturbance.base")
         object.__setattr__(self, "_base", SinusoidalDisturbance.paper() if self.base == "paper" else NoDisturbance())
-        object.__setattr__(self, "_w", tuple(float(a) for a in v))
+        object.__setattr__(self, "_w", self.wrench_body)
 
     def gain(self, t: float) -> float:
         """The gust's envelope in [0, 1] at time t."""
@@ -133,35 +122,22 @@ class GustDisturbance:
         return base if g == 0.0 else [b + g * w for b, w in zip(base, self._w)]
 
 
-def _args(table: dict, allowed: set, required: tuple) -> dict:
-    """The keyword arguments of one kind's table: unknown and missing keys named; lists -> tuples."""
-    for key in table:
-        if key not in allowed:
-            raise ScenarioError(f"unknown key (expected one of: {', '.join(sorted(allowed))})",
-                                key=f"disturbance.{key}")
-    for key in required:
-        if key not in table:
-            raise ScenarioError("missing", key=f"disturbance.{key}")
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
+#: ``[disturbance] kind`` -> how to build it from the rest of the table.
+KINDS = {
+    "paper": lambda table: SinusoidalDisturbance.paper(),
+    "none": lambda table: NoDisturbance(),
+    "sinusoid": lambda table: from_table(SinusoidalDisturbance, table, "disturbance", error=ScenarioError),
+    "gust": lambda table: from_table(GustDisturbance, table, "disturbance", error=ScenarioError),
+}
 
 
 def make_disturbance(table: dict | None) -> Disturbance:
     """From a scenario's ``[disturbance]`` table: ``kind = "paper" | "none" | "sinusoid" | "gust"``."""
     table = dict(table or {"kind": "paper"})
     kind = table.pop("kind", None)
-    if kind == "gust":
-        required = ("wrench_body", "start_s", "duration_s")
-        return GustDisturbance(**_args(table, {*required, "ramp_s", "base"}, required))
-    if kind == "none":
-        if table:
-            raise ScenarioError(f"unknown key for kind 'none': {sorted(table)[0]}", key="disturbance")
-        return NoDisturbance()
-    if kind == "paper":
-        if table:
-            raise ScenarioError(f"unknown key for kind 'paper': {sorted(table)[0]}", key="disturbance")
-        return SinusoidalDisturbance.paper()
-    if kind == "sinusoid":
-        required = ("offset_body", "amplitude_body", "frequency_rad_s")
-        return SinusoidalDisturbance(**_args(table, {*required, "phase_rad"}, required))
-    raise ScenarioError(f"unknown kind {kind!r} (expected 'paper', 'none', 'sinusoid' or 'gust')",
-                        key="disturbance.kind")
+    if kind not in KINDS:
+        raise ScenarioError(f"unknown kind {kind!r} (expected one of: {', '.join(map(repr, KINDS))})",
+                            key="disturbance.kind")
+    if kind in ("paper", "none") and table:
+        raise ScenarioError(f"unknown key for kind '{kind}': {sorted(table)[0]}", key="disturbance")
+    return KINDS[kind](table)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from airship_fc.metrics import COMPONENTS, CONVERGENCE_FRACTION
-from airship_fc.plots import LAW_LABELS, figure_files
+from airship_fc.analysis.metrics import COMPONENTS, CONVERGENCE_FRACTION
+from airship_fc.analysis.plots import LAW_LABELS, figure_files
 
 
 def _fmt(v, nd=3):

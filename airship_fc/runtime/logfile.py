@@ -1,5 +1,5 @@
-"""An append-only log file flushed at most once a second (so a crash loses at most ~1 s),
-shared by the tlog and the telemetry log writers."""
+"""An append-only log file flushed at least once a second while written (so a crash loses at
+most ~1 s), shared by the tlog and the telemetry log writers."""
 
 from __future__ import annotations
 

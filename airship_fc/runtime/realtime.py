@@ -10,11 +10,14 @@ what survives, so later collections only walk objects made in flight (a few hund
 from __future__ import annotations
 
 import gc
+import logging
 import os
 import sys
 import time
 
-from airship_fc.errors import ConfigError
+from airship_fc.validate import integer
+
+log = logging.getLogger(__name__)
 
 SWITCH_INTERVAL_S = 0.0005
 
@@ -49,10 +52,11 @@ class GcMonitor:
         return {"collections_by_generation": list(self.collections), "max_pause_ms": 1e3 * self.max_pause_s}
 
 
-def check_priority(priority: int | None, key: str) -> None:
-    if priority is not None and not (isinstance(priority, int) and not isinstance(priority, bool)
-                                     and 1 <= priority <= 99):
-        raise ConfigError(f"expected an integer 1-99 (SCHED_FIFO priority), got {priority!r}", key=key)
+def check_priority(priority: int | None, key: str) -> int | None:
+    """None (normal scheduling) or a SCHED_FIFO priority 1-99."""
+    if priority is None:
+        return None
+    return integer(priority, key, ge=1, le=99, expected="an integer 1-99 (SCHED_FIFO priority)")
 
 
 def prepare_loop(priority: int | None, who: str) -> str:
@@ -60,7 +64,8 @@ def prepare_loop(priority: int | None, who: str) -> str:
     calling thread (only: the telemetry and Zenoh threads keep the normal policy) to SCHED_FIFO
     at that priority.
     Returns the scheduling policy in effect, e.g. ``"SCHED_FIFO 50"`` or ``"SCHED_OTHER"``.
-    Without the permission (CAP_SYS_NICE or an rtprio limit) it warns and goes on."""
+    Without the permission (CAP_SYS_NICE or an rtprio limit) it warns (naming ``who``) and
+    goes on."""
     gc.collect()
     gc.freeze()
     # A thread waiting for the GIL asks for it after the switch interval (default 5 ms, half a
@@ -71,7 +76,6 @@ def prepare_loop(priority: int | None, who: str) -> str:
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (OSError, AttributeError) as exc:
-        print(f"{who}: warning: real-time priority {priority} refused ({exc}); running at normal priority",
-              file=sys.stderr, flush=True)
+        log.warning("%s: real-time priority %d refused (%s); running at normal priority", who, priority, exc)
         return "SCHED_OTHER"
     return f"SCHED_FIFO {priority}"

@@ -11,11 +11,10 @@ import math
 
 import numpy as np
 
+from airship_fc.core.kinematics import MAX_PITCH_RAD, wrap_angle
 from airship_fc.core.model import AirshipModel
 from airship_fc.errors import AirshipFcError
-from sitl.disturbance import Disturbance
-
-MAX_PITCH_RAD = math.radians(85.0)
+from airship_fc.sim.disturbance import Disturbance
 
 
 class PlantError(AirshipFcError, RuntimeError):
@@ -66,10 +65,10 @@ class Plant:
             k4 = f([q[i] + h * k3[i] for i in r12], g1)
             q = [q[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]) for i in r12]
             self.step_index += 1
-        q[5] = (q[5] + math.pi) % (2.0 * math.pi) - math.pi
+        q[5] = wrap_angle(q[5])
         if not math.isfinite(sum(q)):
             raise PlantError(f"plant state became non-finite at t = {self.t:.3f} s")
         if abs(q[4]) >= MAX_PITCH_RAD:
             raise PlantError(f"pitch {math.degrees(q[4]):.1f}° at t = {self.t:.3f} s: beyond the model's "
-                             f"Euler-angle domain (|pitch| < 85°)")
+                             f"Euler-angle domain (|pitch| < {math.degrees(MAX_PITCH_RAD):.0f}°)")
         self.q = np.array(q)

@@ -1,0 +1,79 @@
+"""The protocol's numbers, each written once and used by name everywhere else.
+
+The dialect's enums (``airship.xml``: AIRSHIP_MODE, AIRSHIP_FAILSAFE_FLAGS, AIRSHIP_LAW) as
+``IntEnum`` / ``IntFlag`` whose values come from the generated module (a test checks that
+every entry of the XML has a member and no member is extra), and the common.xml constants
+the product relies on (frames, component and vehicle types). No module outside
+``airship_fc/mavlink`` writes one of these numbers.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum, IntFlag
+
+from airship_fc.mavlink import airship_dialect as mavlink
+
+
+class Mode(IntEnum):
+    """AIRSHIP_MODE: the control service's mode (its HEARTBEAT.custom_mode)."""
+
+    STANDBY = mavlink.AIRSHIP_MODE_STANDBY
+    TRACKING = mavlink.AIRSHIP_MODE_TRACKING
+    FAILSAFE = mavlink.AIRSHIP_MODE_FAILSAFE
+
+    @property
+    def label(self) -> str:
+        """``"standby"``, ``"tracking"``, ``"failsafe"`` (telemetry, summaries, config)."""
+        return self.name.lower()
+
+
+class FailsafeFlag(IntFlag):
+    """AIRSHIP_FAILSAFE_FLAGS: why the service is (or was last) in failsafe."""
+
+    STATE_STALE = mavlink.AIRSHIP_FAILSAFE_STATE_STALE
+    STATE_INVALID = mavlink.AIRSHIP_FAILSAFE_STATE_INVALID
+    BOUND_VIOLATION = mavlink.AIRSHIP_FAILSAFE_BOUND_VIOLATION
+    COMMAND_FAULT = mavlink.AIRSHIP_FAILSAFE_COMMAND_FAULT
+
+    def labels(self) -> list[str]:
+        """The set flags as ``["state_stale", ...]`` in bit order."""
+        return [f.name.lower() for f in FailsafeFlag if f & self]
+
+
+class Law(IntEnum):
+    """AIRSHIP_LAW: the control law in use; member names are the laws' names upper-cased."""
+
+    FTSS = mavlink.AIRSHIP_LAW_FTSS
+    FT = mavlink.AIRSHIP_LAW_FT
+    SM = mavlink.AIRSHIP_LAW_SM
+
+    @classmethod
+    def of(cls, name: str) -> "Law":
+        """The member for a law's registry name (``"ftss"``)."""
+        return cls[name.upper()]
+
+    @property
+    def law_name(self) -> str:
+        return self.name.lower()
+
+
+#: The dialect's enum names, for the test that binds the classes above to airship.xml.
+DIALECT_ENUMS = {"AIRSHIP_MODE": Mode, "AIRSHIP_FAILSAFE_FLAGS": FailsafeFlag, "AIRSHIP_LAW": Law}
+
+#: Wrench and body-velocity frame of every message of ours (MAVLink's FRD body frame).
+MAV_FRAME_BODY_FRD = mavlink.MAV_FRAME_BODY_FRD
+MAV_FRAME_LOCAL_NED = mavlink.MAV_FRAME_LOCAL_NED
+#: ODOMETRY.child_frame_id values whose velocity is in body axes (the rest: NED).
+BODY_VELOCITY_FRAMES = frozenset({mavlink.MAV_FRAME_BODY_FRD, mavlink.MAV_FRAME_LOCAL_FRD, mavlink.MAV_FRAME_BODY_NED})
+MAV_TYPE_AIRSHIP = mavlink.MAV_TYPE_AIRSHIP
+#: The control service's component: a companion computer beside the autopilot.
+COMP_ID_ONBOARD_COMPUTER = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+#: The vehicle's own component (the SITL is an autopilot).
+COMP_ID_AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1
+#: The system id ground stations use by convention (the default command source).
+GCS_SYSTEM_ID = 255
+#: HEARTBEAT types that are never "the vehicle": GCS, onboard controller, gimbal, ADS-B, camera.
+NON_VEHICLE_TYPES = frozenset({mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_TYPE_GIMBAL,
+                               mavlink.MAV_TYPE_ADSB, mavlink.MAV_TYPE_CAMERA})
+#: AIRSHIP_WRENCH_SETPOINT.valid_mask with all six components valid (0: no setpoint).
+ALL_AXES_VALID = 0x3F

@@ -1,0 +1,120 @@
+"""Encoding: the MAVLink messages the control service and the SITL vehicle send, built from
+the product's own terms (modes, wrenches, states as NED/FRD arrays).
+
+Field order, frames and the dialect's enums are decided here once; callers pass values in SI
+units with frame and unit in the argument names. Decoding of what is received lives in
+``airship_fc.mavlink.state``.
+"""
+
+from __future__ import annotations
+
+import math
+
+from airship_fc.core.kinematics import euler_to_quaternion
+from airship_fc.mavlink import airship_dialect as mavlink
+from airship_fc.mavlink.enums import (
+    ALL_AXES_VALID,
+    MAV_FRAME_BODY_FRD,
+    MAV_FRAME_LOCAL_NED,
+    FailsafeFlag,
+    Law,
+    Mode,
+)
+from airship_fc.mavlink.state import Home, ned_to_global
+
+#: ODOMETRY covariance "unknown" (first element NaN, as the message definition says).
+NAN_COVARIANCE = [float("nan")] + [0.0] * 20
+_SYSTEM_STATUS = {Mode.TRACKING: mavlink.MAV_STATE_ACTIVE, Mode.STANDBY: mavlink.MAV_STATE_STANDBY,
+                  Mode.FAILSAFE: mavlink.MAV_STATE_CRITICAL}
+
+
+def _floats(a) -> list:
+    return a.tolist() if hasattr(a, "tolist") else list(a)
+
+
+def saturate_int(value: float, bits: int) -> int:
+    """Round and saturate to a signed integer field of ``bits`` + 1 bits (never overflow a frame)."""
+    limit = (1 << bits) - 1
+    return max(-limit, min(limit, int(round(value))))
+
+
+def time_usec(step: int, dt_s: float) -> int:
+    """The microsecond time stamp of control step ``step`` (time from the step counter)."""
+    return int(round(step * dt_s * 1e6))
+
+
+# -- the control service ---------------------------------------------------------------------
+def service_heartbeat(mode: Mode):
+    """HEARTBEAT of the service: an onboard controller, custom mode = AIRSHIP_MODE."""
+    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+                                                        if mode == Mode.TRACKING else 0)
+    return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID,
+                                             base, int(mode), _SYSTEM_STATUS[mode], 3)
+
+
+def wrench_setpoint(step: int, dt_s: float, target_system: int, target_component: int, wrench_body,
+                    valid_mask: int = ALL_AXES_VALID):
+    """AIRSHIP_WRENCH_SETPOINT answering control step ``step``: ``wrench_body`` 6 floats
+    [Fx, Fy, Fz (N); Mx, My, Mz (N·m)] in body FRD; ``valid_mask`` 0 = no setpoint."""
+    w = _floats(wrench_body)
+    return mavlink.MAVLink_airship_wrench_setpoint_message(
+        time_usec(step, dt_s), step & 0xFFFFFFFF, target_system, target_component, MAV_FRAME_BODY_FRD, valid_mask,
+        w[:3], w[3:])
+
+
+def control_status(step: int, dt_s: float, mode: Mode, flags: FailsafeFlag, law: Law, error, bound,
+                   normalized_error_max: float, disturbance_estimate, overruns: int, frames_rejected: int,
+                   state_age_s: float):
+    """AIRSHIP_CONTROL_STATUS: ``error`` = e1 and ``bound`` = ϖ (m ×3, rad ×3),
+    ``disturbance_estimate`` = δ̂ (N ×3, N·m ×3, body FRD)."""
+    return mavlink.MAVLink_airship_control_status_message(
+        time_usec(step, dt_s), step & 0xFFFFFFFF, int(mode), int(flags), int(law), _floats(error), _floats(bound),
+        float(normalized_error_max), _floats(disturbance_estimate), overruns & 0xFFFFFFFF, frames_rejected & 0xFFFFFFFF,
+        min(state_age_s, 1e9))
+
+
+def command_ack(command: int, result: int, target_system: int, target_component: int):
+    return mavlink.MAVLink_command_ack_message(command, result, 0, 0, target_system, target_component)
+
+
+# -- the vehicle (SITL) ------------------------------------------------------------------------
+def vehicle_heartbeat():
+    """HEARTBEAT of the SITL: an airship, a generic autopilot, guided by its companion."""
+    return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_AIRSHIP, mavlink.MAV_AUTOPILOT_GENERIC,
+                                             mavlink.MAV_MODE_FLAG_GUIDED_ENABLED, 0, mavlink.MAV_STATE_ACTIVE, 3)
+
+
+def vehicle_sys_status():
+    return mavlink.MAVLink_sys_status_message(0, 0, 0, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0)
+
+
+def airship_state(step: int, dt_s: float, y, x):
+    """AIRSHIP_STATE of step ``step``: ``y`` [NED m; roll, pitch, yaw rad], ``x`` [FRD m/s; rad/s]
+    (numpy arrays or lists of 6), in doubles."""
+    y, x = _floats(y), _floats(x)
+    return mavlink.MAVLink_airship_state_message(time_usec(step, dt_s), step, y[:3], y[3:], x[:3], x[3:])
+
+
+def odometry(step: int, dt_s: float, y, x):
+    """ODOMETRY: position local NED, attitude quaternion [w, x, y, z] (body FRD -> NED),
+    velocity and rates in body FRD; covariances unknown."""
+    return mavlink.MAVLink_odometry_message(
+        time_usec(step, dt_s), MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_FRD, y[0], y[1], y[2], euler_to_quaternion(*y[3:]),
+        x[0], x[1], x[2], x[3], x[4], x[5], NAN_COVARIANCE, NAN_COVARIANCE, 0, 0, 100)
+
+
+def attitude(time_ms: int, y, x):
+    return mavlink.MAVLink_attitude_message(time_ms, y[3], y[4], y[5], x[3], x[4], x[5])
+
+
+def local_position_ned(time_ms: int, y, velocity_ned_m_s):
+    return mavlink.MAVLink_local_position_ned_message(time_ms, y[0], y[1], y[2], *velocity_ned_m_s)
+
+
+def global_position_int(time_ms: int, y, velocity_ned_m_s, home: Home):
+    """GLOBAL_POSITION_INT about ``home`` (local tangent plane): degE7, mm, cm/s, cdeg."""
+    lat, lon, alt = ned_to_global(y[0], y[1], y[2], home)
+    return mavlink.MAVLink_global_position_int_message(
+        time_ms, saturate_int(lat * 1e7, 31), saturate_int(lon * 1e7, 31), saturate_int(alt * 1e3, 31),
+        saturate_int(-y[2] * 1e3, 31), *(saturate_int(c * 100, 15) for c in velocity_ned_m_s),
+        int(round(math.degrees(y[5]) % 360 * 100)) % 36000)

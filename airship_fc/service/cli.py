@@ -1,0 +1,80 @@
+"""The command-line flags of ``airship-fc run`` and how they override ``--config FILE``."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+from airship_fc.core.laws import LAWS
+from airship_fc.core.observers import OBSERVERS
+from airship_fc.errors import ConfigError
+from airship_fc.service.config import ServiceConfig, load_config
+
+#: flag destination -> ServiceConfig field, for the flags that set one field as given
+_DIRECT = {"connect": "connection", "scenario": "scenario", "law": "law", "observer": "observer", "rate": "rate_hz",
+           "mode": "mode", "lockstep": "lockstep", "failsafe_periods": "failsafe_periods", "duration": "duration_s",
+           "tlog": "tlog", "record": "record", "connect_timeout": "connect_timeout_s",
+           "vehicle_sysid": "vehicle_system_id", "realtime_priority": "realtime_priority",
+           "signing_key": "signing_key_file"}
+_TELEMETRY = {"zenoh_listen": "listen", "zenoh_connect": "connect", "vehicle_id": "vehicle_id",
+              "telemetry_log": "log"}
+
+
+def add_run_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--connect", default=None, help="vehicle MAVLink URL (default udpout:127.0.0.1:14560)")
+    p.add_argument("--out", action="append", default=None,
+                   help="ground-station output, e.g. udp:127.0.0.1:14551 (repeatable); it may send commands")
+    p.add_argument("--config", default=None, help="TOML file with a [service] table")
+    p.add_argument("--scenario", default=None, help="scenario TOML: trajectory, bounds, gains (default: paper)")
+    p.add_argument("--law", "--controller", dest="law", choices=sorted(LAWS), default=None)
+    p.add_argument("--observer", choices=sorted(OBSERVERS), default=None)
+    p.add_argument("--rate", type=float, default=None, help="control rate in Hz (default: the scenario's)")
+    p.add_argument("--mode", choices=("standby", "tracking"), default=None, help="mode at start (default tracking)")
+    p.add_argument("--lockstep", action="store_true", default=None, help="follow the vehicle's lockstep clock")
+    p.add_argument("--sitl", action="store_true",
+                   help="also start the built-in SITL airship (airship-sitl) on the --connect port")
+    p.add_argument("--failsafe-periods", type=int, default=None)
+    p.add_argument("--duration", type=float, default=None, help="stop after this many control periods' time (s)")
+    p.add_argument("--tlog", default=None, help="write all MAVLink traffic here")
+    p.add_argument("--record", default=None, help="write the flight record (.npz) here at exit")
+    p.add_argument("--home", default=None, help="lat,lon,alt of the local NED origin for GLOBAL_POSITION_INT")
+    p.add_argument("--connect-timeout", type=float, default=None, help="give up if no vehicle is heard (s, 10)")
+    p.add_argument("--vehicle-sysid", type=int, default=None, help="the vehicle's system id (default: first heard)")
+    p.add_argument("--realtime-priority", type=int, default=None, metavar="N",
+                   help="run the control loop at SCHED_FIFO priority N (1-99; needs CAP_SYS_NICE)")
+    p.add_argument("--signing-key", default=None, metavar="FILE",
+                   help="MAVLink 2 signing key file (32 bytes, 64 hex digits or a passphrase; mode 600)")
+    p.add_argument("--command-source", action="append", default=None, metavar="SYS[/COMP]",
+                   help="who may send commands (repeatable; default 255, any component)")
+    p.add_argument("--zenoh-listen", action="append", default=None,
+                   help="Zenoh endpoint to listen on (default tcp/127.0.0.1:7447; repeatable)")
+    p.add_argument("--zenoh-connect", action="append", default=None, help="Zenoh endpoint to connect to (repeatable)")
+    p.add_argument("--vehicle-id", default=None, help="telemetry key chunk: airship/<vehicle-id>/... (default 1)")
+    p.add_argument("--telemetry-log", default=None, help="write the telemetry log (.jsonl) here")
+    p.add_argument("--no-telemetry", action="store_true", help="no Zenoh session at all")
+
+
+def config_from_args(args) -> ServiceConfig:
+    """``--config FILE`` (or the defaults) with every flag given on the command line applied."""
+    cfg = load_config(args.config)
+    changes = {name: getattr(args, flag) for flag, name in _DIRECT.items() if getattr(args, flag) is not None}
+    if args.out:
+        changes["outputs"] = tuple(args.out)
+    if args.command_source:
+        try:
+            changes["command_sources"] = tuple(tuple(int(v) for v in (s.split("/") + ["0"])[:2])
+                                               for s in args.command_source)
+        except ValueError:
+            raise ConfigError(f"--command-source must be SYS or SYS/COMP, got {args.command_source!r}") from None
+    tel = {name: getattr(args, flag) for flag, name in _TELEMETRY.items() if getattr(args, flag) is not None}
+    tel = {k: tuple(v) if isinstance(v, list) else v for k, v in tel.items()}
+    if args.no_telemetry:
+        tel["enabled"] = False
+    if tel:
+        changes["telemetry"] = dataclasses.replace(cfg.telemetry, **tel)
+    if args.home:
+        try:
+            changes["home"] = tuple(float(v) for v in args.home.split(","))
+        except ValueError:
+            raise ConfigError(f"--home must be lat,lon,alt, got {args.home!r}") from None
+    return dataclasses.replace(cfg, **changes)

@@ -1,0 +1,104 @@
+"""The control service's options: the ``[service]`` and ``[telemetry]`` tables of
+``airship-fc run --config FILE`` (command-line flags override them, ``service.cli``).
+
+One declarative table: every field states its default and its rule (``airship_fc.validate``),
+so a wrong key or value stops the service with one line naming ``service.<key>`` and the file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from airship_fc.core.laws import LAWS
+from airship_fc.core.observers import OBSERVERS
+from airship_fc.errors import ConfigError, read_toml
+from airship_fc.mavlink.enums import COMP_ID_ONBOARD_COMPUTER, GCS_SYSTEM_ID
+from airship_fc.runtime.realtime import check_priority
+from airship_fc.telemetry.zenoh_bus import TelemetryConfig
+from airship_fc.validate import (
+    Custom,
+    Flag,
+    Integer,
+    Items,
+    Number,
+    Numbers,
+    Text,
+    check,
+    check_fields,
+    from_table,
+    known_keys,
+    one_of,
+)
+
+_ID = Integer(ge=1, le=255)
+_SECONDS = Number(gt=0, optional=True)
+
+
+def _named(registry, what):
+    return Custom(lambda v, key, error: None if v is None else one_of(v, key, registry, error=error, what=what))
+
+
+def _command_sources(value, key, error) -> tuple[tuple[int, int], ...]:
+    if not isinstance(value, (list, tuple)):
+        raise error(f"expected a list of [system, component] pairs, got {value!r}", key=key)
+    out = []
+    for src in value:
+        if (not isinstance(src, (list, tuple)) or len(src) != 2
+                or not all(isinstance(v, int) and not isinstance(v, bool) for v in src)
+                or not 1 <= src[0] <= 255 or not 0 <= src[1] <= 255):
+            raise error(f"expected [system 1-255, component 0-255] pairs, got {src!r}", key=key)
+        out.append((int(src[0]), int(src[1])))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    """Options of the service (``[service]`` table of ``--config FILE``; command-line flags win)."""
+
+    connection: str = check("udpout:127.0.0.1:14560", Text())
+    #: ground stations: they get everything the service sends, and may command it
+    outputs: tuple[str, ...] = check((), Items('MAVLink URLs like "udp:127.0.0.1:14550"'))
+    rate_hz: float | None = check(None, Number(gt=0, optional=True, message="must be a positive number of Hz"))
+    law: str | None = check(None, _named(LAWS, "law"))  # default: the scenario's
+    observer: str | None = check(None, _named(OBSERVERS, "observer"))
+    scenario: str | None = check(None, Text(optional=True))
+    mode: str = check("tracking", Text(choices=("standby", "tracking")))  # at start
+    lockstep: bool = check(False, Flag())
+    #: failsafe after this many control periods without a valid state: 0.5 s at 100 Hz, above
+    #: the 0.1 s gaps of the 10 Hz ATTITUDE + position streams of the fallback sources
+    failsafe_periods: int = check(50, Integer(ge=1))
+    #: re-arm the prescribed bound after this many periods outside it (docs/decisions.md §13)
+    bound_recovery_periods: int = check(100, Integer(ge=1))
+    system_id: int = check(1, _ID)
+    component_id: int = check(COMP_ID_ONBOARD_COMPUTER, _ID)
+    vehicle_system_id: int | None = check(None, Integer(ge=1, le=255, optional=True))  # default: first heard
+    home: tuple[float, float, float] | None = check(None, Numbers(3, optional=True, expected="[lat_deg, lon_deg, alt_m]"))
+    status_rate_hz: float = check(10.0, Number(gt=0))
+    duration_s: float | None = check(None, _SECONDS)
+    connect_timeout_s: float = check(10.0, Number(gt=0))
+    tlog: str | None = check(None, Text(optional=True))
+    record: str | None = check(None, Text(optional=True))
+    #: SCHED_FIFO priority of the control thread (1-99); None: normal scheduling
+    realtime_priority: int | None = check(None, Custom(lambda v, key, error: check_priority(v, key)))
+    #: who may command (mode changes): [system, component] pairs, component 0 = any component
+    command_sources: tuple = check(((GCS_SYSTEM_ID, 0),), Custom(_command_sources))
+    signing_key_file: str | None = check(None, Text(optional=True))  # MAVLink 2 signing (mavlink/signing.py)
+    accept_unsigned_telemetry: bool = check(True, Flag())  # with signing on: vehicle telemetry may come unsigned
+    telemetry: TelemetryConfig = check(rule=None, default_factory=TelemetryConfig)
+
+    def __post_init__(self) -> None:
+        check_fields(self, "service.")
+
+
+def load_config(path: str | None) -> ServiceConfig:
+    """Read ``[service]`` and ``[telemetry]`` from a TOML file; unknown sections and keys are
+    errors naming them and the file."""
+    if path is None:
+        return ServiceConfig()
+    doc = read_toml(path, ConfigError, "config")
+    try:
+        known_keys(doc, ("service", "telemetry"), what="section")
+    except ConfigError as exc:
+        raise exc.with_source(path) from None
+    telemetry = from_table(TelemetryConfig, doc.get("telemetry"), "telemetry", source=path)
+    return from_table(ServiceConfig, doc.get("service"), "service", source=path, telemetry=telemetry)

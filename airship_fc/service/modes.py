@@ -1,0 +1,179 @@
+"""The service's modes and failsafes as a pure state machine: what happened in, mode, flags
+and events out. No clock, no I/O, no controller: the service calls one method per thing that
+happened and carries out what the machine decided (docs/mavlink.md, "Modes and failsafe").
+
+Modes (AIRSHIP_MODE): STANDBY (no setpoints), TRACKING (observer and law every period),
+FAILSAFE (zero wrench, ramped at the slew rate). The operator *requests* STANDBY or TRACKING;
+FAILSAFE is entered on its own and left on its own, back to the requested mode. Failsafes,
+each a check -> action on its own:
+
+- state stale (real time): a period with no fresh valid state -> FAILSAFE, STATE_STALE;
+- state invalid: states came but none was valid (real time: at a stale period; lockstep:
+  ``failsafe_periods`` rejected in a row; or the controller refused one) -> FAILSAFE,
+  STATE_INVALID;
+- fresh valid state again (real time) or a new lockstep step -> back to the requested mode,
+  flags cleared, observer and law restarted from that state (``restart``);
+- bound: the error at or past its bound sets BOUND_VIOLATION while it is (not latched); after
+  ``bound_recovery_periods`` such periods in a row, in a period with authority to spare (no
+  axis saturated), the bound is re-armed around the error (docs/decisions.md §13);
+- command fault: a non-finite command was replaced by zero -> COMMAND_FAULT.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from airship_fc.mavlink.enums import FailsafeFlag, Mode
+
+
+@dataclass(frozen=True)
+class Event:
+    """A transition worth telling the operator: ``name`` is a telemetry event
+    (``telemetry.schema.FIELDS["events"]``), ``detail`` says why."""
+
+    name: str
+    detail: str
+
+
+@dataclass(frozen=True)
+class StepOutcome:
+    """What one control step of the law reported (from its ``StepContext``)."""
+
+    t_s: float
+    violation: bool
+    normalized_error: float
+    saturated_axes: tuple[str, ...] = ()
+    command_fault: bool = False
+
+
+class ModeMachine:
+    """Mode, failsafe flags and the bound re-arm policy.
+
+    ``mode`` is what the service does now, ``requested`` what the operator asked for,
+    ``flags`` the active failsafe reasons, ``restart`` true when the next tracking step must
+    (re)start observer and law from the state it gets. Every input method returns the list of
+    :class:`Event` it caused (possibly empty); :meth:`step` also says whether to re-arm.
+    """
+
+    def __init__(self, requested: Mode = Mode.TRACKING, *, lockstep: bool = False, failsafe_periods: int = 50,
+                 bound_recovery_periods: int = 100):
+        if requested not in (Mode.STANDBY, Mode.TRACKING):
+            raise ValueError(f"the operator requests standby or tracking, not {requested!r}")
+        self.lockstep = lockstep
+        self.failsafe_periods = failsafe_periods
+        self.bound_recovery_periods = bound_recovery_periods
+        self.requested = requested
+        self.mode = requested
+        self.flags = FailsafeFlag(0)
+        self.restart = True
+        self.invalid_streak = 0  # states rejected since the last valid one
+        self.violation_streak = 0
+        self.violating = False
+        self.saturated = False
+        self.rearms = 0
+        self.history: list[str] = []  # "enter: <why>" / "exit", for the summary
+
+    # -- the operator ----------------------------------------------------------------------
+    def command(self, mode: Mode) -> list[Event]:
+        """MAV_CMD_DO_SET_MODE to STANDBY or TRACKING. In failsafe it only changes where the
+        service returns to; leaving standby for tracking restarts observer and law."""
+        if mode not in (Mode.STANDBY, Mode.TRACKING):
+            raise ValueError(f"the operator requests standby or tracking, not {mode!r}")
+        events = []
+        if mode != self.requested:
+            events.append(Event("mode_change", f"{self.requested.label} -> {mode.label} (command)"))
+        self.requested = mode
+        if self.mode != Mode.FAILSAFE:
+            if mode == Mode.TRACKING and self.mode != Mode.TRACKING:
+                self.restart = True
+            self.mode = mode
+        return events
+
+    # -- states arriving -------------------------------------------------------------------
+    def state_rejected(self) -> list[Event]:
+        """A decoded state failed validation. In real time only counted (failsafe is decided
+        by time without a valid state, so a flood of bad frames cannot trip it while good
+        states arrive); in lockstep, which has no clock of its own, ``failsafe_periods`` in a
+        row trip it."""
+        self.invalid_streak += 1
+        if self.lockstep and self.invalid_streak >= self.failsafe_periods:
+            return self._enter(FailsafeFlag.STATE_INVALID, "invalid state")
+        return []
+
+    def state_accepted(self) -> None:
+        self.invalid_streak = 0
+
+    def lockstep_step(self) -> list[Event]:
+        """A valid state of a new lockstep step: failsafe (if any) is over."""
+        return self._leave() if self.mode == Mode.FAILSAFE else []
+
+    def period(self, fresh: bool) -> list[Event]:
+        """A real-time control period begins; ``fresh``: a valid state arrived within the
+        failsafe time."""
+        if not fresh and self.mode != Mode.STANDBY:
+            if self.invalid_streak:  # states did arrive, and none of them was valid
+                return self._enter(FailsafeFlag.STATE_INVALID, "invalid state")
+            return self._enter(FailsafeFlag.STATE_STALE, "state stale")
+        if fresh and self.mode == Mode.FAILSAFE:
+            return self._leave()
+        return []
+
+    def controller_refused_state(self) -> list[Event]:
+        """The controller raised InvalidStateError for the state it was given."""
+        return self._enter(FailsafeFlag.STATE_INVALID, "invalid state")
+
+    def tracking_started(self) -> None:
+        """The service (re)started observer and law."""
+        self.restart = False
+
+    # -- a control step --------------------------------------------------------------------
+    def step(self, outcome: StepOutcome) -> tuple[list[Event], bool]:
+        """The law ran; returns (events, re-arm the bound now)."""
+        events = []
+        if outcome.command_fault:
+            self.flags |= FailsafeFlag.COMMAND_FAULT
+        if outcome.violation:
+            self.flags |= FailsafeFlag.BOUND_VIOLATION
+        else:
+            self.flags &= ~FailsafeFlag.BOUND_VIOLATION  # a flag while outside the bound, not a latch
+        saturated = bool(outcome.saturated_axes)
+        if saturated != self.saturated:
+            self.saturated = saturated
+            events.append(Event("saturation_start" if saturated else "saturation_end",
+                                f"axes {' '.join(outcome.saturated_axes) or '-'} at t = {outcome.t_s:.2f} s"))
+        rearm = False
+        if outcome.violation:
+            self.violation_streak += 1
+            if self.violation_streak >= self.bound_recovery_periods and not saturated:
+                rearm = True
+                self.violation_streak = 0
+                self.rearms += 1
+                events.append(Event("bound_rearmed", f"outside the bound for {self.bound_recovery_periods} periods "
+                                    f"with authority to spare: bound restarted around |e1| at t = {outcome.t_s:.2f} s"))
+        else:
+            self.violation_streak = 0
+        if outcome.violation != self.violating:
+            self.violating = outcome.violation
+            events.append(Event("bound_violation" if outcome.violation else "bound_recovered",
+                                f"max |e|/bound = {outcome.normalized_error:.4f} at t = {outcome.t_s:.2f} s"))
+        return events, rearm
+
+    def command_fault(self) -> None:
+        """A non-finite setpoint was about to be sent (zero was sent instead)."""
+        self.flags |= FailsafeFlag.COMMAND_FAULT
+
+    # -- transitions ------------------------------------------------------------------------
+    def _enter(self, flag: FailsafeFlag, why: str) -> list[Event]:
+        self.flags |= flag
+        if self.mode == Mode.FAILSAFE:
+            return []
+        self.mode = Mode.FAILSAFE
+        self.history.append(f"enter: {why}")
+        return [Event("failsafe_enter", why)]
+
+    def _leave(self) -> list[Event]:
+        self.flags = FailsafeFlag(0)
+        self.mode = self.requested
+        self.restart = True
+        self.history.append("exit")
+        return [Event("failsafe_exit", f"valid state again; back to {self.mode.label}")]

@@ -1,0 +1,390 @@
+"""``airship-fc run``: the control service, wired together and driven on the asyncio loop.
+
+It reads the vehicle's state over MAVLink (``vehicle_link``), runs observer and law
+(``airship_fc.core``) once per control period, sends AIRSHIP_WRENCH_SETPOINT, and publishes
+telemetry (``airship_fc.telemetry``). What it does in each mode and when it changes mode is
+decided by the pure :class:`~airship_fc.service.modes.ModeMachine`; this module only carries
+it out. Clocks: real time (periods of ``service.periods`` on a fixed-rate clock, overruns
+counted) or lockstep (one control step per vehicle state with a step counter, answered with
+that step). A setpoint with NaN or inf is never sent.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import math
+import signal
+import sys
+import time
+
+import numpy as np
+
+from airship_fc.errors import InvalidStateError, LinkError
+from airship_fc.mavlink.enums import ALL_AXES_VALID, Law, Mode
+from airship_fc.mavlink.link import parse_url
+from airship_fc.mavlink.signing import signing_counters
+from airship_fc.mavlink.state import VehicleState
+from airship_fc.runtime.clock import FixedRateClock
+from airship_fc.runtime.realtime import GcMonitor, prepare_loop
+from airship_fc.runtime.stats import DurationStats
+from airship_fc.scenario import build_controller, load_scenario
+from airship_fc.service.cli import config_from_args
+from airship_fc.service.config import ServiceConfig
+from airship_fc.service.modes import Event, ModeMachine, StepOutcome
+from airship_fc.service.periods import Periods
+from airship_fc.service.record import FlightRecord
+from airship_fc.service.vehicle_link import VehicleLink
+from airship_fc.telemetry import payloads
+from airship_fc.telemetry.zenoh_bus import TelemetryPublisher
+
+log = logging.getLogger(__name__)
+_ZERO = (0.0,) * 6
+
+
+class ControlService:
+    """The service's state and its reactions; :meth:`run` drives it on the event loop."""
+
+    def __init__(self, config: ServiceConfig, scenario):
+        if config.rate_hz is not None and config.rate_hz != scenario.control_rate_hz:
+            scenario = scenario.with_overrides(control_rate_hz=float(config.rate_hz),
+                                               physics_rate_hz=float(config.rate_hz) * scenario.substeps)
+        self.config = config
+        self.scenario = scenario
+        self.law = config.law or scenario.law
+        # The paper's FTSDO differentiates the measured velocity over one period: exact in
+        # lockstep, but with real-time (asynchronous) sampling it diverges (measured: the wrench
+        # reached 2.8e10 N within 9 s). In real time the default is the acceleration-free one.
+        self.observer = config.observer or (scenario.observer if config.lockstep else "accel-free")
+        if self.observer == "paper" and not config.lockstep:
+            log.warning("the 'paper' observer differentiates velocity and is unstable with real-time sampling; "
+                        "use it in lockstep, or --observer accel-free")
+        self.controller = build_controller(scenario, self.law, self.observer)
+        self.dt = scenario.control_dt
+        self.modes = ModeMachine(Mode.TRACKING if config.mode == "tracking" else Mode.STANDBY,
+                                 lockstep=config.lockstep, failsafe_periods=config.failsafe_periods,
+                                 bound_recovery_periods=config.bound_recovery_periods)
+        self.link = VehicleLink(config, self._on_state, self._on_state_rejected, self._on_set_mode)
+        self.periods = Periods(self.dt)
+        self.state: VehicleState | None = None
+        self.jitter, self.latency, self.compute = DurationStats(), DurationStats(), DurationStats()
+        self.record = FlightRecord() if config.record else None
+        self.telemetry = None  # TelemetryPublisher, opened in run()
+        rate = 1.0 / self.dt
+        self.tel_every = {t: (max(1, round(rate / r)) if r > 0 else 0) for t, r in config.telemetry.rates_hz.items()}
+        self.status_every = max(1, round(1.0 / (config.status_rate_hz * self.dt)))
+        self.n_steps = None if config.duration_s is None else int(math.floor(config.duration_s / self.dt + 1e-9))
+        self.steps_done = 0
+        self.timer_kind = None
+        self.scheduling = None
+        self.gc = GcMonitor()
+        self._step = 0  # the reference step of the period being served (telemetry stamps)
+        self._realtime = False
+        self._ref_offset = 0  # real time: reference step = period + this (the vehicle's step - ours)
+        self._last_step = None  # lockstep: the vehicle step answered last
+        self._last_setpoint = None  # (step, wrench, valid_mask)
+        self._stepped = False  # the law ran in this period
+        self._stop = asyncio.Event()
+
+    # -- what the vehicle link reports -------------------------------------------------------
+    def _on_state(self, state: VehicleState) -> None:
+        self.modes.state_accepted()
+        self.state = state
+        if self.config.lockstep and state.step is not None:
+            self._lockstep_step(state)
+        elif self._realtime:
+            self._serve(self.periods.tick(time.monotonic()))
+
+    def _on_state_rejected(self) -> None:
+        self._publish_events(self.modes.state_rejected())
+
+    def _on_set_mode(self, mode: Mode) -> None:
+        self._publish_events(self.modes.command(mode))
+        if mode == Mode.STANDBY and self.controller.limiter is not None:
+            self.controller.limiter.reset()  # no setpoints in standby: the vehicle goes to zero
+
+    def _publish_events(self, events: list[Event]) -> None:
+        if self.telemetry is not None:
+            for e in events:
+                self.telemetry.offer("events", self._step, self._step * self.dt, payloads.event(e.name, e.detail))
+
+    # -- one control period ----------------------------------------------------------------
+    def _output(self, k_ref: int, state: VehicleState | None) -> tuple[np.ndarray, int]:
+        """What the current mode sends for reference step ``k_ref``: (wrench, valid mask)."""
+        mode = self.modes.mode
+        if mode == Mode.FAILSAFE:
+            lim = self.controller.limiter  # down to zero, no faster than the actuators' slew rate
+            return (np.zeros(6) if lim is None else np.array(lim.apply(_ZERO))), ALL_AXES_VALID
+        if mode == Mode.STANDBY or state is None:
+            return np.zeros(6), 0
+        return self._track(k_ref, state)
+
+    def _track(self, k_ref: int, state: VehicleState) -> tuple[np.ndarray, int]:
+        ctrl = self.controller
+        if self.modes.restart:
+            ctrl.start_tracking(k_ref, state.y)
+            self.modes.tracking_started()
+        try:
+            tau = ctrl.step(k_ref, state.y, state.x)
+        except InvalidStateError:
+            self._publish_events(self.modes.controller_refused_state())
+            return np.zeros(6), ALL_AXES_VALID
+        ctx = ctrl.ctx
+        self._stepped = True
+        events, rearm = self.modes.step(StepOutcome(ctx.t, ctx.violation, ctx.normalized_error, ctx.saturated,
+                                                    ctx.command_fault))
+        if rearm:
+            ctrl.rearm_bound(k_ref + 1, ctx.e1)
+        self._publish_events(events)
+        if self.record is not None:
+            self.record.add(step=k_ref, t=ctx.t, y=state.y.copy(), x=state.x.copy(), y_ref=ctx.ref[0].copy(),
+                            y_ref_dot=ctx.ref[1].copy(), e1=ctx.e1.copy(), e2=ctx.e2.copy(), varpi=ctx.varpi.copy(),
+                            wrench=tau.copy(), delta_hat=ctrl.delta_hat.copy(), violation=ctx.violation,
+                            mode=int(self.modes.mode))
+        return tau, ALL_AXES_VALID
+
+    def _send_setpoint(self, step: int, tau: np.ndarray, mask: int) -> None:
+        if not all(math.isfinite(v) for v in tau):  # never: the controller guarantees it; still, never send it
+            tau, mask = np.zeros(6), ALL_AXES_VALID
+            self.modes.command_fault()
+        self._last_setpoint = (step, tau, mask)
+        self.link.send_setpoint(step, self.dt, tau, mask)
+
+    def _after_step(self, step: int) -> None:
+        self.steps_done += 1
+        if self.steps_done % self.status_every == 0:
+            self._send_status(step)
+        if self.telemetry is not None:
+            self._publish(step)
+        self._stepped = False
+        if self.n_steps is not None and self.steps_done >= self.n_steps:
+            self._stop.set()
+
+    def _lockstep_step(self, state: VehicleState) -> None:
+        if self._stop.is_set():
+            return  # the run is over (duration reached or stopping): no more steps
+        if state.step == self._last_step and self._last_setpoint is not None:
+            self._send_setpoint(*self._last_setpoint)  # a re-sent state: answer again, do not step twice
+            return
+        self._last_step = self._step = state.step
+        self._publish_events(self.modes.lockstep_step())
+        t0 = time.perf_counter()
+        tau, mask = self._output(state.step, state)
+        self._send_setpoint(state.step, tau, mask)
+        self.compute.add(time.perf_counter() - t0)
+        self.latency.add(time.monotonic() - state.received_s)
+        self._after_step(state.step)
+
+    def _tick(self, tick: int) -> None:
+        """One real-time control period ``tick`` (reference step ``tick`` + the vehicle's offset)."""
+        st = self.state
+        fresh = st is not None and time.monotonic() - st.received_s <= self.config.failsafe_periods * self.dt
+        self._publish_events(self.modes.period(fresh))
+        if self.modes.restart and fresh and st.step is not None:
+            # mission time is the vehicle's clock when it sends one (AIRSHIP_STATE.step): a
+            # restarted service picks the reference up where the vehicle is in its mission
+            self._ref_offset = st.step - tick
+        k_ref = self._step = tick + self._ref_offset
+        if self.modes.mode != Mode.STANDBY:
+            c0 = time.perf_counter()
+            tau, mask = self._output(k_ref, st if fresh else None)
+            self._send_setpoint(k_ref, tau, mask)
+            self.compute.add(time.perf_counter() - c0)
+            if fresh:
+                self.latency.add(time.monotonic() - st.received_s)
+        self._after_step(k_ref)
+
+    def _serve(self, tick: int) -> None:
+        """Serve control period ``tick`` once: by the first fresh state in it, else by the timer."""
+        if not self._stop.is_set() and self.periods.claim(tick):
+            self._tick(tick)
+
+    async def _realtime_loop(self) -> None:
+        clock = FixedRateClock(self.dt)
+        self.timer_kind = clock.kind
+        first_deadline = self.periods.start(time.monotonic(), self.state.received_s if self.state else None)
+        self._realtime = True
+        await clock.run(first_deadline, lambda: self._serve(self.periods.tick(time.monotonic())), self._stop,
+                        lateness=self.jitter)
+
+    # -- what it reports -------------------------------------------------------------------
+    def _send_status(self, step: int) -> None:
+        ctx, ctrl = self.controller.ctx, self.controller
+        have = self.modes.mode == Mode.TRACKING and getattr(ctx, "e1", None) is not None
+        age = time.monotonic() - self.state.received_s if self.state is not None else float("inf")
+        self.link.send_status(step, self.dt, self.modes.mode, self.modes.flags, Law.of(self.law),
+                              ctx.e1 if have else _ZERO, ctx.varpi if have else _ZERO,
+                              ctx.normalized_error if have else 0.0, ctrl.delta_hat if have else _ZERO,
+                              self.periods.overruns, self.link.frames_rejected, age)
+
+    def _publish(self, step: int) -> None:
+        """Offer this step's telemetry samples (decimated per topic). Cheap: lists of floats."""
+        every, n, tel = self.tel_every, self.steps_done, self.telemetry
+        t = step * self.dt
+        st = self.state
+        if st is not None and every["state"] and n % every["state"] == 0:
+            tel.offer("state", step, t, payloads.state(st.y, st.x, st.source))
+        if self._stepped:
+            ctx = self.controller.ctx
+            if every["reference"] and n % every["reference"] == 0:
+                tel.offer("reference", step, t, payloads.reference(ctx.ref))
+            if every["errors"] and n % every["errors"] == 0:
+                tel.offer("errors", step, t, payloads.errors(ctx.e1, ctx.varpi, ctx.violation))
+            if every["observer"] and n % every["observer"] == 0:
+                tel.offer("observer", step, t, payloads.observer(self.observer, self.controller.delta_hat))
+        if self._last_setpoint is not None and every["wrench"] and n % every["wrench"] == 0:
+            _, tau, mask = self._last_setpoint
+            tel.offer("wrench", step, t, payloads.wrench(tau, mask, self.controller.ctx.saturated))
+        if every["status"] and n % every["status"] == 0:
+            tel.offer("status", step, t, self._status())
+
+    def _status(self) -> dict:
+        st, tel = self.state, self.telemetry
+        jit, comp = self.jitter.recent_percentile(99), self.compute.recent_percentile(99)
+        return payloads.status(
+            mode=self.modes.mode.label, failsafe_flags=self.modes.flags.labels(), law=self.law,
+            observer=self.observer, lockstep=self.config.lockstep, control_rate_hz=1.0 / self.dt,
+            periods=self.steps_done, overruns=self.periods.overruns,
+            period_jitter_p99_ms=None if jit is None else 1e3 * jit, compute_p99_ms=None if comp is None else 1e3 * comp,
+            state_source=st.source if st is not None else None,
+            state_age_s=time.monotonic() - st.received_s if st is not None else None,
+            frames_received=sum(self.link.endpoint.received.values()), frames_rejected=self.link.frames_rejected,
+            frames_rejected_by_reason=self.link.rejected_by_reason(), saturated_periods=self.saturated_periods,
+            telemetry_published=tel.published, telemetry_dropped=tel.dropped)
+
+    @property
+    def saturated_periods(self) -> int:
+        lim = self.controller.limiter
+        return 0 if lim is None else lim.saturated_periods
+
+    def summary(self) -> dict:
+        ep = self.link.endpoint
+        return {
+            "law": self.law, "observer": self.observer, "scenario": self.scenario.name,
+            "control_rate_hz": 1.0 / self.dt, "physics_rate_hz": self.scenario.physics_rate_hz,
+            "lockstep": self.config.lockstep, "timer": self.timer_kind, "scheduling": self.scheduling,
+            "gc": self.gc.summary(), "steps": self.steps_done,
+            "overruns": self.periods.overruns,
+            "overrun_times_s": [round(k * self.dt, 3) for k in self.periods.overrun_ticks],
+            "mode": self.modes.mode.label, "frames_rejected": self.link.frames_rejected,
+            "rejected_by_reason": self.link.rejected_by_reason(),
+            "unknown_messages": sum(ep.unknown.values()),  # well-formed, of ids this dialect lacks
+            "signing": signing_counters(ep.mav),
+            "failsafe_events": list(self.modes.history),
+            "bound_rearms": self.modes.rearms,
+            "saturated_periods": self.saturated_periods,
+            "period_jitter": self.jitter.summary_ms(), "state_to_setpoint_latency": self.latency.summary_ms(),
+            "compute": self.compute.summary_ms(),
+            "telemetry": None if self.telemetry is None else {
+                "published": self.telemetry.published, "dropped": self.telemetry.dropped,
+                "errors": self.telemetry.errors, "log": self.config.telemetry.log},
+            "state_source": self.state.source if self.state else None,
+        }
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def stop(self) -> None:
+        self._stop.set()
+
+    async def _heartbeat_loop(self) -> None:
+        while not self._stop.is_set():
+            self.link.send_heartbeat(self.modes.mode)
+            try:
+                await asyncio.wait_for(self._stop.wait(), 1.0)
+            except asyncio.TimeoutError:
+                pass
+
+    async def run(self) -> None:
+        try:
+            if self.config.telemetry.enabled:
+                self.telemetry = TelemetryPublisher(self.config.telemetry)
+            await self._run()
+        finally:
+            self.gc.close()
+            if self.telemetry is not None:
+                self.telemetry.close()
+
+    async def _run(self) -> None:
+        endpoint = self.link.endpoint
+        await endpoint.open()
+        host, port = endpoint.local_address
+        log.info("%s open on %s:%s, law %s, observer %s, %s", self.config.connection, host, port, self.law,
+                 self.observer, "lockstep" if self.config.lockstep else f"{1 / self.dt:g} Hz real time")
+        tasks = [asyncio.create_task(self._heartbeat_loop())]
+        try:
+            try:
+                await asyncio.wait_for(self.link.heard.wait(), self.config.connect_timeout_s)
+            except asyncio.TimeoutError:
+                hint = " (nothing listens there: connection refused)" if "ConnectionRefusedError" in endpoint.send_errors \
+                    else ""
+                raise LinkError(f"no MAVLink vehicle heard on {self.config.connection} within "
+                                f"{self.config.connect_timeout_s:g} s{hint}") from None
+            self.scheduling = prepare_loop(self.config.realtime_priority, "airship-fc run")
+            self.gc.reset()  # count only the collections in flight, not prepare_loop's own
+            if not self.config.lockstep:
+                tasks.append(asyncio.create_task(self._realtime_loop()))
+            await self._stop.wait()
+        finally:
+            for t in tasks:
+                t.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+            endpoint.close()
+            if self.record is not None:
+                self.record.save(self.config.record, self.summary())
+
+
+async def _start_sitl(config: ServiceConfig):
+    """``--sitl``: the built-in SITL airship (``airship-sitl``) as a child process listening
+    where the service connects; returns it once it listens (its stderr passed through)."""
+    url = parse_url(config.connection)
+    cmd = [sys.executable, "-m", "sitl.vehicle", "--listen", f"udpin:{url.host}:{url.port}"]
+    cmd += ["--scenario", config.scenario] if config.scenario else []
+    cmd += ["--lockstep"] if config.lockstep else []
+    cmd += ["--rate", repr(config.rate_hz)] if config.rate_hz is not None else []
+    proc = await asyncio.create_subprocess_exec(*cmd, stderr=asyncio.subprocess.PIPE)
+    seen = []
+    while True:
+        try:
+            line = await asyncio.wait_for(proc.stderr.readline(), 30.0)
+        except asyncio.TimeoutError:
+            line = b""
+        if not line:
+            proc.kill()
+            await proc.wait()
+            raise LinkError(f"the SITL did not start: {b''.join(seen).decode(errors='replace').strip()}")
+        seen.append(line)
+        sys.stderr.write(line.decode(errors="replace"))
+        if b"listening on" in line:
+            break
+
+    async def forward() -> None:
+        async for out in proc.stderr:
+            sys.stderr.write(out.decode(errors="replace"))
+
+    return proc, asyncio.create_task(forward())
+
+
+async def serve(config: ServiceConfig, with_sitl: bool = False) -> dict:
+    """Run the service until its duration ends or SIGINT/SIGTERM; returns its summary."""
+    service = ControlService(config, load_scenario(config.scenario))
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, service.stop)
+    sitl = await _start_sitl(config) if with_sitl else None
+    try:
+        await service.run()
+    finally:
+        if sitl is not None:
+            proc, forward = sitl
+            if proc.returncode is None:
+                proc.terminate()
+            await proc.wait()
+            await forward
+    return service.summary()
+
+
+def run_main(args) -> int:
+    config = config_from_args(args)
+    summary = asyncio.run(serve(config, with_sitl=args.sitl))
+    print(json.dumps(summary, indent=2))
+    return 0

@@ -1,0 +1,122 @@
+"""The control service's MAVLink side: one endpoint towards the vehicle (plus ground-station
+outputs), the vehicle identified by its heartbeat, its states decoded and validated, commands
+authorised, handled and acknowledged, and what the service sends encoded.
+
+The service hands in three callbacks (a valid state, a rejected state, a mode request) and
+calls the ``send_*`` methods; it never touches a MAVLink message itself.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from collections import Counter
+from typing import Callable
+
+from airship_fc.mavlink import messages
+from airship_fc.mavlink.enums import ALL_AXES_VALID, COMP_ID_AUTOPILOT, NON_VEHICLE_TYPES, Mode
+from airship_fc.mavlink.link import MavlinkEndpoint, mavlink
+from airship_fc.mavlink.signing import load_key
+from airship_fc.mavlink.state import Home, StateAssembler, VehicleState
+from airship_fc.service.config import ServiceConfig
+
+#: the messages the state assembler can use
+STATE_MESSAGES = frozenset({"AIRSHIP_STATE", "ODOMETRY", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"})
+
+
+class VehicleLink:
+    """``on_state(state)`` is called for every valid decoded state of the vehicle,
+    ``on_state_rejected()`` for every decoded state that failed validation,
+    ``on_set_mode(mode)`` for an accepted mode command (STANDBY or TRACKING)."""
+
+    def __init__(self, config: ServiceConfig, on_state: Callable[[VehicleState], None],
+                 on_state_rejected: Callable[[], None], on_set_mode: Callable[[Mode], None]):
+        self.config = config
+        self.on_state = on_state
+        self.on_state_rejected = on_state_rejected
+        self.on_set_mode = on_set_mode
+        self.assembler = StateAssembler(home=Home(*config.home) if config.home else None)
+        key = load_key(config.signing_key_file) if config.signing_key_file else None
+        self.endpoint = MavlinkEndpoint(config.connection, config.system_id, config.component_id,
+                                        on_message=self._on_message, outputs=tuple(config.outputs), tlog=config.tlog,
+                                        signing_key=key, accept_unsigned_telemetry=config.accept_unsigned_telemetry)
+        self.vehicle_system_id = config.vehicle_system_id
+        self.vehicle_component_id = COMP_ID_AUTOPILOT
+        self.rejected: Counter = Counter()  # what this side refused (wrong system, unlisted command source)
+        self.heard = asyncio.Event()  # the vehicle's heartbeat or a valid state arrived
+        #: command id -> handler(msg) -> MAV_RESULT; a command not here is answered UNSUPPORTED
+        self.commands = {mavlink.MAV_CMD_DO_SET_MODE: self._do_set_mode}
+
+    # -- receiving -------------------------------------------------------------------------
+    def _on_message(self, msg, addr) -> None:
+        name = msg.get_type()
+        src = msg.get_srcSystem()
+        if name == "HEARTBEAT":
+            if self.vehicle_system_id is None and msg.type not in NON_VEHICLE_TYPES:
+                self.vehicle_system_id = src
+                self.vehicle_component_id = msg.get_srcComponent()
+            if src == self.vehicle_system_id:
+                self.heard.set()
+            return
+        if name == "COMMAND_LONG":
+            self._on_command(msg)
+            return
+        if name not in STATE_MESSAGES:
+            return
+        if self.vehicle_system_id is not None and src != self.vehicle_system_id:
+            self.rejected["wrong_system"] += 1
+            return
+        before = self.assembler.rejected_total
+        state = self.assembler.feed(msg, time.monotonic())
+        if self.assembler.rejected_total > before:
+            self.on_state_rejected()
+        elif state is not None:
+            self.heard.set()
+            self.on_state(state)
+
+    def _on_command(self, msg) -> None:
+        cfg = self.config
+        if msg.target_system not in (0, cfg.system_id) or msg.target_component not in (0, cfg.component_id):
+            return  # for another system or component
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if not any(s == src[0] and c in (0, src[1]) for s, c in cfg.command_sources):
+            self.rejected["command_from_unlisted_source"] += 1
+            return  # not answered: an unlisted sender learns nothing
+        handler = self.commands.get(msg.command)
+        result = mavlink.MAV_RESULT_UNSUPPORTED if handler is None else handler(msg)
+        self.endpoint.send(messages.command_ack(msg.command, result, *src))
+
+    def _do_set_mode(self, msg) -> int:
+        """param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = AIRSHIP_MODE (standby or tracking)."""
+        p1, p2 = msg.param1, msg.param2
+        if not (math.isfinite(p1) and math.isfinite(p2)) or not int(p1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return mavlink.MAV_RESULT_DENIED
+        mode = int(round(p2))
+        if mode not in (Mode.STANDBY, Mode.TRACKING):
+            return mavlink.MAV_RESULT_DENIED
+        self.on_set_mode(Mode(mode))
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    # -- sending ---------------------------------------------------------------------------
+    def send_setpoint(self, step: int, dt_s: float, wrench_body, valid_mask: int = ALL_AXES_VALID) -> None:
+        self.endpoint.send(messages.wrench_setpoint(step, dt_s, self.vehicle_system_id or 0,
+                                                    self.vehicle_component_id, wrench_body, valid_mask))
+
+    def send_heartbeat(self, mode: Mode) -> None:
+        self.endpoint.send(messages.service_heartbeat(mode))
+
+    def send_status(self, *args) -> None:
+        """AIRSHIP_CONTROL_STATUS (arguments as :func:`airship_fc.mavlink.messages.control_status`)."""
+        self.endpoint.send(messages.control_status(*args))
+
+    # -- counters --------------------------------------------------------------------------
+    def rejected_by_reason(self) -> dict:
+        """Everything rejected on the way in, by reason: bad frames (endpoint), frames from the
+        wrong sender (here), states that failed validation (assembler)."""
+        return {**dict(self.endpoint.rejected), **dict(self.rejected), **dict(self.assembler.rejected)}
+
+    @property
+    def frames_rejected(self) -> int:
+        return (sum(self.endpoint.rejected.values()) + sum(self.rejected.values())
+                + sum(self.assembler.rejected.values()))

@@ -1,0 +1,82 @@
+"""Telemetry payloads built in one place from the product's objects, so that the live service
+and the replay of a recorded flight publish exactly the fields ``schema.FIELDS`` documents.
+
+Each topic has a builder returning its fields (lists of floats, strings, bools, ints; never a
+NaN or an inf: JSON has none, non-finite numbers become null); :func:`envelope` adds the
+common fields. Builders are cheap (they run in the control loop, decimated per topic); the
+JSON encoding happens later, off the loop, in the publisher.
+"""
+
+from __future__ import annotations
+
+import math
+
+from airship_fc.telemetry.schema import FIELDS, OPTIONAL, SCHEMA
+
+
+def finite(values) -> list:
+    """JSON has no NaN/inf: non-finite numbers become null."""
+    return [float(v) if math.isfinite(v) else None for v in values]
+
+
+def _floats(a) -> list:
+    return a.tolist() if hasattr(a, "tolist") else [float(v) for v in a]
+
+
+def envelope(topic: str, vehicle_id: str, seq: int, step: int | None, t_s: float, wall_time_unix_s: float,
+             fields: dict) -> dict:
+    """The complete payload: the common fields of every sample, then the topic's."""
+    return {"schema": SCHEMA, "topic": topic, "vehicle_id": vehicle_id, "seq": seq, "step": step, "t_s": t_s,
+            "wall_time_unix_s": wall_time_unix_s, **fields}
+
+
+def state(y, x, source: str) -> dict:
+    """``y`` = [NED m; roll, pitch, yaw rad], ``x`` = [body FRD m/s; rad/s] (6 each)."""
+    y, x = _floats(y), _floats(x)
+    return {"position_ned_m": y[:3], "attitude_rad": y[3:], "velocity_frd_m_s": x[:3], "rates_frd_rad_s": x[3:],
+            "source": source}
+
+
+def reference(ref) -> dict:
+    """``ref`` (3, 6): y_c, ẏ_c, ÿ_c (the first two are published)."""
+    y_c, y_c_dot = _floats(ref[0]), _floats(ref[1])
+    return {"position_ned_m": y_c[:3], "attitude_rad": y_c[3:], "velocity_ned_m_s": y_c_dot[:3],
+            "attitude_rate_rad_s": y_c_dot[3:]}
+
+
+def errors(e1, varpi, violation: bool) -> dict:
+    """Tracking error e1 (m, rad) against the bound ϖ (same units), and the normalized error."""
+    e, w = _floats(e1), _floats(varpi)
+    ne = [abs(a) / b for a, b in zip(e, w)]
+    return {"position_error_ned_m": e[:3], "attitude_error_rad": e[3:], "position_bound_m": w[:3],
+            "attitude_bound_rad": w[3:], "normalized_error": ne, "normalized_error_max": max(ne),
+            "violation": bool(violation)}
+
+
+def observer(name: str, delta_hat) -> dict:
+    """The disturbance estimate δ̂ (body FRD, N ×3, N·m ×3) of observer ``name``."""
+    d = _floats(delta_hat)
+    return {"observer": name, "disturbance_force_frd_n": d[:3], "disturbance_torque_frd_n_m": d[3:]}
+
+
+def wrench(wrench_body, valid_mask: int, saturated_axes) -> dict:
+    """The applied wrench (body FRD, N ×3, N·m ×3), its valid mask, the axes the limits cut."""
+    w = _floats(wrench_body)
+    return {"force_frd_n": w[:3], "torque_frd_n_m": w[3:], "valid_mask": valid_mask,
+            "saturated_axes": list(saturated_axes)}
+
+
+def status(**values) -> dict:
+    """Every documented status field (those not given are null, e.g. for a replayed foreign
+    log), plus the documented optional ones given; an unknown name is a bug, so it raises."""
+    unknown = set(values) - set(FIELDS["status"]) - set(OPTIONAL["status"])
+    if unknown:
+        raise TypeError(f"status: unknown fields {sorted(unknown)}")
+    if values.get("state_age_s") is not None:
+        values["state_age_s"] = finite([values["state_age_s"]])[0]
+    return {name: values.get(name) for name in FIELDS["status"]} | {
+        k: v for k, v in values.items() if k in OPTIONAL["status"]}
+
+
+def event(name: str, detail: str) -> dict:
+    return {"event": name, "detail": detail}
