@@ -18,16 +18,19 @@ from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
 
+from airship_fc.analysis.flightlog import plot_flight
 from airship_fc.analysis.metrics import compute_metrics, json_safe
 from airship_fc.analysis.plots import write_figures
 from airship_fc.analysis.report import write_report
 from airship_fc.console import add_verbosity_arguments, fail, setup_logging
 from airship_fc.core.laws import LAWS
 from airship_fc.core.observers import OBSERVERS
+from airship_fc.demo import run_demo
 from airship_fc.errors import AirshipFcError
 from airship_fc.progress import Progress
 from airship_fc.scenario import load_scenario
 from airship_fc.service.cli import add_run_arguments
+from airship_fc.service.service import run_main
 from airship_fc.simulation import simulate
 
 log = logging.getLogger(__name__)
@@ -82,20 +85,14 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "simulate":
             return _simulate(args)
         if args.command == "run":
-            from airship_fc.service.service import run_main  # the service needs zenoh; simulate does not
-
             return run_main(args)
         if args.command == "plot":
-            from airship_fc.analysis.flightlog import plot_flight
-
             figures, notes = plot_flight(args.log, args.out)
             for n in notes:
                 print(f"note: {n}")
             print(f"wrote {len(figures)} figures to {args.out}")
             return 0
         if args.command == "demo":
-            from airship_fc.demo import run_demo
-
             return run_demo(args.out, args.duration, args.controller, args.observer, args.quiet, args.scenario,
                             args.zenoh_listen)
         return _reproduce(args)

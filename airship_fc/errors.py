@@ -1,5 +1,7 @@
 """The exception hierarchy. Every error names the offending value and what was expected."""
 
+import tomllib
+
 
 class AirshipFcError(Exception):
     """Base class of every error raised on purpose by airship_fc."""
@@ -43,8 +45,6 @@ class LinkError(AirshipFcError, OSError):
 
 def read_toml(path, error_cls: type[ConfigError], what: str) -> dict:
     """Parse a TOML file; a missing or malformed file raises ``error_cls`` naming it."""
-    import tomllib
-
     try:
         with open(path, "rb") as fh:
             return tomllib.load(fh)

@@ -7,6 +7,7 @@ a :class:`SimulationResult` of named arrays (also saved as a documented ``.npz``
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,14 +51,10 @@ class SimulationResult:
               "violation")
 
     def save_npz(self, path: str | Path) -> None:
-        import json
-
         np.savez_compressed(path, **{k: getattr(self, k) for k in self.ARRAYS}, meta=json.dumps(self.meta))
 
     @classmethod
     def load_npz(cls, path: str | Path) -> "SimulationResult":
-        import json
-
         with np.load(path) as z:
             return cls(**{k: z[k] for k in cls.ARRAYS}, meta=json.loads(str(z["meta"])))
 

@@ -11,8 +11,8 @@ import time
 from airship_fc.mavlink import airship_dialect as mavlink
 from airship_fc.runtime.processes import LOOPBACK, free_port, wait_for_line
 
-__all__ = ["LOOPBACK", "Peer", "finish", "free_port", "mavlink", "start", "start_service", "start_sitl", "summary",
-           "wait_ready", "zenoh_endpoint"]
+__all__ = ["LOOPBACK", "Peer", "finish", "free_port", "mavlink", "messages_in", "start", "start_service",
+           "start_sitl", "summary", "wait_ready", "wait_until", "zenoh_endpoint"]
 
 
 def free_tcp_port() -> int:
@@ -106,3 +106,21 @@ def finish(proc, timeout=60):
 
 def summary(out: str) -> dict:
     return json.loads(out)
+
+
+def wait_until(condition, what: str, timeout_s: float = 30.0, poll_s: float = 0.02):
+    """Poll ``condition()`` until it returns something true (returned); fail naming ``what``."""
+    end = time.monotonic() + timeout_s
+    while True:
+        value = condition()
+        if value:
+            return value
+        assert time.monotonic() < end, f"not within {timeout_s} s: {what}"
+        time.sleep(poll_s)
+
+
+def messages_in(datagrams, name: str) -> list:
+    """The messages called ``name`` in a list of raw datagrams (each parsed alone)."""
+    rx = mavlink.MAVLink(None)
+    rx.robust_parsing = True
+    return [m for d in list(datagrams) for m in rx.parse_buffer(d) or [] if m.get_type() == name]

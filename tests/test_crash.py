@@ -8,7 +8,17 @@ import time
 from airship_fc.errors import LinkError
 from airship_fc.mavlink.tlog import read_tlog
 from airship_fc.telemetry.jsonl import TelemetryLogError, read_telemetry_log
-from tests.mavlink_peer import finish, free_port, start_service, start_sitl, wait_ready
+from tests.mavlink_peer import finish, free_port, start_service, start_sitl, wait_ready, wait_until
+
+
+def _setpoints_on_disk(tlog) -> int:
+    n = 0
+    try:
+        for _, msg in read_tlog(tlog):
+            n += msg.get_type() == "AIRSHIP_WRENCH_SETPOINT"
+    except (LinkError, FileNotFoundError):  # a record being written, or no file yet
+        pass
+    return n
 
 
 def test_sigkill_mid_flight_loses_at_most_one_second_of_either_log(tmp_path):
@@ -17,7 +27,8 @@ def test_sigkill_mid_flight_loses_at_most_one_second_of_either_log(tmp_path):
     sitl = start_sitl(port, "--duration", "60")
     fc = start_service(port, "--duration", "30", "--tlog", str(tlog), "--telemetry-log", str(tel))
     wait_ready(fc, "open on")
-    time.sleep(4.0)  # flying: setpoints at 100 Hz, telemetry at its default rates
+    # flying: setpoints at 100 Hz, telemetry at its default rates, flushed to disk at least every second
+    wait_until(lambda: _setpoints_on_disk(tlog) >= 300, "300 setpoints in the tlog", poll_s=0.2)
     t_kill = time.time()
     os.kill(fc.pid, signal.SIGKILL)
     finish(fc)

@@ -16,7 +16,18 @@ import numpy as np
 from airship_fc.scenario import load_scenario
 from airship_fc.telemetry.jsonl import read_telemetry_log
 from tests.fuzz_frames import FrameFuzzer
-from tests.mavlink_peer import LOOPBACK, finish, free_port, mavlink, start_service, start_sitl, summary, wait_ready
+from tests.mavlink_peer import (
+    LOOPBACK,
+    finish,
+    free_port,
+    mavlink,
+    messages_in,
+    start_service,
+    start_sitl,
+    summary,
+    wait_ready,
+    wait_until,
+)
 from tests.udp_proxy import UdpProxy
 
 SCENARIO = "airship_fc/data/gust_saturation.toml"  # the paper's start, with actuator limits
@@ -45,10 +56,7 @@ def test_service_and_sitl_survive_a_flood_of_hostile_frames(tmp_path):
     fc = start_service(proxy.port, "--scenario", SCENARIO, "--duration", str(seconds),
                        "--telemetry-log", str(tmp_path / "t.jsonl"))
     wait_ready(fc, "open on")
-    end = time.monotonic() + 10.0
-    while proxy.service is None and time.monotonic() < end:
-        time.sleep(0.05)
-    time.sleep(1.0)  # tracking
+    wait_until(lambda: len(messages_in(proxy.up_datagrams, "AIRSHIP_WRENCH_SETPOINT")) >= 100, "tracking")
     attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     burst = 250
     t0 = time.monotonic()

@@ -9,14 +9,13 @@ import numpy as np
 import pytest
 
 from airship_fc.core.limits import WrenchLimiter, WrenchLimits
+from airship_fc.core.model import AirshipModel
 from airship_fc.errors import ConfigError, ScenarioError
 from airship_fc.mavlink.tlog import read_tlog
-from airship_fc.scenario import load_scenario, paper_scenario, scenario_from_dict
-from airship_fc.scenario import build_controller
-from airship_fc.telemetry.jsonl import read_telemetry_log
+from airship_fc.scenario import build_controller, load_scenario, paper_scenario, scenario_from_dict
 from airship_fc.sim.disturbance import GustDisturbance
 from airship_fc.sim.plant import Plant
-from airship_fc.core.model import AirshipModel
+from airship_fc.telemetry.jsonl import read_telemetry_log
 from tests.mavlink_peer import LOOPBACK, finish, free_port, start
 
 GUST = "airship_fc/data/gust_saturation.toml"

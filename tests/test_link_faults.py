@@ -8,7 +8,16 @@ import numpy as np
 
 from airship_fc.scenario import load_scenario
 from airship_fc.telemetry.jsonl import read_telemetry_log
-from tests.mavlink_peer import finish, free_port, mavlink, start_service, start_sitl, summary, wait_ready
+from tests.mavlink_peer import (
+    finish,
+    free_port,
+    messages_in,
+    start_service,
+    start_sitl,
+    summary,
+    wait_ready,
+    wait_until,
+)
 from tests.udp_proxy import Faults, UdpProxy
 
 SCENARIO = "airship_fc/data/gust_saturation.toml"  # actuator limits, so rate limits can be checked
@@ -16,10 +25,17 @@ LIMITS = load_scenario(SCENARIO).limits
 
 
 def _setpoints(datagrams):
-    rx = mavlink.MAVLink(None)
-    rx.robust_parsing = True
-    return np.array([list(m.force) + list(m.torque) for d in datagrams for m in rx.parse_buffer(d) or []
-                     if m.get_type() == "AIRSHIP_WRENCH_SETPOINT"])
+    return np.array([list(m.force) + list(m.torque) for m in messages_in(datagrams, "AIRSHIP_WRENCH_SETPOINT")])
+
+
+def _tracking(proxy, n=100):
+    """Wait until the service has sent ``n`` setpoints through the proxy (it is flying)."""
+    wait_until(lambda: len(messages_in(proxy.up_datagrams, "AIRSHIP_WRENCH_SETPOINT")) >= n, f"{n} setpoints")
+
+
+def _vehicle_step(proxy) -> int:
+    """The vehicle's newest step (from its AIRSHIP_STATE), or -1 before any."""
+    return max((m.step for m in messages_in(proxy.down_recent, "AIRSHIP_STATE")), default=-1)
 
 
 def _end_flight(fc, sitl, proxy) -> str:
@@ -47,7 +63,8 @@ def test_loss_duplication_reordering_and_an_outage(tmp_path):
     fc = start_service(proxy.port, "--scenario", SCENARIO, "--duration", "12", "--telemetry-log", str(tel),
                        "--record", str(tmp_path / "r.npz"))
     wait_ready(fc, "open on")
-    time.sleep(6.0)
+    _tracking(proxy)
+    time.sleep(5.0)  # five seconds of flight over the lossy, reordering link
     proxy.paused = True  # a 1.5 s outage of the whole link
     t_cut = time.time()
     time.sleep(1.5)
@@ -95,7 +112,8 @@ def test_sitl_restart_and_service_restart_mid_flight(tmp_path):
     tel1 = tmp_path / "t1.jsonl"
     fc = start_service(proxy.port, "--scenario", scenario, "--duration", "9", "--telemetry-log", str(tel1))
     wait_ready(fc, "open on")
-    time.sleep(3.0)
+    _tracking(proxy)
+    time.sleep(2.0)
     sitl.terminate()  # the vehicle reboots: its clock and state start over
     finish(sitl)
     time.sleep(0.3)
@@ -107,8 +125,11 @@ def test_sitl_restart_and_service_restart_mid_flight(tmp_path):
     assert [e for _, e, _ in ev if e.startswith("failsafe")] == ["failsafe_enter", "failsafe_exit"], ev
     assert s1["mode"] == "tracking" and s1["steps"] >= 880
     n_first = len(_setpoints(proxy.up_datagrams))
-    # now the service restarts (the vehicle keeps flying): a new process finds it and tracks again
-    time.sleep(0.7)  # longer than the vehicle's 0.5 s setpoint timeout: it holds zero wrench now
+    # now the service restarts (the vehicle keeps flying): a new process finds it and tracks again,
+    # once the vehicle's 0.5 s setpoint timeout has passed on its own clock (it holds zero wrench then)
+    wait_until(lambda: _vehicle_step(proxy) >= 0, "a state from the vehicle")
+    k_stop = _vehicle_step(proxy)
+    wait_until(lambda: _vehicle_step(proxy) > k_stop + 60, "the vehicle's setpoint timeout")
     tel2 = tmp_path / "t2.jsonl"
     fc = start_service(proxy.port, "--scenario", scenario, "--duration", "4", "--telemetry-log", str(tel2))
     out = _end_flight(fc, sitl, proxy)

@@ -35,3 +35,19 @@ def test_setpoint_round_trip_keeps_doubles_exactly():
     (msg,) = rx.parse_buffer(buf)
     assert list(msg.force) == force and list(msg.torque) == torque
     assert msg.step == 12345 and msg.get_srcSystem() == 7 and msg.frame == 12
+
+
+def test_enums_are_bound_to_the_dialect():
+    """Every entry of the XML's enums has a member of the same value, and no member is extra:
+    the numbers are written once (airship.xml) and used by name."""
+    import xml.etree.ElementTree as ET
+
+    from airship_fc.mavlink.enums import DIALECT_ENUMS
+
+    root = ET.parse(dialect.XML).getroot()
+    in_xml = {e.get("name"): {x.get("name"): int(x.get("value")) for x in e.iter("entry")}
+              for e in root.iter("enum")}
+    assert set(in_xml) == set(DIALECT_ENUMS)
+    for name, cls in DIALECT_ENUMS.items():
+        prefix = "AIRSHIP_FAILSAFE_" if name == "AIRSHIP_FAILSAFE_FLAGS" else name + "_"
+        assert {prefix + m.name: m.value for m in cls} == in_xml[name], name

@@ -12,9 +12,13 @@ def _heartbeat(sysid=7):
     return mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(mavlink.MAVLink(None, sysid, 190))
 
 
-async def _exchange(sends, settle=0.3):
+SENTINEL = 99  # system id of a last heartbeat: once it is heard, every datagram before it was handled
+
+
+async def _exchange(sends, timeout_s=10.0):
     got = []
-    ep = MavlinkEndpoint(f"udpin:{LOOPBACK}:0", 1, 1, on_message=lambda m, a: got.append((m.get_type(), a)))
+    ep = MavlinkEndpoint(f"udpin:{LOOPBACK}:0", 1, 1,
+                         on_message=lambda m, a: got.append((m.get_type(), a, m.get_srcSystem())))
     await ep.open()
     host, port = ep.local_address
     socks = []
@@ -25,9 +29,15 @@ async def _exchange(sends, settle=0.3):
                 s.bind((LOOPBACK, 0))
                 socks.append(s)
             socks[sock_index].sendto(data, (host, port))
+            await asyncio.sleep(0)
+        # the endpoint's socket delivers in arrival order: the sentinel, sent last from the
+        # socket sent from last, arrives after everything else
+        socks[sends[-1][1]].sendto(_heartbeat(SENTINEL), (host, port))
+        end = asyncio.get_running_loop().time() + timeout_s
+        while not any(sysid == SENTINEL for _, _, sysid in got):
+            assert asyncio.get_running_loop().time() < end, "the sentinel never arrived"
             await asyncio.sleep(0.001)
-        await asyncio.sleep(settle)
-        return ep, got, [s.getsockname() for s in socks]
+        return ep, [(name, a) for name, a, sysid in got if sysid != SENTINEL], [s.getsockname() for s in socks]
     finally:
         ep.close()
         for s in socks:

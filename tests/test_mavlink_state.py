@@ -9,7 +9,6 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from airship_fc.core.kinematics import rot_zeta
-from airship_fc.mavlink.tlog import read_tlog
 from airship_fc.mavlink.state import (
     Home,
     StateAssembler,
@@ -18,6 +17,7 @@ from airship_fc.mavlink.state import (
     ned_to_global,
     quaternion_to_euler,
 )
+from airship_fc.mavlink.tlog import read_tlog
 from tests.conftest import random_attitude
 from tests.mavlink_peer import mavlink
 

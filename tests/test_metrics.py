@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from airship_fc.core.kinematics import rot_gamma, rot_zeta
 from airship_fc.analysis.metrics import body_velocity_error, compute_metrics, convergence_times
+from airship_fc.core.kinematics import rot_gamma, rot_zeta
 from airship_fc.simulation import SimulationResult
 
 

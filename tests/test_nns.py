@@ -94,3 +94,24 @@ def test_lemma3_bound_grows_with_smaller_gains_and_rejects_bad_exponents():
     assert lemma3_settling_bound(0.1, 0.1, 0.65, 1.1) > lemma3_settling_bound(1.0, 1.0, 0.65, 1.1)
     with pytest.raises(ValueError):
         lemma3_settling_bound(1.0, 1.0, 1.2, 1.1)
+
+
+def test_the_scalar_gains_of_the_hot_path_are_the_numpy_functions(rng):
+    """Laws and observers use ``sig_pair_gain(s)`` on lists of floats: the same values as the
+    readable ``sig`` / ``sig_rate``, and ρ is the derivative (finite differences)."""
+    from airship_fc.core.nns import sig_pair_gain, sig_pair_gains
+
+    for eps in (0.0, 1e-3):
+        z, z_dot = rng.normal(size=6), rng.normal(size=6)
+        q = float(z @ z) + eps * eps
+        c1, n1, c2, n2 = 0.3, 0.65, 0.6, 1.1
+        pair = c1 * sig(z, n1, eps) + c2 * sig(z, n2, eps)
+        np.testing.assert_allclose(sig_pair_gain(q, c1, n1, c2, n2) * z, pair, rtol=1e-14)
+        g, rho = sig_pair_gains(q, c1, n1, c2, n2)
+        assert g == sig_pair_gain(q, c1, n1, c2, n2)
+        np.testing.assert_allclose(rho * float(z @ z_dot) * z + g * z_dot,
+                                   c1 * sig_rate(z, z_dot, n1, eps) + c2 * sig_rate(z, z_dot, n2, eps), rtol=1e-12)
+        h = 1e-6
+        fd = (c1 * sig(z + h * z_dot, n1, eps) + c2 * sig(z + h * z_dot, n2, eps)
+              - c1 * sig(z - h * z_dot, n1, eps) - c2 * sig(z - h * z_dot, n2, eps)) / (2 * h)
+        np.testing.assert_allclose(rho * float(z @ z_dot) * z + g * z_dot, fd, rtol=1e-6, atol=1e-9)

@@ -19,10 +19,3 @@ def test_every_module_opens_with_a_docstring():
     for path in list((ROOT / "airship_fc").rglob("*.py")) + list((ROOT / "sitl").rglob("*.py")):
         text = path.read_text().lstrip()
         assert text.startswith('"""'), path
-
-
-def test_core_imports_no_io_library():
-    for path in (ROOT / "airship_fc" / "core").rglob("*.py"):
-        text = path.read_text()
-        for lib in ("pymavlink", "zenoh", "matplotlib", "socket", "asyncio"):
-            assert f"import {lib}" not in text and f"from {lib}" not in text, (path, lib)

@@ -3,13 +3,25 @@ Real processes, real UDP on loopback; the attacker is a plain pymavlink peer."""
 
 import os
 import re
-import time
 
 import pytest
 
 from airship_fc.errors import ConfigError
 from airship_fc.mavlink.signing import TELEMETRY_IDS, enable_signing, load_key
-from tests.mavlink_peer import LOOPBACK, Peer, finish, free_port, mavlink, start_service, start_sitl, summary
+from airship_fc.telemetry.zenoh_bus import open_session, subscribe
+from tests.mavlink_peer import (
+    LOOPBACK,
+    Peer,
+    finish,
+    free_port,
+    mavlink,
+    start_service,
+    start_sitl,
+    summary,
+    wait_ready,
+    wait_until,
+    zenoh_endpoint,
+)
 
 
 def _key_file(tmp_path, text="correct horse battery staple", mode=0o600, name="key"):
@@ -115,21 +127,22 @@ def test_nothing_received_over_zenoh_reaches_the_vehicle(tmp_path):
     changes nothing: the service only publishes there."""
     import json
 
-    from airship_fc.telemetry.zenoh_bus import open_session
-    from tests.mavlink_peer import zenoh_endpoint
-
     endpoint = zenoh_endpoint()
     port = free_port()
     sitl = start_sitl(port, "--duration", "60")
-    fc = start_service(port, "--duration", "4", "--zenoh-listen", endpoint)
+    fc = start_service(port, "--duration", "5", "--zenoh-listen", endpoint)
+    wait_ready(fc, "open on")
     session = open_session("peer", (), [endpoint])
+    heard = []
+    sub = subscribe(session, "airship/1/*", lambda key, data, t: heard.append(key))
     try:
-        time.sleep(1.5)
+        wait_until(lambda: heard, "telemetry of the service (the peer is connected)")
         for k in ("airship/1/command", "airship/1/mode", "airship/1/status", "airship/1/wrench", "airship/**"):
             for payload in ({"mode": "standby"}, {"command": 176, "param2": 0}, {"force_frd_n": [1e9, 0, 0]}):
                 session.put(k, json.dumps(payload).encode())
         rc, out, err = finish(fc)
     finally:
+        sub.undeclare()
         session.close()
         sitl.terminate()
         finish(sitl)

@@ -6,9 +6,9 @@ import time
 import numpy as np
 import pytest
 
+from airship_fc.analysis.metrics import compute_metrics
 from airship_fc.demo import run_demo
 from airship_fc.mavlink.tlog import read_tlog
-from airship_fc.analysis.metrics import compute_metrics
 from airship_fc.scenario import paper_scenario
 from airship_fc.simulation import SimulationResult, simulate
 from tests.mavlink_peer import (

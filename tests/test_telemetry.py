@@ -48,10 +48,12 @@ DOCUMENTED = {
 
 
 class Listener:
-    """A plain Zenoh subscriber on airship/*/* that only collects what it hears."""
+    """A plain Zenoh subscriber on airship/*/* that only collects what it hears. It connects to
+    ``endpoint`` (a peer listening there already), or with ``listen=True`` listens there itself
+    (for a publisher that connects to it later: no connect back-off to wait out)."""
 
-    def __init__(self, endpoint, delay_s=0.0):
-        self.session = open_session("peer", (), [endpoint])
+    def __init__(self, endpoint, delay_s=0.0, listen=False):
+        self.session = open_session("peer", [endpoint] if listen else (), () if listen else [endpoint])
         self.samples = []
         self.delay_s = delay_s
         self.sub = subscribe(self.session, "airship/*/*", self._on)
@@ -60,6 +62,16 @@ class Listener:
         self.samples.append((key, json.loads(data), t_rx))
         if self.delay_s:
             time.sleep(self.delay_s)  # a stalled ground station
+
+    def wait_for(self, n, what="samples", where=lambda p: True, timeout_s=20.0):
+        """Block until ``n`` samples satisfying ``where`` have arrived; return them."""
+        end = time.monotonic() + timeout_s
+        while True:
+            got = [p for _, p, _ in self.samples if where(p)]
+            if len(got) >= n:
+                return got
+            assert time.monotonic() < end, f"only {len(got)} of {n} {what} heard within {timeout_s} s"
+            time.sleep(0.01)
 
     def close(self):
         self.sub.undeclare()
@@ -83,20 +95,19 @@ def _flight(tmp_path, seconds, endpoint, extra=(), listener_delay=None, gcs_comm
         gcs.target = (LOOPBACK, port)
         # Zenoh delivers only to subscribers already connected: wait until the listener hears the
         # service before making events (the connection takes a few hundred ms to come up).
-        end = time.monotonic() + 10.0
-        while listener is not None and not listener.samples and time.monotonic() < end:
-            time.sleep(0.05)
-        for mode in (0, 1):  # each command is answered before the next (the flight may start late)
-            time.sleep(0.3)
+        if listener is not None:
+            listener.wait_for(1, "samples of the service")
+        for mode in (0, 1):  # each command is answered before the next
             gcs.send(mavlink.MAVLink_command_long_message(1, 191, 176, 0, 1, mode, 0, 0, 0, 0, 0))
             acks = gcs.receive(3.0, until=lambda m: m.get_type() == "COMMAND_ACK" and m.command == 176)
             assert acks and acks[-1].get_type() == "COMMAND_ACK", f"mode {mode} not acknowledged"
+        if listener is not None:  # the events of both commands have reached the listener
+            listener.wait_for(2, "mode_change events", lambda p: p.get("event") == "mode_change")
     rc, out, err = finish(fc)
     sitl.terminate()
     finish(sitl)
     gcs.close()
     if listener is not None:
-        time.sleep(0.3)
         listener.close()
     assert rc == 0, err
     return summary(out), listener
@@ -153,10 +164,16 @@ def test_a_stalled_subscriber_does_not_change_the_control_loop(tmp_path):
 
 def test_gcs_json_against_a_running_service_prints_valid_samples(tmp_path):
     endpoint = zenoh_endpoint()
-    gcs = start(["tools.gcs", "--json", "--connect", endpoint, "--duration", "4"])
-    _flight(tmp_path, 2.5, endpoint)
-    rc, out, err = finish(gcs)
-    assert rc == 0
+    port = free_port()
+    sitl = start_sitl(port, "--duration", "120")
+    fc = start_service(port, "--zenoh-listen", endpoint, "--duration", "60")
+    wait_ready(fc, "open on")  # the ground station connects to a listening service: no back-off
+    rc, out, err = finish(start(["tools.gcs", "--json", "--connect", endpoint, "--count", "150", "--duration", "50"]))
+    fc.terminate()
+    finish(fc)
+    sitl.terminate()
+    finish(sitl)
+    assert rc == 0, err
     lines = [json.loads(line) for line in out.splitlines()]
     assert len(lines) > 100
     for rec in lines:
@@ -171,19 +188,29 @@ def test_gcs_says_when_nothing_is_heard():
     assert "nothing heard" in out  # the dashboard says it too
 
 
+def _replay(log, *args, expect=None, where=lambda p: True):
+    """``airship-replay LOG --zenoh-connect`` to a listening subscriber; waits (up to 20 s) for
+    ``expect`` samples (satisfying ``where``) to arrive. Returns (exit status, stderr, samples)."""
+    endpoint = zenoh_endpoint()
+    listener = Listener(endpoint, listen=True)
+    try:
+        rc, _, err = finish(start(["tools.replay", str(log), "--zenoh-connect", endpoint, *args]))
+        if expect is not None and rc in (0, 1):
+            listener.wait_for(expect, where=where)
+    finally:
+        listener.close()
+    return rc, err, listener.samples
+
+
 def test_replay_onto_zenoh_reproduces_the_samples_in_order_and_on_time(tmp_path):
     _flight(tmp_path, 2.0, zenoh_endpoint())
     recorded = list(read_telemetry_log(tmp_path / "t.jsonl"))
-    endpoint = zenoh_endpoint()
-    listener = Listener(endpoint)
-    rc, _, err = finish(start(["tools.replay", str(tmp_path / "t.jsonl"), "--zenoh-listen", endpoint]))
-    time.sleep(0.3)
-    listener.close()
+    rc, err, samples = _replay(tmp_path / "t.jsonl", expect=len(recorded))
     assert rc == 0, err
-    heard = [(k, p) for k, p, _ in listener.samples]
+    heard = [(k, p) for k, p, _ in samples]
     assert heard == recorded
     t_rec = np.array([p["wall_time_unix_s"] for _, p in recorded])
-    t_rx = np.array([t for _, _, t in listener.samples])
+    t_rx = np.array([t for _, _, t in samples])
     lag = (t_rx - t_rx[0]) - (t_rec - t_rec[0])
     # timing tolerance (stated in docs/telemetry.md): median |error| < 2 ms, max < 20 ms
     assert np.median(np.abs(lag - np.median(lag))) < 0.002
@@ -217,24 +244,16 @@ def test_damaged_telemetry_log_names_the_line_and_replays_what_precedes(tmp_path
     bad.write_bytes(b"\n".join(lines[:50] + [b'{"key": "airship/1/state", "payl'] + lines[50:]))
     with pytest.raises(TelemetryLogError, match=r"line 51 \(byte offset \d+\)"):
         list(read_telemetry_log(bad))
-    endpoint = zenoh_endpoint()
-    listener = Listener(endpoint)
-    rc, _, err = finish(start(["tools.replay", str(bad), "--zenoh-listen", endpoint, "--speed", "4"]))
-    time.sleep(0.3)
-    listener.close()
+    rc, err, samples = _replay(bad, "--speed", "4", expect=49)
     assert rc == 1 and "line 51" in err
-    assert len(listener.samples) == 49
+    assert len(samples) == 49
 
 
 def test_the_ardupilot_log_is_replayed_onto_zenoh_and_mavlink_and_plotted(tmp_path):
-    endpoint = zenoh_endpoint()
-    listener = Listener(endpoint)
-    rc, _, err = finish(start(["tools.replay", str(ARDUPILOT_LOG), "--zenoh-listen", endpoint, "--speed", "20"]))
-    time.sleep(0.3)
-    listener.close()
+    rc, err, samples = _replay(ARDUPILOT_LOG, "--speed", "20", expect=176, where=lambda p: p["topic"] == "state")
     assert rc == 0, err
-    states = [p for _, p, _ in listener.samples if p["topic"] == "state"]
-    status = [p for _, p, _ in listener.samples if p["topic"] == "status"]
+    states = [p for _, p, _ in samples if p["topic"] == "state"]
+    status = [p for _, p, _ in samples if p["topic"] == "status"]
     assert len(states) == 176 and states[0]["source"] == "GLOBAL_POSITION_INT+ATTITUDE"
     assert status and "not an airship" in status[0]["note"]
     # onto MAVLink, as a vehicle, towards a listening ground station
@@ -279,16 +298,17 @@ def test_an_unthreaded_publisher_sends_only_when_pumped_and_in_order(tmp_path):
             pub.pump()
             time.sleep(0.05)
         assert listener.samples, "listener never connected"
-        n0 = len(listener.samples)
+
+        def details():  # the samples of this test (probes still in flight may arrive any time)
+            return [p["detail"] for _, p, _ in listener.samples if p["event"] == "e"]
+
         for i in range(5):
             pub.offer("events", i, i * 0.01, {"event": "e", "detail": str(i)})
-        time.sleep(0.3)
-        assert len(listener.samples) == n0 and pub.queue  # nothing leaves before the owner pumps
+        time.sleep(0.3)  # a window in which a threaded or eager publisher would have sent them
+        assert details() == [] and pub.queue  # nothing leaves before the owner pumps
         pub.pump()
-        end = time.monotonic() + 5.0
-        while time.monotonic() < end and len(listener.samples) < n0 + 5:
-            time.sleep(0.02)
-        assert [p["detail"] for _, p, _ in listener.samples[n0:]] == ["0", "1", "2", "3", "4"]
+        listener.wait_for(5, "pumped samples", lambda p: p["event"] == "e", timeout_s=5.0)
+        assert details() == ["0", "1", "2", "3", "4"]
     finally:
         listener.close()
         pub.close()

@@ -15,6 +15,7 @@ import select
 import socket
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 
 LOOPBACK = "127.0.0.1"
@@ -40,6 +41,7 @@ class UdpProxy:
         self.faults = {"up": Faults(), "down": Faults()}
         self.counts = {d: {"in": 0, "dropped": 0, "duplicated": 0} for d in ("up", "down")}
         self.up_datagrams: list[bytes] = []
+        self.down_recent: deque = deque(maxlen=8)  # the vehicle's newest datagrams (even while paused)
         self.paused = False  # drop everything in both directions (a link outage)
         self._rng = random.Random(seed)
         self._queue: list = []  # (due, seq, sock, data, addr)
@@ -87,6 +89,7 @@ class UdpProxy:
                     self.up_datagrams.append(data)
                     self._schedule("up", data)
                 else:
+                    self.down_recent.append(data)
                     self._schedule("down", data)
             now = time.monotonic()
             while True:

@@ -149,7 +149,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--law", default=None)
     p.add_argument("--observer", default=None)
     p.add_argument("--zenoh-listen", action="append", default=None,
-                   help="Zenoh endpoint to listen on (default tcp/127.0.0.1:7447), as the live service does")
+                   help="Zenoh endpoint to listen on, as the live service does (default tcp/127.0.0.1:7447 "
+                        "unless --zenoh-connect is given)")
     p.add_argument("--zenoh-connect", action="append", default=None)
     p.add_argument("--vehicle-id", default="1", help="vehicle id for samples made from a tlog")
     p.add_argument("--wait", type=float, default=5.0, help="wait up to this long for a subscriber (s)")
@@ -172,7 +173,8 @@ def main(argv: list[str] | None = None) -> int:
             samples, damage = telemetry_samples(args.log)
         if not samples:
             raise LogError(f"{args.log}: nothing to replay" + (f" ({damage})" if damage else ""))
-        listen = args.zenoh_listen if args.zenoh_listen is not None else [DEFAULT_ENDPOINT]
+        listen = args.zenoh_listen if args.zenoh_listen is not None else (
+            [] if args.zenoh_connect else [DEFAULT_ENDPOINT])
         replay_zenoh(samples, args.speed, args.start, args.end, listen, args.zenoh_connect or (), args.quiet,
                      args.wait)
         if damage is not None:

@@ -13,10 +13,10 @@ import numpy as np
 
 from airship_fc.core.bounds import MAX_NORMALIZED_ERROR, PrescribedBound
 from airship_fc.core.kinematics import FrameTerms, wrap_angle
-from airship_fc.core.model import AirshipModel
-from airship_fc.core.observers import DisturbanceObserver
 from airship_fc.core.laws import ControlLaw
 from airship_fc.core.limits import WrenchLimiter
+from airship_fc.core.model import AirshipModel
+from airship_fc.core.observers import DisturbanceObserver
 from airship_fc.core.reference import Trajectory
 from airship_fc.errors import InvalidStateError
 

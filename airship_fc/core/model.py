@@ -23,7 +23,6 @@ from airship_fc.core.kinematics import kinematic_rates_trig
 from airship_fc.errors import ParameterError
 from airship_fc.validate import Number, Numbers, check, check_fields
 
-
 _POSITIVE = Number(gt=0, expected="a positive value")
 _NON_NEGATIVE = Number(ge=0, expected="a non-negative value")
 

@@ -109,7 +109,7 @@ class SplineTrajectory(PathTrajectory):
     """
 
     def __init__(self, times_s, positions_ned_m):
-        from scipy.interpolate import make_interp_spline
+        from scipy.interpolate import make_interp_spline  # here: scipy.interpolate takes 0.4 s to import
 
         t = np.asarray(times_s, dtype=float)
         pts = np.asarray(positions_ned_m, dtype=float)

@@ -17,6 +17,9 @@ import sys
 import tempfile
 from pathlib import Path
 
+import pymavlink.dialects.v20 as v20
+from pymavlink.generator import mavgen, mavparse
+
 HERE = Path(__file__).resolve().parent
 XML = HERE / "airship.xml"
 GENERATED = HERE / "airship_dialect.py"
@@ -25,9 +28,6 @@ DIALECT_NAME = "airship"
 
 def generate(output: Path) -> None:
     """Run pymavlink's mavgen on airship.xml, writing a Python module to ``output``."""
-    import pymavlink.dialects.v20 as v20
-    from pymavlink.generator import mavgen, mavparse
-
     with tempfile.TemporaryDirectory() as tmp:
         # mavgen resolves <include> next to the including file: put ours beside common.xml's copy
         src = Path(v20.__file__).parent
@@ -47,8 +47,6 @@ def generate(output: Path) -> None:
 
 def install_into_pymavlink() -> Path:
     """Copy the generated module (and the XML) into pymavlink's v20 dialect folder."""
-    import pymavlink.dialects.v20 as v20
-
     dest = Path(v20.__file__).parent
     shutil.copy(GENERATED, dest / f"{DIALECT_NAME}.py")
     shutil.copy(XML, dest / f"{DIALECT_NAME}.xml")

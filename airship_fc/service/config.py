@@ -14,7 +14,7 @@ from airship_fc.core.observers import OBSERVERS
 from airship_fc.errors import ConfigError, read_toml
 from airship_fc.mavlink.enums import COMP_ID_ONBOARD_COMPUTER, GCS_SYSTEM_ID
 from airship_fc.runtime.realtime import check_priority
-from airship_fc.telemetry.zenoh_bus import TelemetryConfig
+from airship_fc.telemetry.config import TelemetryConfig
 from airship_fc.validate import (
     Custom,
     Flag,

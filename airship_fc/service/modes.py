@@ -100,8 +100,9 @@ class ModeMachine:
             return self._enter(FailsafeFlag.STATE_INVALID, "invalid state")
         return []
 
-    def state_accepted(self) -> None:
+    def state_accepted(self) -> list[Event]:
         self.invalid_streak = 0
+        return []
 
     def lockstep_step(self) -> list[Event]:
         """A valid state of a new lockstep step: failsafe (if any) is over."""
@@ -128,7 +129,9 @@ class ModeMachine:
 
     # -- a control step --------------------------------------------------------------------
     def step(self, outcome: StepOutcome) -> tuple[list[Event], bool]:
-        """The law ran; returns (events, re-arm the bound now)."""
+        """The law ran (it runs in TRACKING only); returns (events, re-arm the bound now)."""
+        if self.mode != Mode.TRACKING:
+            raise RuntimeError(f"a control step reported in {self.mode.label}: the law runs only while tracking")
         events = []
         if outcome.command_fault:
             self.flags |= FailsafeFlag.COMMAND_FAULT
@@ -158,9 +161,10 @@ class ModeMachine:
                                 f"max |e|/bound = {outcome.normalized_error:.4f} at t = {outcome.t_s:.2f} s"))
         return events, rearm
 
-    def command_fault(self) -> None:
+    def command_fault(self) -> list[Event]:
         """A non-finite setpoint was about to be sent (zero was sent instead)."""
         self.flags |= FailsafeFlag.COMMAND_FAULT
+        return []
 
     # -- transitions ------------------------------------------------------------------------
     def _enter(self, flag: FailsafeFlag, why: str) -> list[Event]:

@@ -19,64 +19,23 @@ import json
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
 
-from airship_fc.errors import AirshipFcError, ConfigError
+import zenoh
+
+from airship_fc.errors import AirshipFcError
+from airship_fc.telemetry.config import DEFAULT_ENDPOINT, DEFAULT_RATES_HZ, TelemetryConfig
 from airship_fc.telemetry.jsonl import TelemetryLogWriter
 from airship_fc.telemetry.payloads import envelope
 from airship_fc.telemetry.schema import TOPICS, key
-from airship_fc.validate import Custom, Flag, Integer, Items, Text, check, check_fields, number
 
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
-DEFAULT_RATES_HZ = {"state": 25.0, "reference": 10.0, "errors": 25.0, "observer": 10.0, "wrench": 25.0,
-                    "status": 2.0}
-
+__all__ = ["DEFAULT_ENDPOINT", "DEFAULT_RATES_HZ", "TelemetryConfig", "TelemetryError", "TelemetryPublisher",
+           "open_session", "session_config", "subscribe"]
 
 class TelemetryError(AirshipFcError, RuntimeError):
     """A Zenoh session cannot be opened (bad endpoint, port in use...)."""
 
 
-def _rates(value, key_, error) -> dict:
-    if not isinstance(value, dict):
-        raise error(f"expected a table of topic = rate in Hz, got {value!r}", key=key_)
-    rates = dict(DEFAULT_RATES_HZ)
-    for topic, rate in value.items():
-        if topic not in DEFAULT_RATES_HZ:
-            raise error(f"unknown topic (expected one of: {', '.join(DEFAULT_RATES_HZ)})", key=f"{key_}.{topic}")
-        rates[topic] = number(rate, f"{key_}.{topic}", ge=0, expected="a rate >= 0 Hz", error=error)
-    return rates
-
-
-def _vehicle_id(value, key_, error) -> str:
-    if not isinstance(value, str) or not value or any(c in value for c in "/*$?#"):
-        raise error(f"expected a non-empty key chunk without / * $ ? #, got {value!r}", key=key_)
-    return value
-
-
-@dataclass(frozen=True)
-class TelemetryConfig:
-    """``[telemetry]``: ``enabled``, ``vehicle_id``, ``mode`` (peer | client), ``listen`` and
-    ``connect`` endpoint lists, ``rates_hz`` per topic, ``queue_size`` of the hand-off, ``log``
-    (telemetry log path)."""
-
-    enabled: bool = check(True, Flag())
-    vehicle_id: str = check("1", Custom(_vehicle_id))
-    mode: str = check("peer", Text(choices=("peer", "client")))
-    listen: tuple[str, ...] = check((DEFAULT_ENDPOINT,), Items('endpoint strings like "tcp/127.0.0.1:7447"'))
-    connect: tuple[str, ...] = check((), Items('endpoint strings like "tcp/127.0.0.1:7447"'))
-    rates_hz: dict = check(rule=Custom(_rates), default_factory=lambda: dict(DEFAULT_RATES_HZ))
-    queue_size: int = check(1000, Integer(ge=1))
-    log: str | None = check(None, Text(optional=True))
-
-    def __post_init__(self) -> None:
-        check_fields(self, "telemetry.")
-        if self.mode == "client" and not self.connect:
-            raise ConfigError("client mode needs a router address in connect", key="telemetry.connect")
-
-
 def session_config(mode: str = "peer", listen=(), connect=()):
-    import zenoh
-
     c = zenoh.Config()
     c.insert_json5("mode", json.dumps(mode))
     c.insert_json5("scouting/multicast/enabled", "false")
@@ -91,8 +50,6 @@ def session_config(mode: str = "peer", listen=(), connect=()):
 
 
 def open_session(mode: str = "peer", listen=(), connect=()):
-    import zenoh
-
     try:
         return zenoh.open(session_config(mode, listen, connect))
     except Exception as exc:  # zenoh raises ZError for a bad or busy endpoint
@@ -116,8 +73,6 @@ class TelemetryPublisher:
         self._cv = threading.Condition()
         self._closing = False
         self.session = open_session(config.mode, config.listen, config.connect)
-        import zenoh
-
         self._publishers = {t: self.session.declare_publisher(key(self.vehicle_id, t),
                                                                congestion_control=zenoh.CongestionControl.DROP)
                             for t in TOPICS}

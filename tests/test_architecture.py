@@ -1,0 +1,130 @@
+"""The layout keeps its rules (docs/architecture.md): imports run one way — core <- adapters <-
+service, SITL, tools — no package of airship_fc imports sitl or tools, and there is no cycle.
+
+The rules are read from the source (every import statement, also those inside functions), so
+a new import that breaks them fails here, whoever writes it."""
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PKG = ROOT / "airship_fc"
+
+#: what each part of airship_fc may import from airship_fc (besides itself). A part is a
+#: subpackage (core, sim, mavlink, ...) or a top-level module (errors, scenario, ...).
+ALLOWED = {
+    "errors": set(),
+    "validate": {"errors"},
+    "console": set(),
+    "progress": set(),
+    "core": {"errors", "validate"},
+    "runtime": {"errors", "validate"},
+    "sim": {"core", "errors", "validate"},
+    "params": {"core", "errors", "validate"},
+    "scenario": {"core", "sim", "params", "errors", "validate"},
+    "mavlink": {"core", "runtime", "errors", "validate"},
+    "telemetry": {"runtime", "errors", "validate"},
+    "simulation": {"core", "sim", "scenario", "errors"},
+    "analysis": {"core", "simulation", "scenario", "mavlink", "telemetry", "errors", "validate"},
+    "service": {"core", "scenario", "mavlink", "telemetry", "runtime", "errors", "validate"},
+    "demo": {"analysis", "mavlink", "progress", "runtime", "scenario", "simulation", "errors"},
+    "cli": {"analysis", "console", "core", "demo", "errors", "progress", "scenario", "service", "simulation"},
+}
+
+
+def _imports(path: Path) -> set[str]:
+    """Every module name imported by a file (absolute imports; relative ones resolved)."""
+    tree = ast.parse(path.read_text(), str(path))
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:  # relative: resolve against the file's package
+                base = path.relative_to(ROOT).with_suffix("").parts[:-node.level]
+                names.add(".".join(base + ((node.module,) if node.module else ())))
+            elif node.module:
+                names.add(node.module)
+                names |= {f"{node.module}.{a.name}" for a in node.names}
+    return names
+
+
+def _part(module: str) -> str | None:
+    parts = module.split(".")
+    return parts[1] if parts[0] == "airship_fc" and len(parts) > 1 else None
+
+
+def _modules(folder: Path):
+    return [p for p in folder.rglob("*.py") if p.name != "airship_dialect.py"]
+
+
+def test_no_module_of_airship_fc_imports_sitl_or_tools():
+    for path in _modules(PKG):
+        bad = {n for n in _imports(path) if n.split(".")[0] in ("sitl", "tools", "tests")}
+        assert not bad, (str(path.relative_to(ROOT)), bad)
+
+
+def test_every_part_imports_only_what_its_layer_allows():
+    seen_parts = set()
+    for path in _modules(PKG):
+        rel = path.relative_to(PKG)
+        if rel.name == "__init__.py" and len(rel.parts) == 1:
+            continue
+        me = rel.parts[0].removesuffix(".py")
+        seen_parts.add(me)
+        assert me in ALLOWED, f"{rel}: a new part of airship_fc; give it a row in ALLOWED (and docs/architecture.md)"
+        used = {_part(n) for n in _imports(path)} - {None, me}
+        assert used <= ALLOWED[me], (str(rel), sorted(used - ALLOWED[me]))
+    assert seen_parts == set(ALLOWED), sorted(set(ALLOWED) - seen_parts)
+
+
+def test_the_allowed_imports_have_no_cycle():
+    state = {}
+
+    def visit(part, trail):
+        assert state.get(part) != "open", " -> ".join(trail + [part])
+        if state.get(part) == "done":
+            return
+        state[part] = "open"
+        for dep in ALLOWED[part]:
+            visit(dep, trail + [part])
+        state[part] = "done"
+
+    for part in ALLOWED:
+        visit(part, [])
+
+
+def test_sitl_uses_the_model_never_the_service_and_tools_are_leaves():
+    for path in _modules(ROOT / "sitl"):
+        names = _imports(path)
+        assert not {n for n in names if n.startswith(("airship_fc.service", "tools"))}, (path, names)
+    for path in _modules(ROOT / "sitl") + _modules(PKG):
+        assert not {n for n in _imports(path) if n.split(".")[0] == "tools"}, path
+
+
+def test_core_imports_no_io_library():
+    io = {"pymavlink", "zenoh", "matplotlib", "socket", "asyncio", "subprocess", "logging", "threading"}
+    for path in _modules(PKG / "core"):
+        roots = {n.split(".")[0] for n in _imports(path)}
+        assert not roots & io, (path, roots & io)
+
+
+def test_only_the_adapters_import_pymavlink_and_zenoh():
+    for path in _modules(PKG):
+        roots = {n.split(".")[0] for n in _imports(path)}
+        part = path.relative_to(PKG).parts[0]
+        if "pymavlink" in roots:
+            assert part == "mavlink", path
+        if "zenoh" in roots:
+            assert path.name == "zenoh_bus.py", path
+
+
+def test_library_code_reports_through_logging_not_print():
+    """Diagnostics go through ``logging``; only entry points and tools print (results to
+    stdout, or the one-line error of airship_fc.console)."""
+    printing = {"cli.py", "console.py", "demo.py", "dialect.py", "service.py"}
+    for path in _modules(PKG):
+        tree = ast.parse(path.read_text())
+        calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", None) == "print"]
+        if path.name not in printing:
+            assert not calls, f"{path.relative_to(ROOT)}: print() in library code; use logging"

@@ -1,0 +1,131 @@
+"""The control service built in-process and driven through a real UDP socket on 127.0.0.1 by a
+scripted vehicle on the same event loop (no subprocess, no clock: lockstep). States in,
+setpoints out, compared bit for bit with the controller run directly; invalid states tripping
+failsafe and a valid one ending it; an operator's mode commands acknowledged and obeyed."""
+
+import asyncio
+
+import numpy as np
+
+from airship_fc.core.model import AirshipModel
+from airship_fc.mavlink import messages
+from airship_fc.mavlink.enums import ALL_AXES_VALID, COMP_ID_ONBOARD_COMPUTER, GCS_SYSTEM_ID, Mode
+from airship_fc.mavlink.link import MavlinkEndpoint, mavlink
+from airship_fc.scenario import build_controller, paper_scenario
+from airship_fc.service.config import ServiceConfig
+from airship_fc.service.service import ControlService
+from airship_fc.sim.plant import Plant
+from airship_fc.telemetry.config import TelemetryConfig
+
+SCENARIO = paper_scenario()
+DT = SCENARIO.control_dt
+
+
+class ScriptedVehicle:
+    """A MAVLink vehicle whose every message is sent by the test, on the test's event loop."""
+
+    def __init__(self):
+        self.inbox: asyncio.Queue = asyncio.Queue()
+        self.endpoint = MavlinkEndpoint("udpin:127.0.0.1:0", 1, 1, on_message=lambda m, a: self.inbox.put_nowait(m))
+        self.gcs = mavlink.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=190)  # commands routed via the vehicle
+
+    async def expect(self, what, predicate, timeout_s=10.0):
+        async def scan():
+            while True:
+                m = await self.inbox.get()
+                if predicate(m):
+                    return m
+        try:
+            return await asyncio.wait_for(scan(), timeout_s)
+        except asyncio.TimeoutError:
+            raise AssertionError(f"no {what} from the service within {timeout_s} s") from None
+
+    async def state(self, k, y, x):
+        """Send the state of step ``k``; return the setpoint that answers it."""
+        self.endpoint.send(messages.airship_state(k, DT, y, x))
+        return await self.expect(f"setpoint for step {k}",
+                                 lambda m: m.get_type() == "AIRSHIP_WRENCH_SETPOINT" and m.step == k)
+
+    async def command_mode(self, mode: Mode):
+        frame = mavlink.MAVLink_command_long_message(1, COMP_ID_ONBOARD_COMPUTER, mavlink.MAV_CMD_DO_SET_MODE, 0,
+                                                     mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(mode), 0, 0, 0, 0,
+                                                     0).pack(self.gcs)
+        self.endpoint.forward(frame)
+        return await self.expect("COMMAND_ACK", lambda m: m.get_type() == "COMMAND_ACK")
+
+
+async def _until(condition, what, timeout_s=10.0):
+    """Yield to the event loop until ``condition()`` holds (the service runs on this loop)."""
+    loop = asyncio.get_running_loop()
+    end = loop.time() + timeout_s
+    while not condition():
+        assert loop.time() < end, f"not reached within {timeout_s} s: {what}"
+        await asyncio.sleep(0.001)
+
+
+def _wrench(m):
+    return np.array(list(m.force) + list(m.torque))
+
+
+async def _fly():
+    vehicle = ScriptedVehicle()
+    await vehicle.endpoint.open()
+    port = vehicle.endpoint.local_address[1]
+    config = ServiceConfig(connection=f"udpout:127.0.0.1:{port}", lockstep=True, failsafe_periods=5,
+                           telemetry=TelemetryConfig(enabled=False))
+    service = ControlService(config, SCENARIO)
+    run = asyncio.create_task(service.run())
+    await vehicle.expect("heartbeat", lambda m: m.get_type() == "HEARTBEAT")  # the vehicle learns its address
+    vehicle.endpoint.send(messages.vehicle_heartbeat())
+    plant = Plant(AirshipModel(SCENARIO.truth_params), SCENARIO.disturbance, 1.0 / SCENARIO.physics_rate_hz,
+                  np.concatenate([SCENARIO.y0, SCENARIO.x0]))
+    ref = build_controller(SCENARIO)
+    out = {"tracking": [], "expected": []}
+    for k in range(50):  # tracking from the start, as the paper does
+        y, x = plant.q[:6].copy(), plant.q[6:].copy()
+        sp = await vehicle.state(k, y, x)
+        assert sp.valid_mask == ALL_AXES_VALID
+        out["tracking"].append(_wrench(sp))
+        out["expected"].append(ref.step(k, y, x))
+        plant.advance(_wrench(sp), SCENARIO.substeps)
+    # five states that are not finite: the lockstep failsafe trips, nothing is answered
+    y, x = plant.q[:6].copy(), plant.q[6:].copy()
+    for _ in range(5):
+        vehicle.endpoint.send(messages.airship_state(50, DT, y, [np.nan] * 6))
+    await _until(lambda: service.modes.mode == Mode.FAILSAFE, "failsafe after 5 invalid states")
+    sp50 = await vehicle.state(50, y, x)  # valid again: failsafe over, tracking restarts from this state
+    ref.start_tracking(50, y)
+    out["restart_expected"] = ref.step(50, y, x)
+    out["restart"] = _wrench(sp50)
+    plant.advance(out["restart"], SCENARIO.substeps)
+    ack = await vehicle.command_mode(Mode.STANDBY)
+    out["ack_standby"] = ack.result
+    y, x = plant.q[:6].copy(), plant.q[6:].copy()
+    out["standby"] = await vehicle.state(51, y, x)
+    plant.advance(np.zeros(6), SCENARIO.substeps)
+    out["ack_tracking"] = (await vehicle.command_mode(Mode.TRACKING)).result
+    y, x = plant.q[:6].copy(), plant.q[6:].copy()
+    sp52 = await vehicle.state(52, y, x)
+    ref.start_tracking(52, y)
+    out["back_expected"], out["back"] = ref.step(52, y, x), _wrench(sp52)
+    service.stop()
+    await run
+    vehicle.endpoint.close()
+    return service.summary(), out
+
+
+def test_the_service_in_process_obeys_states_failsafe_and_commands():
+    summary, out = asyncio.run(_fly())
+    # tracking: every setpoint is exactly the controller's wrench for the state sent
+    np.testing.assert_array_equal(np.array(out["tracking"]), np.array(out["expected"]))
+    # invalid states: counted by reason, failsafe entered; the next valid state ends it and the
+    # law restarts from that state (its first wrench equals a fresh start there)
+    assert summary["rejected_by_reason"]["non_finite:AIRSHIP_STATE"] == 5
+    assert summary["failsafe_events"] == ["enter: invalid state", "exit"]
+    np.testing.assert_array_equal(out["restart"], out["restart_expected"])
+    # the operator: standby acknowledged and a setpoint with no valid component; tracking again
+    # from the state of that moment
+    assert out["ack_standby"] == mavlink.MAV_RESULT_ACCEPTED == out["ack_tracking"]
+    assert out["standby"].valid_mask == 0 and not any(out["standby"].force) and not any(out["standby"].torque)
+    np.testing.assert_array_equal(out["back"], out["back_expected"])
+    assert summary["mode"] == "tracking" and summary["steps"] == 53 and summary["lockstep"]
