@@ -7,9 +7,9 @@ of Hz, got -5``). Two forms of the same checks:
 
 - functions for one value: :func:`number`, :func:`integer`, :func:`numbers`, :func:`string`,
   :func:`boolean`, :func:`one_of`, :func:`known_keys`;
-- declarative field checks for frozen dataclasses (``x: float = check(0.3, Number(gt=0))``),
-  run by :func:`check_fields` in ``__post_init__`` and fed from a TOML table by
-  :func:`from_table`, which also refuses unknown keys.
+- declarative field rules for frozen dataclasses (``x: float = check(0.3, Number(gt=0))``: the
+  same functions with their options), run by :func:`check_fields` in ``__post_init__`` and fed
+  from a TOML table by :func:`from_table`, which also refuses unknown keys.
 
 Every check raises the caller's error class (:class:`~airship_fc.errors.ConfigError` or a
 subclass) and returns the value in its canonical type (float, int, tuple). It imports nothing
@@ -110,98 +110,65 @@ def known_keys(table: dict, allowed, section: str | None = None, *, error: type[
                     key=f"{section}.{k}" if section else k)
 
 
-# -- declarative field checks ------------------------------------------------------------
-@dataclasses.dataclass(frozen=True)
-class Number:
-    """A field holding :func:`number` (``optional``: None allowed)."""
-
-    gt: float | None = None
-    ge: float | None = None
-    lt: float | None = None
-    le: float | None = None
-    optional: bool = False
-    expected: str | None = None
-    message: str | None = None
-
-    def __call__(self, value, key, error):
-        if value is None and self.optional:
-            return None
-        return number(value, key, error=error, gt=self.gt, ge=self.ge, lt=self.lt, le=self.le,
-                      expected=self.expected, message=self.message)
+def text(value, key: str, *, error: type[ConfigError] = ConfigError, choices=None) -> str:
+    """A string; with ``choices``, one of them (message: ``expected 'a' or 'b'``)."""
+    if choices is not None and value not in choices:
+        _fail(error, key, value, " or ".join(repr(c) for c in choices), None)
+    return string(value, key, error=error)
 
 
-@dataclasses.dataclass(frozen=True)
-class Integer:
-    ge: int | None = None
-    le: int | None = None
-    optional: bool = False
-    expected: str | None = None
-
-    def __call__(self, value, key, error):
-        if value is None and self.optional:
-            return None
-        return integer(value, key, error=error, ge=self.ge, le=self.le, expected=self.expected)
-
-
-@dataclasses.dataclass(frozen=True)
-class Numbers:
-    """A field holding :func:`numbers` (a tuple of ``n``)."""
-
-    n: int
-    gt: float | None = None
-    ge: float | None = None
-    optional: bool = False
-    expected: str | None = None
-    message: str | None = None
-
-    def __call__(self, value, key, error):
-        if value is None and self.optional:
-            return None
-        return numbers(value, key, self.n, error=error, gt=self.gt, ge=self.ge, expected=self.expected,
-                       message=self.message)
-
-
-@dataclasses.dataclass(frozen=True)
-class Text:
-    """A string field; with ``choices``, one of them (message: ``expected 'a' or 'b'``)."""
-
-    choices: tuple[str, ...] | None = None
-    optional: bool = False
-
-    def __call__(self, value, key, error):
-        if value is None and self.optional:
-            return None
-        if self.choices is not None and value not in self.choices:
-            _fail(error, key, value, " or ".join(repr(c) for c in self.choices), None)
-        return string(value, key, error=error)
-
-
-@dataclasses.dataclass(frozen=True)
-class Flag:
-    def __call__(self, value, key, error):
-        return boolean(value, key, error=error)
-
-
-@dataclasses.dataclass(frozen=True)
-class Items:
+def items(value, key: str, *, error: type[ConfigError] = ConfigError, expected: str = "strings") -> tuple[str, ...]:
     """A list of strings (kept as a tuple); ``expected`` describes one entry."""
-
-    expected: str = "strings"
-
-    def __call__(self, value, key, error):
-        if isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value):
-            return tuple(value)
-        _fail(error, key, value, f"a list of {self.expected}", None)
+    if isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value):
+        return tuple(value)
+    _fail(error, key, value, f"a list of {expected}", None)
 
 
-@dataclasses.dataclass(frozen=True)
-class Custom:
+# -- declarative field checks ------------------------------------------------------------
+class Rule:
+    """A field's rule: ``fn(value, key, error=..., **options)`` returning the canonical value;
+    with ``optional``, None passes as None."""
+
+    __slots__ = ("fn", "optional", "options")
+
+    def __init__(self, fn: Callable, optional: bool = False, **options):
+        self.fn, self.optional, self.options = fn, optional, options
+
+    def __call__(self, value, key: str, error: type[ConfigError]):
+        if value is None and self.optional:
+            return None
+        return self.fn(value, key, error=error, **self.options)
+
+
+def Number(optional: bool = False, **limits) -> Rule:  # noqa: N802 (a rule reads like a type)
+    """:func:`number` (``gt``, ``ge``, ``lt``, ``le``, ``expected``, ``message``)."""
+    return Rule(number, optional, **limits)
+
+
+def Integer(optional: bool = False, **limits) -> Rule:  # noqa: N802
+    return Rule(integer, optional, **limits)
+
+
+def Numbers(n: int, optional: bool = False, **limits) -> Rule:  # noqa: N802
+    """:func:`numbers`: a tuple of ``n``."""
+    return Rule(numbers, optional, n=n, **limits)
+
+
+def Text(choices=None, optional: bool = False) -> Rule:  # noqa: N802
+    return Rule(text, optional, choices=choices)
+
+
+def Flag() -> Rule:  # noqa: N802
+    return Rule(boolean)
+
+
+def Items(expected: str = "strings") -> Rule:  # noqa: N802
+    return Rule(items, expected=expected)
+
+
+def Custom(fn: Callable[..., Any]) -> Rule:  # noqa: N802
     """Any other rule: ``fn(value, key, error) -> canonical value`` (raises ``error``)."""
-
-    fn: Callable[[Any, str, type], Any]
-
-    def __call__(self, value, key, error):
-        return self.fn(value, key, error)
+    return Rule(lambda value, key, error: fn(value, key, error))
 
 
 def check(default=dataclasses.MISSING, rule=None, *, default_factory=dataclasses.MISSING):

@@ -26,6 +26,7 @@ from airship_fc.validate import (
     check,
     check_fields,
     from_table,
+    integer,
     known_keys,
     one_of,
 )
@@ -41,13 +42,13 @@ def _named(registry, what):
 def _command_sources(value, key, error) -> tuple[tuple[int, int], ...]:
     if not isinstance(value, (list, tuple)):
         raise error(f"expected a list of [system, component] pairs, got {value!r}", key=key)
+    pairs = "[system 1-255, component 0-255] pairs"
     out = []
     for src in value:
-        if (not isinstance(src, (list, tuple)) or len(src) != 2
-                or not all(isinstance(v, int) and not isinstance(v, bool) for v in src)
-                or not 1 <= src[0] <= 255 or not 0 <= src[1] <= 255):
-            raise error(f"expected [system 1-255, component 0-255] pairs, got {src!r}", key=key)
-        out.append((int(src[0]), int(src[1])))
+        if not isinstance(src, (list, tuple)) or len(src) != 2:
+            raise error(f"expected {pairs}, got {src!r}", key=key)
+        out.append((integer(src[0], key, ge=1, le=255, error=error, expected=pairs),
+                    integer(src[1], key, ge=0, le=255, error=error, expected=pairs)))
     return tuple(out)
 
 

@@ -4,9 +4,8 @@ It reads the vehicle's state over MAVLink (``vehicle_link``), runs observer and 
 (``airship_fc.core``) once per control period, sends AIRSHIP_WRENCH_SETPOINT, and publishes
 telemetry (``airship_fc.telemetry``). What it does in each mode and when it changes mode is
 decided by the pure :class:`~airship_fc.service.modes.ModeMachine`; this module only carries
-it out. Clocks: real time (periods of ``service.periods`` on a fixed-rate clock, overruns
-counted) or lockstep (one control step per vehicle state with a step counter, answered with
-that step). A setpoint with NaN or inf is never sent.
+it out; when a period is served is the clock's business (``service.clocks``: real time or
+lockstep). A setpoint with NaN or inf is never sent.
 """
 
 from __future__ import annotations
@@ -26,15 +25,15 @@ from airship_fc.mavlink.enums import ALL_AXES_VALID, Law, Mode
 from airship_fc.mavlink.link import parse_url
 from airship_fc.mavlink.signing import signing_counters
 from airship_fc.mavlink.state import VehicleState
-from airship_fc.runtime.clock import FixedRateClock
 from airship_fc.runtime.realtime import GcMonitor, prepare_loop
 from airship_fc.runtime.stats import DurationStats
 from airship_fc.scenario import build_controller, load_scenario
 from airship_fc.service.cli import config_from_args
+from airship_fc.service.clocks import LockstepClock, RealtimeClock
 from airship_fc.service.config import ServiceConfig
 from airship_fc.service.modes import Event, ModeMachine, StepOutcome
-from airship_fc.service.periods import Periods
 from airship_fc.service.record import FlightRecord
+from airship_fc.service.telemetry_out import TelemetryOut
 from airship_fc.service.vehicle_link import VehicleLink
 from airship_fc.telemetry import payloads
 from airship_fc.telemetry.zenoh_bus import TelemetryPublisher
@@ -66,24 +65,18 @@ class ControlService:
                                  lockstep=config.lockstep, failsafe_periods=config.failsafe_periods,
                                  bound_recovery_periods=config.bound_recovery_periods)
         self.link = VehicleLink(config, self._on_state, self._on_state_rejected, self._on_set_mode)
-        self.periods = Periods(self.dt)
+        self.clock = LockstepClock(self) if config.lockstep else RealtimeClock(self, self.dt)
         self.state: VehicleState | None = None
         self.jitter, self.latency, self.compute = DurationStats(), DurationStats(), DurationStats()
         self.record = FlightRecord() if config.record else None
-        self.telemetry = None  # TelemetryPublisher, opened in run()
-        rate = 1.0 / self.dt
-        self.tel_every = {t: (max(1, round(rate / r)) if r > 0 else 0) for t, r in config.telemetry.rates_hz.items()}
+        self.telemetry: TelemetryOut | None = None  # opened in run()
         self.status_every = max(1, round(1.0 / (config.status_rate_hz * self.dt)))
         self.n_steps = None if config.duration_s is None else int(math.floor(config.duration_s / self.dt + 1e-9))
         self.steps_done = 0
-        self.timer_kind = None
         self.scheduling = None
         self.gc = GcMonitor()
         self._step = 0  # the reference step of the period being served (telemetry stamps)
-        self._realtime = False
-        self._ref_offset = 0  # real time: reference step = period + this (the vehicle's step - ours)
-        self._last_step = None  # lockstep: the vehicle step answered last
-        self._last_setpoint = None  # (step, wrench, valid_mask)
+        self.last_setpoint = None  # (step, wrench, valid_mask)
         self._stepped = False  # the law ran in this period
         self._stop = asyncio.Event()
 
@@ -91,10 +84,7 @@ class ControlService:
     def _on_state(self, state: VehicleState) -> None:
         self.modes.state_accepted()
         self.state = state
-        if self.config.lockstep and state.step is not None:
-            self._lockstep_step(state)
-        elif self._realtime:
-            self._serve(self.periods.tick(time.monotonic()))
+        self.clock.on_state(state)
 
     def _on_state_rejected(self) -> None:
         self._publish_events(self.modes.state_rejected())
@@ -105,11 +95,29 @@ class ControlService:
             self.controller.limiter.reset()  # no setpoints in standby: the vehicle goes to zero
 
     def _publish_events(self, events: list[Event]) -> None:
-        if self.telemetry is not None:
-            for e in events:
-                self.telemetry.offer("events", self._step, self._step * self.dt, payloads.event(e.name, e.detail))
+        if self.telemetry is not None and events:
+            self.telemetry.events(self._step, events)
 
     # -- one control period ----------------------------------------------------------------
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    def serve(self, k_ref: int, state: VehicleState | None, events: list[Event], send: bool = True) -> None:
+        """The control period of reference step ``k_ref`` (the clock decided it is due), with
+        ``state`` (None: no fresh one) and the mode machine's ``events`` of this period; the
+        current mode's setpoint is sent unless ``send`` is false (standby in real time)."""
+        self._step = k_ref
+        self._publish_events(events)
+        if send:
+            c0 = time.perf_counter()
+            tau, mask = self._output(k_ref, state)
+            self.send_setpoint(k_ref, tau, mask)
+            self.compute.add(time.perf_counter() - c0)
+            if state is not None:
+                self.latency.add(time.monotonic() - state.received_s)
+        self._after_step(k_ref)
+
     def _output(self, k_ref: int, state: VehicleState | None) -> tuple[np.ndarray, int]:
         """What the current mode sends for reference step ``k_ref``: (wrench, valid mask)."""
         mode = self.modes.mode
@@ -144,11 +152,11 @@ class ControlService:
                             mode=int(self.modes.mode))
         return tau, ALL_AXES_VALID
 
-    def _send_setpoint(self, step: int, tau: np.ndarray, mask: int) -> None:
+    def send_setpoint(self, step: int, tau: np.ndarray, mask: int) -> None:
         if not all(math.isfinite(v) for v in tau):  # never: the controller guarantees it; still, never send it
             tau, mask = np.zeros(6), ALL_AXES_VALID
             self.modes.command_fault()
-        self._last_setpoint = (step, tau, mask)
+        self.last_setpoint = (step, tau, mask)
         self.link.send_setpoint(step, self.dt, tau, mask)
 
     def _after_step(self, step: int) -> None:
@@ -156,57 +164,13 @@ class ControlService:
         if self.steps_done % self.status_every == 0:
             self._send_status(step)
         if self.telemetry is not None:
-            self._publish(step)
+            ctrl, sp = self.controller, self.last_setpoint
+            self.telemetry.period(step, self.steps_done, self.state, ctrl.ctx if self._stepped else None,
+                                  ctrl.delta_hat, None if sp is None else (sp[1], sp[2], ctrl.ctx.saturated),
+                                  self._status)
         self._stepped = False
         if self.n_steps is not None and self.steps_done >= self.n_steps:
             self._stop.set()
-
-    def _lockstep_step(self, state: VehicleState) -> None:
-        if self._stop.is_set():
-            return  # the run is over (duration reached or stopping): no more steps
-        if state.step == self._last_step and self._last_setpoint is not None:
-            self._send_setpoint(*self._last_setpoint)  # a re-sent state: answer again, do not step twice
-            return
-        self._last_step = self._step = state.step
-        self._publish_events(self.modes.lockstep_step())
-        t0 = time.perf_counter()
-        tau, mask = self._output(state.step, state)
-        self._send_setpoint(state.step, tau, mask)
-        self.compute.add(time.perf_counter() - t0)
-        self.latency.add(time.monotonic() - state.received_s)
-        self._after_step(state.step)
-
-    def _tick(self, tick: int) -> None:
-        """One real-time control period ``tick`` (reference step ``tick`` + the vehicle's offset)."""
-        st = self.state
-        fresh = st is not None and time.monotonic() - st.received_s <= self.config.failsafe_periods * self.dt
-        self._publish_events(self.modes.period(fresh))
-        if self.modes.restart and fresh and st.step is not None:
-            # mission time is the vehicle's clock when it sends one (AIRSHIP_STATE.step): a
-            # restarted service picks the reference up where the vehicle is in its mission
-            self._ref_offset = st.step - tick
-        k_ref = self._step = tick + self._ref_offset
-        if self.modes.mode != Mode.STANDBY:
-            c0 = time.perf_counter()
-            tau, mask = self._output(k_ref, st if fresh else None)
-            self._send_setpoint(k_ref, tau, mask)
-            self.compute.add(time.perf_counter() - c0)
-            if fresh:
-                self.latency.add(time.monotonic() - st.received_s)
-        self._after_step(k_ref)
-
-    def _serve(self, tick: int) -> None:
-        """Serve control period ``tick`` once: by the first fresh state in it, else by the timer."""
-        if not self._stop.is_set() and self.periods.claim(tick):
-            self._tick(tick)
-
-    async def _realtime_loop(self) -> None:
-        clock = FixedRateClock(self.dt)
-        self.timer_kind = clock.kind
-        first_deadline = self.periods.start(time.monotonic(), self.state.received_s if self.state else None)
-        self._realtime = True
-        await clock.run(first_deadline, lambda: self._serve(self.periods.tick(time.monotonic())), self._stop,
-                        lateness=self.jitter)
 
     # -- what it reports -------------------------------------------------------------------
     def _send_status(self, step: int) -> None:
@@ -216,36 +180,15 @@ class ControlService:
         self.link.send_status(step, self.dt, self.modes.mode, self.modes.flags, Law.of(self.law),
                               ctx.e1 if have else _ZERO, ctx.varpi if have else _ZERO,
                               ctx.normalized_error if have else 0.0, ctrl.delta_hat if have else _ZERO,
-                              self.periods.overruns, self.link.frames_rejected, age)
-
-    def _publish(self, step: int) -> None:
-        """Offer this step's telemetry samples (decimated per topic). Cheap: lists of floats."""
-        every, n, tel = self.tel_every, self.steps_done, self.telemetry
-        t = step * self.dt
-        st = self.state
-        if st is not None and every["state"] and n % every["state"] == 0:
-            tel.offer("state", step, t, payloads.state(st.y, st.x, st.source))
-        if self._stepped:
-            ctx = self.controller.ctx
-            if every["reference"] and n % every["reference"] == 0:
-                tel.offer("reference", step, t, payloads.reference(ctx.ref))
-            if every["errors"] and n % every["errors"] == 0:
-                tel.offer("errors", step, t, payloads.errors(ctx.e1, ctx.varpi, ctx.violation))
-            if every["observer"] and n % every["observer"] == 0:
-                tel.offer("observer", step, t, payloads.observer(self.observer, self.controller.delta_hat))
-        if self._last_setpoint is not None and every["wrench"] and n % every["wrench"] == 0:
-            _, tau, mask = self._last_setpoint
-            tel.offer("wrench", step, t, payloads.wrench(tau, mask, self.controller.ctx.saturated))
-        if every["status"] and n % every["status"] == 0:
-            tel.offer("status", step, t, self._status())
+                              self.clock.overruns, self.link.frames_rejected, age)
 
     def _status(self) -> dict:
-        st, tel = self.state, self.telemetry
+        st, tel = self.state, self.telemetry.publisher
         jit, comp = self.jitter.recent_percentile(99), self.compute.recent_percentile(99)
         return payloads.status(
             mode=self.modes.mode.label, failsafe_flags=self.modes.flags.labels(), law=self.law,
             observer=self.observer, lockstep=self.config.lockstep, control_rate_hz=1.0 / self.dt,
-            periods=self.steps_done, overruns=self.periods.overruns,
+            periods=self.steps_done, overruns=self.clock.overruns,
             period_jitter_p99_ms=None if jit is None else 1e3 * jit, compute_p99_ms=None if comp is None else 1e3 * comp,
             state_source=st.source if st is not None else None,
             state_age_s=time.monotonic() - st.received_s if st is not None else None,
@@ -263,10 +206,10 @@ class ControlService:
         return {
             "law": self.law, "observer": self.observer, "scenario": self.scenario.name,
             "control_rate_hz": 1.0 / self.dt, "physics_rate_hz": self.scenario.physics_rate_hz,
-            "lockstep": self.config.lockstep, "timer": self.timer_kind, "scheduling": self.scheduling,
+            "lockstep": self.config.lockstep, "timer": self.clock.timer_kind, "scheduling": self.scheduling,
             "gc": self.gc.summary(), "steps": self.steps_done,
-            "overruns": self.periods.overruns,
-            "overrun_times_s": [round(k * self.dt, 3) for k in self.periods.overrun_ticks],
+            "overruns": self.clock.overruns,
+            "overrun_times_s": [round(k * self.dt, 3) for k in self.clock.overrun_ticks],
             "mode": self.modes.mode.label, "frames_rejected": self.link.frames_rejected,
             "rejected_by_reason": self.link.rejected_by_reason(),
             "unknown_messages": sum(ep.unknown.values()),  # well-formed, of ids this dialect lacks
@@ -277,8 +220,8 @@ class ControlService:
             "period_jitter": self.jitter.summary_ms(), "state_to_setpoint_latency": self.latency.summary_ms(),
             "compute": self.compute.summary_ms(),
             "telemetry": None if self.telemetry is None else {
-                "published": self.telemetry.published, "dropped": self.telemetry.dropped,
-                "errors": self.telemetry.errors, "log": self.config.telemetry.log},
+                "published": self.telemetry.publisher.published, "dropped": self.telemetry.publisher.dropped,
+                "errors": self.telemetry.publisher.errors, "log": self.config.telemetry.log},
             "state_source": self.state.source if self.state else None,
         }
 
@@ -297,12 +240,13 @@ class ControlService:
     async def run(self) -> None:
         try:
             if self.config.telemetry.enabled:
-                self.telemetry = TelemetryPublisher(self.config.telemetry)
+                self.telemetry = TelemetryOut(TelemetryPublisher(self.config.telemetry),
+                                              self.config.telemetry.rates_hz, self.dt, self.observer)
             await self._run()
         finally:
             self.gc.close()
             if self.telemetry is not None:
-                self.telemetry.close()
+                self.telemetry.publisher.close()
 
     async def _run(self) -> None:
         endpoint = self.link.endpoint
@@ -321,8 +265,7 @@ class ControlService:
                                 f"{self.config.connect_timeout_s:g} s{hint}") from None
             self.scheduling = prepare_loop(self.config.realtime_priority, "airship-fc run")
             self.gc.reset()  # count only the collections in flight, not prepare_loop's own
-            if not self.config.lockstep:
-                tasks.append(asyncio.create_task(self._realtime_loop()))
+            tasks.append(asyncio.create_task(self.clock.run(self._stop)))
             await self._stop.wait()
         finally:
             for t in tasks:

@@ -1,0 +1,49 @@
+"""What the service publishes over Zenoh, and when: one sample per topic at the topic's rate
+(decimated in control periods: at 100 Hz, 25 Hz is every 4th period), built by the payload
+builders and handed to the publisher, which never blocks the loop; events as they happen."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+from airship_fc.telemetry import payloads
+from airship_fc.telemetry.zenoh_bus import TelemetryPublisher
+
+
+class TelemetryOut:
+    """The service's telemetry at control period ``dt``: ``rates_hz`` per topic (0: off)."""
+
+    def __init__(self, publisher: TelemetryPublisher, rates_hz: dict, dt: float, observer: str):
+        rate = 1.0 / dt
+        self.publisher = publisher
+        self.dt = dt
+        self.observer = observer
+        self.every = {t: (max(1, round(rate / r)) if r > 0 else 0) for t, r in rates_hz.items()}
+
+    def _due(self, topic: str, n: int) -> bool:
+        every = self.every[topic]
+        return bool(every) and n % every == 0
+
+    def period(self, step: int, n: int, state, ctx, delta_hat, setpoint, status: Callable[[], dict]) -> None:
+        """The samples of the ``n``-th period served (reference step ``step``): ``state`` the
+        vehicle state used (or None), ``ctx`` the law's step context if it ran this period (else
+        None), ``setpoint`` (wrench, valid mask, saturated axes) sent last (or None); ``status()``
+        builds the status fields, called only when a status sample is due."""
+        offer, t = self.publisher.offer, step * self.dt
+        if state is not None and self._due("state", n):
+            offer("state", step, t, payloads.state(state.y, state.x, state.source))
+        if ctx is not None:
+            if self._due("reference", n):
+                offer("reference", step, t, payloads.reference(ctx.ref))
+            if self._due("errors", n):
+                offer("errors", step, t, payloads.errors(ctx.e1, ctx.varpi, ctx.violation))
+            if self._due("observer", n):
+                offer("observer", step, t, payloads.observer(self.observer, delta_hat))
+        if setpoint is not None and self._due("wrench", n):
+            offer("wrench", step, t, payloads.wrench(*setpoint))
+        if self._due("status", n):
+            offer("status", step, t, status())
+
+    def events(self, step: int, events) -> None:
+        for e in events:
+            self.publisher.offer("events", step, step * self.dt, payloads.event(e.name, e.detail))
