@@ -148,21 +148,22 @@ class SimVehicle:
             batch.append(messages.vehicle_heartbeat())
             if "sys_status" in self.streams:
                 batch.append(messages.vehicle_sys_status())
+        yl, xl, t_us = y.tolist(), x.tolist(), messages.time_usec(k, self.dt)
         if "airship_state" in self.streams:
             # alone and first: in lockstep the controller answers this one, so nothing else is
             # packed, sent or parsed before it
-            ep.send(messages.airship_state(k, self.dt, y, x))
+            ep.send(messages.airship_state(t_us, k, yl, xl))
         if "odometry" in self.streams:
-            batch.append(messages.odometry(k, self.dt, y, x))
+            batch.append(messages.odometry(t_us, yl, xl))
         if k % self.telemetry_every == 0:
             t_ms = int(round(k * self.dt * 1e3)) & 0xFFFFFFFF
             v_ned = rot_zeta(*y[3:]) @ x[:3]
             if "attitude" in self.streams:
-                batch.append(messages.attitude(t_ms, y, x))
+                batch.append(messages.attitude(t_ms, yl, xl))
             if "local_position" in self.streams:
-                batch.append(messages.local_position_ned(t_ms, y, v_ned))
+                batch.append(messages.local_position_ned(t_ms, yl, v_ned))
             if "global_position" in self.streams:
-                batch.append(messages.global_position_int(t_ms, y, v_ned, self.home))
+                batch.append(messages.global_position_int(t_ms, yl, v_ned, self.home))
         if batch:
             ep.send_batch(batch)
 

@@ -42,7 +42,7 @@ class ScriptedVehicle:
 
     async def state(self, k, y, x):
         """Send the state of step ``k``; return the setpoint that answers it."""
-        self.endpoint.send(messages.airship_state(k, DT, y, x))
+        self.endpoint.send(messages.airship_state(messages.time_usec(k, DT), k, list(y), list(x)))
         return await self.expect(f"setpoint for step {k}",
                                  lambda m: m.get_type() == "AIRSHIP_WRENCH_SETPOINT" and m.step == k)
 
@@ -91,7 +91,7 @@ async def _fly():
     # five states that are not finite: the lockstep failsafe trips, nothing is answered
     y, x = plant.q[:6].copy(), plant.q[6:].copy()
     for _ in range(5):
-        vehicle.endpoint.send(messages.airship_state(50, DT, y, [np.nan] * 6))
+        vehicle.endpoint.send(messages.airship_state(messages.time_usec(50, DT), 50, list(y), [np.nan] * 6))
     await _until(lambda: service.modes.mode == Mode.FAILSAFE, "failsafe after 5 invalid states")
     sp50 = await vehicle.state(50, y, x)  # valid again: failsafe over, tracking restarts from this state
     ref.start_tracking(50, y)

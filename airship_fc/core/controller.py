@@ -31,11 +31,13 @@ class StepContext:
     ``normalized_error`` = max_i |e1_i|/ϖ_i; ``violation`` when it is at or past
     :data:`~airship_fc.core.bounds.MAX_NORMALIZED_ERROR` (where the ETF is clamped);
     ``command_fault`` when the law produced a non-finite wrench (zero was returned instead);
-    ``saturated`` the axes the actuator limits cut this step (empty without limits).
+    ``saturated`` the axes the actuator limits cut this step (empty without limits);
+    ``floats`` = (e1, ϖ, ϖ̇, ϖ̈) as lists of 6 floats, the same values, for the laws' scalar
+    fast paths (read only).
     """
 
     __slots__ = ("t", "y", "x", "ref", "e1", "e2", "varpi", "varpi_dot", "varpi_ddot", "F", "RMinv", "MRinv",
-                 "normalized_error", "violation", "command_fault", "saturated")
+                 "normalized_error", "violation", "command_fault", "saturated", "floats")
 
     def __init__(self) -> None:
         self.violation = False
@@ -101,8 +103,8 @@ class Controller:
     def step(self, k: int, y: np.ndarray, x: np.ndarray) -> np.ndarray:
         if y.shape != (6,) or x.shape != (6,):
             raise InvalidStateError(f"state must be two (6,) arrays; got shapes {y.shape} and {x.shape}")
-        yl = y.tolist()
-        if not math.isfinite(sum(yl) + sum(x.tolist())):
+        yl, xl = y.tolist(), x.tolist()
+        if not math.isfinite(sum(yl) + sum(xl)):
             raise InvalidStateError(f"state must be finite; got y={y!r}, x={x!r}")
         t = k * self.dt
         ctx = self.ctx
@@ -112,7 +114,7 @@ class Controller:
         ref = self.reference.evaluate(t)
         ctx.ref = ref
         fr = self.frame
-        fr.update(yl[3], yl[4], yl[5], x)
+        fr.update(yl[3], yl[4], yl[5], xl)
         r0 = ref[0].tolist()
         w, wd, wdd = self.bound.evaluate_lists((k - self.bound_origin_k) * self.dt)
         e1 = [yl[i] - r0[i] for i in range(6)]
@@ -125,11 +127,12 @@ class Controller:
         ctx.e1 = np.array(e1)
         ctx.e2 = fr.y_dot - ref[1]
         ctx.varpi, ctx.varpi_dot, ctx.varpi_ddot = np.array(w), np.array(wd), np.array(wdd)
+        ctx.floats = (e1, w, wd, wdd)
         ctx.normalized_error = ne
         ctx.violation = ne >= MAX_NORMALIZED_ERROR
         ctx.RMinv = RMinv = fr.R @ self._M_inv
         ctx.MRinv = self._M @ fr.R_inv
-        ctx.F = RMinv @ self.model.net_forces(y, x) + fr.rdot_x - ref[2]  # eq. (24)
+        ctx.F = RMinv @ self.model.net_forces_trig(*fr.trig, xl) + fr.rdot_x - ref[2]  # eq. (24)
         delta_hat = self.observer.estimate(ctx)
         tau = self.law.command(ctx, delta_hat)
         if not math.isfinite(sum(tau.tolist())):

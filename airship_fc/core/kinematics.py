@@ -22,8 +22,6 @@ _TWO_PI = 2.0 * math.pi
 
 def wrap_angle(a):
     """Wrap an angle in rad (a float, or a numpy array element-wise) to [-π, π)."""
-    if isinstance(a, (list, tuple)):
-        a = np.asarray(a, dtype=float)
     return (a + math.pi) % _TWO_PI - math.pi
 
 
@@ -153,35 +151,38 @@ class FrameTerms:
 
     Attributes (numpy arrays, reused between calls - copy them to keep them):
     ``R`` (6, 6) = diag(R_ζ, R_γ); ``R_inv`` (6, 6) = diag(R_ζᵀ, R_γ⁻¹);
-    ``y_dot`` (6,) = R x; ``rdot_x`` (6,) = Ṙ x.
+    ``y_dot`` (6,) = R x; ``rdot_x`` (6,) = Ṙ x; ``trig`` the sines and cosines
+    (sφ, cφ, sθ, cθ) for the model's forces at the same attitude.
     """
 
-    __slots__ = ("R", "R_inv", "y_dot", "rdot_x")
+    __slots__ = ("R", "R_inv", "y_dot", "rdot_x", "trig", "_R_flat", "_R_inv_flat")
 
     def __init__(self) -> None:
         self.R = np.zeros((6, 6))
         self.R_inv = np.zeros((6, 6))
         self.R[3, 3] = self.R_inv[3, 3] = 1.0
+        self._R_flat = self.R.reshape(-1)  # views: writing them writes R and R_inv
+        self._R_inv_flat = self.R_inv.reshape(-1)
         self.y_dot = np.zeros(6)
         self.rdot_x = np.zeros(6)
+        self.trig = (0.0, 1.0, 0.0, 1.0)
 
-    def update(self, phi: float, theta: float, psi: float, x: np.ndarray) -> None:
-        """Fill the terms for attitude (φ, θ, ψ) and body velocity ``x = [v; ω]`` (FRD)."""
+    def update(self, phi: float, theta: float, psi: float, x) -> None:
+        """Fill the terms for attitude (φ, θ, ψ) and body velocity ``x = [v; ω]`` (FRD; an
+        array or 6 floats)."""
         sf, cf = math.sin(phi), math.cos(phi)
         st, ct = math.sin(theta), math.cos(theta)
         sp, cp = math.sin(psi), math.cos(psi)
-        u, v, w, p, q, r = x.tolist()
-        R = self.R
-        Ri = self.R_inv
+        self.trig = (sf, cf, st, ct)
+        u, v, w, p, q, r = x.tolist() if hasattr(x, "tolist") else x
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot_zeta_entries(sf, cf, st, ct, sp, cp)
-        R[0, 0], R[0, 1], R[0, 2] = r00, r01, r02
-        R[1, 0], R[1, 1], R[1, 2] = r10, r11, r12
-        R[2, 0], R[2, 1], R[2, 2] = r20, r21, r22
-        Ri[0, 0], Ri[0, 1], Ri[0, 2] = r00, r10, r20  # R_ζ⁻¹ = R_ζᵀ
-        Ri[1, 0], Ri[1, 1], Ri[1, 2] = r01, r11, r21
-        Ri[2, 0], Ri[2, 1], Ri[2, 2] = r02, r12, r22
-        R[3, 4], R[3, 5], R[4, 4], R[4, 5], R[5, 4], R[5, 5] = rot_gamma_entries(sf, cf, st, ct)
-        Ri[3, 5], Ri[4, 4], Ri[4, 5], Ri[5, 4], Ri[5, 5] = rot_gamma_inv_entries(sf, cf, st, ct)
+        # entries written through flat views (index i·6 + j): a 1-D store costs 60 % of a 2-D one
+        R, Ri = self._R_flat, self._R_inv_flat
+        R[0], R[1], R[2], R[6], R[7], R[8], R[12], R[13], R[14] = r00, r01, r02, r10, r11, r12, r20, r21, r22
+        R[22], R[23], R[28], R[29], R[34], R[35] = rot_gamma_entries(sf, cf, st, ct)
+        # R_ζ⁻¹ = R_ζᵀ
+        Ri[0], Ri[1], Ri[2], Ri[6], Ri[7], Ri[8], Ri[12], Ri[13], Ri[14] = r00, r10, r20, r01, r11, r21, r02, r12, r22
+        Ri[23], Ri[28], Ri[29], Ri[34], Ri[35] = rot_gamma_inv_entries(sf, cf, st, ct)
         # ζ̇ = R_ζ v, γ̇ = R_γ ω
         yd = self.y_dot
         yd[0] = r00 * u + r01 * v + r02 * w

@@ -101,11 +101,11 @@ class FTSSLaw:
         pass per component: on 6-vectors this is ~3x faster than numpy (docs/performance.md).
         """
         G = self.gains
-        e1 = e1.tolist() if hasattr(e1, "tolist") else list(e1)
-        e2 = e2.tolist() if hasattr(e2, "tolist") else list(e2)
-        w = w.tolist() if hasattr(w, "tolist") else list(w)
-        wd = wd.tolist() if hasattr(wd, "tolist") else list(wd)
-        wdd = wdd.tolist() if hasattr(wdd, "tolist") else list(wdd)
+        e1 = e1.tolist() if hasattr(e1, "tolist") else list(e1)  # a copy: clamped below
+        e2 = e2.tolist() if hasattr(e2, "tolist") else e2
+        w = w.tolist() if hasattr(w, "tolist") else w
+        wd = wd.tolist() if hasattr(wd, "tolist") else wd
+        wdd = wdd.tolist() if hasattr(wdd, "tolist") else wdd
         tan, sec2, xi1 = [0.0] * 6, [0.0] * 6, [0.0] * 6
         violated = False
         n2 = G.nns_epsilon * G.nns_epsilon
@@ -147,7 +147,8 @@ class FTSSLaw:
 
     def command(self, ctx, delta_hat: np.ndarray) -> np.ndarray:
         G = self.gains
-        _, e2s_dot, xi1, xi2, *_ = self.virtual_control(ctx.e1, ctx.e2, ctx.varpi, ctx.varpi_dot, ctx.varpi_ddot)
+        e1, w, wd, wdd = ctx.floats
+        _, e2s_dot, xi1, xi2, *_ = self.virtual_control(e1, ctx.e2, w, wd, wdd)
         m2 = G.nns_epsilon * G.nns_epsilon
         for v in xi2:
             m2 += v * v

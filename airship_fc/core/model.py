@@ -102,6 +102,9 @@ class AirshipModel:
         self._cqr = half_rho * p.crossflow_drag_coefficient * p.hull_diameter_m * p.hull_length_m**4 / 60.0
         self._kp = p.roll_damping_n_m_s_rad
         self._minv_flat = tuple(self.M_inv.ravel().tolist())
+        # every constant of _terms_trig in one tuple: one attribute load per call, not fifteen
+        self._consts = (self._m, self._xg, self._yg, self._zg, *self._mv, *self._J, *self._ma, self._W,
+                        self._W - self._B, self._cx, self._cyz, self._kp, self._cqr)
 
     # -- the one home of the equations --------------------------------------------------
     def _terms(self, phi: float, theta: float, x):
@@ -111,10 +114,7 @@ class AirshipModel:
 
     def _terms_trig(self, sf, cf, st, ct, u, v, w, p, q, r):
         """:meth:`_terms` from the sines and cosines of roll and pitch (computed once per call)."""
-        m = self._m
-        xg, yg, zg = self._xg, self._yg, self._zg
-        mu, mv, mw = self._mv
-        j1, j2, j3 = self._J
+        m, xg, yg, zg, mu, mv, mw, j1, j2, j3, ma1, ma2, ma3, W, net, c_x, c_yz, k_p, c_qr = self._consts
         # eq. (15): N = [m ω×(ω×r_C) + ω×((mI+M_O)v);  m r_C×(ω×v) + ω×(J ω) + v×(M_O v)]
         owx, owy, owz = q * zg - r * yg, r * xg - p * zg, p * yg - q * xg  # ω × r_C
         au, av, aw = mu * u, mv * v, mw * w  # (m I + M_O) v
@@ -122,22 +122,19 @@ class AirshipModel:
         n1 = m * (r * owx - p * owz) + (r * au - p * aw)
         n2 = m * (p * owy - q * owx) + (p * av - q * au)
         cx, cy, cz = q * w - r * v, r * u - p * w, p * v - q * u  # ω × v
-        ma1, ma2, ma3 = self._ma
         bu, bv, bw = ma1 * u, ma2 * v, ma3 * w  # M_O v (Munk moment)
         n3 = m * (yg * cz - zg * cy) + (q * j3 * r - r * j2 * q) + (v * bw - w * bv)
         n4 = m * (zg * cx - xg * cz) + (r * j1 * p - p * j3 * r) + (w * bu - u * bw)
         n5 = m * (xg * cy - yg * cx) + (p * j2 * q - q * j1 * p) + (u * bv - v * bu)
         # eq. (14): gravity at the CG, buoyancy at the CV, along the NED down axis in body axes
         dx, dy, dz = -st, ct * sf, ct * cf
-        net = self._W - self._B
-        W = self._W
         # aerodynamics: quadratic drag per axis, strip-theory pitch/yaw damping, linear roll damping
-        f0 = net * dx - self._cx * u * abs(u)
-        f1 = net * dy - self._cyz * v * abs(v)
-        f2 = net * dz - self._cyz * w * abs(w)
-        f3 = W * (yg * dz - zg * dy) - self._kp * p
-        f4 = W * (zg * dx - xg * dz) - self._cqr * q * abs(q)
-        f5 = W * (xg * dy - yg * dx) - self._cqr * r * abs(r)
+        f0 = net * dx - c_x * u * abs(u)
+        f1 = net * dy - c_yz * v * abs(v)
+        f2 = net * dz - c_yz * w * abs(w)
+        f3 = W * (yg * dz - zg * dy) - k_p * p
+        f4 = W * (zg * dx - xg * dz) - c_qr * q * abs(q)
+        f5 = W * (xg * dy - yg * dx) - c_qr * r * abs(r)
         return (f0, f1, f2, f3, f4, f5), (n0, n1, n2, n3, n4, n5)
 
     def coriolis(self, x: np.ndarray) -> np.ndarray:
@@ -151,6 +148,12 @@ class AirshipModel:
     def net_forces(self, y: np.ndarray, x: np.ndarray) -> np.ndarray:
         """``F(y, x) - N(x)`` (6,): the known generalized force of eq. (16)."""
         f, n = self._terms(float(y[3]), float(y[4]), x)
+        return np.array([f[0] - n[0], f[1] - n[1], f[2] - n[2], f[3] - n[3], f[4] - n[4], f[5] - n[5]])
+
+    def net_forces_trig(self, sf: float, cf: float, st: float, ct: float, x: list) -> np.ndarray:
+        """:meth:`net_forces` from sin/cos of roll and pitch and ``x`` as 6 floats (the
+        controller's fast path: it has them already)."""
+        f, n = self._terms_trig(sf, cf, st, ct, *x)
         return np.array([f[0] - n[0], f[1] - n[1], f[2] - n[2], f[3] - n[3], f[4] - n[4], f[5] - n[5]])
 
     def derivative_list(self, q: list, wrench_body: list) -> list:

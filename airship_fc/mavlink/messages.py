@@ -88,18 +88,17 @@ def vehicle_sys_status():
     return mavlink.MAVLink_sys_status_message(0, 0, 0, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0)
 
 
-def airship_state(step: int, dt_s: float, y, x):
-    """AIRSHIP_STATE of step ``step``: ``y`` [NED m; roll, pitch, yaw rad], ``x`` [FRD m/s; rad/s]
-    (numpy arrays or lists of 6), in doubles."""
-    y, x = _floats(y), _floats(x)
-    return mavlink.MAVLink_airship_state_message(time_usec(step, dt_s), step, y[:3], y[3:], x[:3], x[3:])
+def airship_state(t_usec: int, step: int, y: list, x: list):
+    """AIRSHIP_STATE of step ``step`` at ``t_usec`` (:func:`time_usec`): ``y`` [NED m; roll,
+    pitch, yaw rad], ``x`` [FRD m/s; rad/s] as lists of 6 floats, sent as doubles."""
+    return mavlink.MAVLink_airship_state_message(t_usec, step, y[:3], y[3:], x[:3], x[3:])
 
 
-def odometry(step: int, dt_s: float, y, x):
+def odometry(t_usec: int, y: list, x: list):
     """ODOMETRY: position local NED, attitude quaternion [w, x, y, z] (body FRD -> NED),
     velocity and rates in body FRD; covariances unknown."""
     return mavlink.MAVLink_odometry_message(
-        time_usec(step, dt_s), MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_FRD, y[0], y[1], y[2], euler_to_quaternion(*y[3:]),
+        t_usec, MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_FRD, y[0], y[1], y[2], euler_to_quaternion(*y[3:]),
         x[0], x[1], x[2], x[3], x[4], x[5], NAN_COVARIANCE, NAN_COVARIANCE, 0, 0, 100)
 
 

@@ -126,9 +126,10 @@ class StateAssembler:
         return None
 
     def _accept(self, source: str, y, x, time_s: float, now_s: float, step=None) -> VehicleState | None:
-        y = np.asarray(y, dtype=float)
-        x = np.asarray(x, dtype=float)
-        if not (math.isfinite(float(y.sum())) and math.isfinite(float(x.sum()))):
+        # checked as plain floats (a numpy scalar op costs ten times a float op); arrays at the end
+        y = y.tolist() if hasattr(y, "tolist") else list(y)
+        x = x.tolist() if hasattr(x, "tolist") else list(x)
+        if not (all(map(math.isfinite, y)) and all(map(math.isfinite, x))):
             self._reject(f"non_finite:{source}")
             return None
         if abs(y[4]) >= MAX_PITCH_RAD:
@@ -166,7 +167,8 @@ class StateAssembler:
         best = self.best_source(now_s)
         if best != source:
             return None  # a better source is live: this one only keeps its freshness
-        return VehicleState(y=y, x=x, source=source, time_s=time_s, received_s=now_s, step=step)
+        return VehicleState(y=np.array(y, dtype=float), x=np.array(x, dtype=float), source=source, time_s=time_s,
+                            received_s=now_s, step=step)
 
     def feed(self, msg, now_s: float) -> VehicleState | None:
         name = msg.get_type()

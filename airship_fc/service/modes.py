@@ -22,6 +22,7 @@ each a check -> action on its own:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from airship_fc.mavlink.enums import FailsafeFlag, Mode
 
@@ -35,9 +36,9 @@ class Event:
     detail: str
 
 
-@dataclass(frozen=True)
-class StepOutcome:
-    """What one control step of the law reported (from its ``StepContext``)."""
+class StepOutcome(NamedTuple):
+    """What one control step of the law reported (from its ``StepContext``); a named tuple:
+    one is made every control period."""
 
     t_s: float
     violation: bool

@@ -49,16 +49,19 @@ class Plant:
         hh, h6 = 0.5 * h, h / 6.0
         tau = wrench_body.tolist()
         q = self.q.tolist()
-        r12 = range(12)
-        d1 = None
+        r6, r12 = range(6), range(12)
+        g1 = None
         for _ in range(n_steps):
             t = self.step_index * h
-            # δ at the end of one step is δ at the start of the next (same time, same value)
-            d0 = d1 if d1 is not None else dist(t)
+            # τ + δ at the end of one step is τ + δ at the start of the next (same time, same value)
+            if g1 is None:
+                d0 = dist(t)
+                g0 = [tau[i] + d0[i] for i in r6]
+            else:
+                g0 = g1
             dm, d1 = dist(t + hh), dist((self.step_index + 1) * h)
-            g0 = [tau[i] + d0[i] for i in range(6)]
-            gm = [tau[i] + dm[i] for i in range(6)]
-            g1 = [tau[i] + d1[i] for i in range(6)]
+            gm = [tau[i] + dm[i] for i in r6]
+            g1 = [tau[i] + d1[i] for i in r6]
             k1 = f(q, g0)
             k2 = f([q[i] + hh * k1[i] for i in r12], gm)
             k3 = f([q[i] + hh * k2[i] for i in r12], gm)
