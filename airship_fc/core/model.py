@@ -158,8 +158,7 @@ class AirshipModel:
 
     def derivative_list(self, q: list, wrench_body: list) -> list:
         """:meth:`derivative` on plain lists of floats (12 and 6): the plant's fast path."""
-        phi, theta, psi = q[3], q[4], q[5]
-        u, v, w, p, qq, r = q[6:12]
+        _, _, _, phi, theta, psi, u, v, w, p, qq, r = q
         sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
         f, n = self._terms_trig(sf, cf, st, ct, u, v, w, p, qq, r)
         g0, g1, g2, g3, g4, g5 = wrench_body
