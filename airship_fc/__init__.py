@@ -1,11 +1,14 @@
 """airship_fc: flight controller for stratospheric airships.
 
-Layers (see docs/architecture.md):
-- ``airship_fc.core``: the mathematics (model, kinematics, reference, bounds, observers,
-  laws). Pure numpy; imports no I/O library.
-- ``airship_fc.params`` / ``airship_fc.scenario``: TOML files -> validated frozen dataclasses.
-- ``airship_fc.simulation``: lockstep plant (``sitl.plant``) + controller in one process.
-- ``airship_fc.cli``: the ``airship-fc`` command.
+Layers (docs/architecture.md; tests/test_architecture.py holds the import rules):
+- ``core``: the mathematics (model, kinematics, reference, bounds, observers, laws,
+  controller). Pure numpy; imports no I/O library.
+- ``sim``: the simulated truth (plant, disturbances); ``params`` / ``scenario``: TOML files ->
+  validated frozen dataclasses; ``simulation``: plant + controller in one process.
+- ``mavlink``, ``telemetry``: the adapters (MAVLink, Zenoh); ``runtime``: loop clock and process
+  utilities; ``service``: the control service; ``analysis``: metrics, figures, logs.
+- ``cli``: the ``airship-fc`` command. The SITL vehicle (``sitl``) and the tools (``tools``) sit
+  on top and are imported by nothing here.
 """
 
 __version__ = "0.1.0"

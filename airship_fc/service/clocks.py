@@ -68,7 +68,7 @@ class LockstepClock:
 
     timer_kind = None
     overruns = 0
-    overrun_ticks: list[int] = []
+    overrun_ticks: tuple[int, ...] = ()
 
     def __init__(self, service):
         self.service = service
