@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from airship_fc.telemetry import payloads
-from airship_fc.telemetry.schema import COMMON, FIELDS, OPTIONAL
+from airship_fc.telemetry.schema import COMMON, FIELDS, OPTIONAL, validate
 
 Y = np.array([1.0, 2.0, -3.0, 0.1, 0.2, 0.3])
 X = np.array([10.0, 0.5, -0.5, 0.01, 0.02, 0.03])
@@ -28,7 +28,10 @@ BUILT = {
 def test_each_builder_gives_exactly_the_documented_fields(topic):
     p = payloads.envelope(topic, "1", 0, 7, 0.07, 1.7e9, BUILT[topic])
     assert set(p) == set(COMMON) | set(FIELDS[topic])
+    validate(p)  # what a ground station can check a sample with
     json.dumps(p, allow_nan=False)  # strict JSON: no NaN or inf anywhere
+    with pytest.raises(ValueError, match="missing"):
+        validate({k: v for k, v in p.items() if k != "t_s"})
 
 
 def test_the_errors_payload_is_consistent_in_its_units():

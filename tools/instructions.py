@@ -10,6 +10,7 @@ valgrind``). Paths: the control step per law and observer, the plant period.
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import re
 import shutil
@@ -18,6 +19,7 @@ import sys
 
 import numpy as np
 
+from airship_fc.core.model import AirshipModel
 from airship_fc.scenario import build_controller, paper_scenario
 from airship_fc.sim.plant import Plant
 from airship_fc.simulation import simulate
@@ -28,10 +30,6 @@ STATES = 3000  # states of a closed-loop flight the control steps are fed (made 
 
 def _run_path(path: str, n: int) -> None:
     """The child: build the path's objects, then run ``n`` steps with the collector off."""
-    import gc
-
-    from airship_fc.core.model import AirshipModel
-
     s = paper_scenario()
     if path == "plant":
         plant = Plant(AirshipModel(s.truth_params), s.disturbance, 1 / s.physics_rate_hz,
