@@ -8,8 +8,10 @@ every frame not addressed to itself alone to its other links (as an autopilot do
 ground station on ``--out`` sees the control service and can command it.
 
 Clocks:
-- real time (``--speedup F``): physics advances every control period of wall time / F; a
-  setpoint older than ``--setpoint-timeout`` (0.5 s of simulated time) is dropped to zero wrench.
+- real time (``--speedup F``): physics advances every control period of wall time / F (periods
+  the process slept through are made up at once, up to 0.5 s, so simulated time keeps the wall
+  clock's); a setpoint older than ``--setpoint-timeout`` (0.5 s of simulated time) is dropped
+  to zero wrench.
 - lockstep (``--lockstep``): the vehicle sends the state of step k (AIRSHIP_STATE.step = k,
   ODOMETRY.time_usec = k·dt) and advances one control period only when the setpoint with
   ``step == k`` arrives. Until then it re-sends the state every 0.2 s (lost datagrams).
@@ -47,6 +49,9 @@ from airship_fc.scenario import load_scenario
 from airship_fc.sim.plant import Plant
 
 log = logging.getLogger(__name__)
+#: a real-time SITL that was not scheduled makes up at most this much simulated time at once
+#: (a longer stall slows the simulation down instead of jumping it)
+MAX_CATCH_UP_S = 0.5
 STREAMS = ("airship_state", "odometry", "attitude", "local_position", "global_position", "sys_status")
 
 
@@ -247,12 +252,17 @@ class SimVehicle:
 
     async def _run_realtime(self) -> None:
         """One control period of physics per period of wall time / speedup, on the fixed-rate
-        clock (a timerfd where available)."""
+        clock (a timerfd where available). Periods the process slept through (a CPU stall) are
+        made up at once, up to MAX_CATCH_UP_S: the simulated airship keeps the wall clock's
+        time, as a real one does, instead of falling behind the controller's mission clock."""
         period = self.dt / self.speedup
         clock = FixedRateClock(period)
+        catch_up = max(1, round(MAX_CATCH_UP_S / period))
 
-        def on_tick() -> None:
-            if not self._done():
+        def on_tick(due: int) -> None:
+            for _ in range(min(due, catch_up)):
+                if self._done():
+                    break
                 self._realtime_period()
             if self._done():
                 self._stop.set()

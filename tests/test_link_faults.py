@@ -110,7 +110,9 @@ def test_sitl_restart_and_service_restart_mid_flight(tmp_path):
     sitl = start_sitl(port, "--scenario", scenario, "--duration", "120")
     proxy = UdpProxy(port)
     tel1 = tmp_path / "t1.jsonl"
-    fc = start_service(proxy.port, "--scenario", scenario, "--duration", "9", "--telemetry-log", str(tel1))
+    # 12 s: long enough after the vehicle's restart (~3 s in) for the law to converge, so that the
+    # second service below takes over a vehicle near its reference
+    fc = start_service(proxy.port, "--scenario", scenario, "--duration", "12", "--telemetry-log", str(tel1))
     wait_ready(fc, "open on")
     _tracking(proxy)
     time.sleep(2.0)

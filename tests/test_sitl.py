@@ -152,3 +152,32 @@ def test_sensor_noise_has_the_configured_spread(calm_scenario):
     assert 0.4 < x.std() < 0.6 and abs(x.mean() - 1970.0) < 0.15
     assert 0.008 < roll.std() < 0.012
     assert np.all(np.array([o.vx for o in odo]) == 0.0)  # no velocity noise configured
+
+
+def test_a_real_time_sitl_keeps_the_wall_clock_through_a_stall():
+    """The process is stopped for 0.3 s (SIGSTOP: a real stall): its simulated time makes the
+    missed periods up instead of falling 30 periods behind the controller's mission clock."""
+    import os
+    import signal
+    import time
+
+    gcs = Peer()
+    sitl = start_sitl(free_port(), "--out", f"udp:{LOOPBACK}:{gcs.port}", "--duration", "60")
+
+    def newest_state(seconds):
+        states = [m for m in gcs.receive(seconds) if m.get_type() == "AIRSHIP_STATE"]
+        assert states, "no AIRSHIP_STATE on the vehicle's output"
+        return states[-1]
+
+    try:
+        first = newest_state(0.5)
+        os.kill(sitl.pid, signal.SIGSTOP)
+        time.sleep(0.3)  # the stall
+        os.kill(sitl.pid, signal.SIGCONT)
+        last = newest_state(0.5)
+    finally:
+        sitl.terminate()
+        finish(sitl)
+        gcs.close()
+    expected_periods = (last._t_rx - first._t_rx) / 0.01  # 100 Hz
+    assert abs((last.step - first.step) - expected_periods) <= 5, (last.step - first.step, expected_periods)

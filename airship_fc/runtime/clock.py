@@ -101,8 +101,9 @@ async def run_periodic(timer: PeriodicTimerFd, first_deadline: float, on_expiry,
 class FixedRateClock:
     """Calls a function at ``first_deadline + k·period_s`` (``time.monotonic()`` clock) on the
     asyncio event loop, on a timerfd where the platform has one (``kind`` says which:
-    ``"timerfd"`` or ``"asyncio.sleep"``). A deadline missed entirely (the process did not
-    run) is skipped, not made up; ``lateness`` (a
+    ``"timerfd"`` or ``"asyncio.sleep"``). One call per wake-up: ``on_tick(due)`` with ``due``
+    the number of deadlines passed since the previous call (1, or more when the process did not
+    run in time: the caller decides whether to make them up); ``lateness`` (a
     :class:`~airship_fc.runtime.stats.DurationStats`) gets how late each wake-up was."""
 
     def __init__(self, period_s: float):
@@ -114,9 +115,9 @@ class FixedRateClock:
             self._timer = None
             self.kind = "asyncio.sleep"
 
-    async def run(self, first_deadline_s: float, on_tick: Callable[[], None], stop: asyncio.Event,
+    async def run(self, first_deadline_s: float, on_tick: Callable[[int], None], stop: asyncio.Event,
                   lateness=None) -> None:
-        """Call ``on_tick()`` once per period until ``stop`` is set."""
+        """Call ``on_tick(due)`` at every wake-up until ``stop`` is set."""
         period = self.period_s
         if self._timer is None:
             k = 0
@@ -125,8 +126,9 @@ class FixedRateClock:
                 await asyncio.sleep(max(0.0, deadline - time.monotonic()))
                 if lateness is not None:
                     lateness.add(max(0.0, time.monotonic() - deadline))
-                on_tick()
-                k = max(k + 1, int((time.monotonic() - first_deadline_s) // period) + 1)
+                newest = max(k, int((time.monotonic() - first_deadline_s) // period))
+                on_tick(newest - k + 1)
+                k = newest + 1
             return
         passed = [-1]  # index of the newest deadline passed
 
@@ -134,6 +136,6 @@ class FixedRateClock:
             passed[0] += n
             if lateness is not None:
                 lateness.add(max(0.0, time.monotonic() - (first_deadline_s + passed[0] * period)))
-            on_tick()
+            on_tick(n)
 
         await run_periodic(self._timer, first_deadline_s, expired, stop)

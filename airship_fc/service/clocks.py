@@ -132,5 +132,6 @@ class RealtimeClock:
         st = self.service.state
         first_deadline = self.periods.start(time.monotonic(), st.received_s if st is not None else None)
         self._running = True
-        await clock.run(first_deadline, lambda: self._serve(self.periods.tick(time.monotonic())), stop,
+        # periods skipped by a stall are counted as overruns by Periods, not served late
+        await clock.run(first_deadline, lambda due: self._serve(self.periods.tick(time.monotonic())), stop,
                         lateness=self.service.jitter)
