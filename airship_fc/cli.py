@@ -72,6 +72,12 @@ def _parser() -> argparse.ArgumentParser:
     add_verbosity_arguments(d, "no progress bar; warnings and errors only")
     d.add_argument("--zenoh-listen", default="tcp/127.0.0.1:7447",
                    help="Zenoh endpoint of the service's telemetry (airship-gcs connects here)")
+    cb = sub.add_parser("check-bounds", help="is the scenario's bound schedule achievable with its actuators? "
+                                             "(exit 0 yes, 1 another is proposed, 2 no)")
+    cb.add_argument("--scenario", type=Path, required=True)
+    cb.add_argument("--controller", choices=sorted(LAWS), default=None, help="law (default: the scenario's)")
+    cb.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the scenario's)")
+    add_verbosity_arguments(cb)
     return p
 
 
@@ -92,6 +98,10 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"note: {n}")
             print(f"wrote {len(figures)} figures to {args.out}")
             return 0
+        if args.command == "check-bounds":
+            from airship_fc.feasibility import main_check  # here: it flies simulations, the others need not
+
+            return main_check(_load(args), args.controller)
         if args.command == "demo":
             return run_demo(args.out, args.duration, args.controller, args.observer, args.quiet, args.scenario,
                             args.zenoh_listen)

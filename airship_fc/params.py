@@ -11,6 +11,7 @@ from dataclasses import fields
 from importlib import resources
 from pathlib import Path
 
+from airship_fc.core.actuators import ActuatorSet
 from airship_fc.core.model import AirshipParams
 from airship_fc.errors import ParameterError, read_toml
 from airship_fc.validate import known_keys
@@ -46,6 +47,20 @@ def load_params(path: str | Path | None = None) -> AirshipParams:
     return params_from_dict(doc, source=str(path))
 
 
+def load_actuators(path: str | Path | None = None):
+    """The ``[actuators]`` of a parameter file (default: the shipped 19 km set) as an
+    :class:`~airship_fc.core.actuators.ActuatorSet`, or None when the file has none."""
+    path = Path(path) if path is not None else default_params_path()
+    doc = read_toml(path, ParameterError, "parameter")
+    params = params_from_dict(doc, source=str(path))
+    if "actuators" not in doc:
+        return None
+    try:
+        return ActuatorSet.from_table(doc["actuators"], params.air_density_kg_m3)
+    except ParameterError as exc:
+        raise exc.with_source(str(path)) from None
+
+
 def params_from_dict(doc: dict, source: str | None = None) -> AirshipParams:
     """Validate a parsed parameter document and build the dataclass (whose fields check the
     values themselves: form, sign, finiteness)."""
@@ -54,7 +69,7 @@ def params_from_dict(doc: dict, source: str | None = None) -> AirshipParams:
         raise ParameterError(f"expected schema = \"{SCHEMA}\", got {schema!r}", key="schema", source=source)
     names = {f.name for f in fields(AirshipParams)}
     try:
-        known_keys(doc, names | {"schema", "name"}, error=ParameterError, what="parameter")
+        known_keys(doc, names | {"schema", "name", "actuators"}, error=ParameterError, what="parameter")
     except ParameterError as exc:
         raise exc.with_source(source) if source else exc from None
     values = {}

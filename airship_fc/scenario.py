@@ -21,8 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
+from airship_fc.core.actuation import Actuation
+from airship_fc.core.actuators import ActuatorSet
 from airship_fc.core.bounds import PrescribedBound
-from airship_fc.core.controller import Controller
+from airship_fc.core.controller import BoundGovernor, Controller
 from airship_fc.core.estimator import EstimatorSpec, make_estimator
 from airship_fc.core.kinematics import MAX_PITCH_RAD, wrap_angle
 from airship_fc.core.laws import LAWS, make_law
@@ -31,7 +33,8 @@ from airship_fc.core.model import AirshipModel, AirshipParams
 from airship_fc.core.observers import OBSERVERS, make_observer
 from airship_fc.core.reference import RoseTrajectory, SplineTrajectory, Trajectory
 from airship_fc.errors import ConfigError, ParameterError, ScenarioError, read_toml
-from airship_fc.params import load_params
+from airship_fc.params import load_actuators, load_params
+from airship_fc.sim.actuators import ActuatedPlant, make_faults
 from airship_fc.sim.disturbance import Disturbance, make_disturbance
 from airship_fc.sim.plant import Plant
 from airship_fc.sim.sensors import SensorSpec, make_sensors
@@ -47,16 +50,17 @@ _SECTIONS = {
     "bounds": {"initial", "final", "decay_rate_per_s"},
     "disturbance": None,  # checked by sitl.disturbance
     "controller": {"law", "observer"},
-    "gains": {"ftss", "ft", "sm", "observer"},
+    "gains": {"ftss", "ft", "sm", "pid", "observer"},
     "model": {"params", "truth_params", "truth_scale"},
     "limits": None,  # checked by WrenchLimits.from_table
     "wind": None,  # checked by sim.wind.make_wind
     "sensors": None,  # checked by sim.sensors.make_sensors
     "estimator": None,  # checked by core.estimator.EstimatorSpec
+    "actuators": {"enabled", "fault", "bound_governor", "governor_time_constant_s", "governor_threshold"},
 }
 _TRAJECTORY_KEYS = {
     "rose": {"amplitude_m", "omega1_rad_s", "omega2_rad_s", "altitude0_m", "climb_rate_m_s"},
-    "spline": {"times_s", "positions_ned_m", "waypoints_file", "heading_rad"},
+    "spline": {"times_s", "positions_ned_m", "waypoints_file", "heading_rad", "heading_into_wind_ned_m_s"},
 }
 
 
@@ -83,6 +87,10 @@ class Scenario:
     wind: WindSpec | None = None
     sensors: SensorSpec | None = None
     estimator: EstimatorSpec = field(default_factory=EstimatorSpec)
+    actuators: ActuatorSet | None = None
+    truth_actuators: ActuatorSet | None = None
+    faults: tuple = ()
+    governor: BoundGovernor | None = None
     source: str | None = None
 
     @property
@@ -155,16 +163,19 @@ def _trajectory(table: dict, base_dir: Path | None) -> Trajectory:
     heading = table.pop("heading_rad", None)
     if heading is not None:
         heading = number(heading, "trajectory.heading_rad", error=ScenarioError)
+    into = table.pop("heading_into_wind_ned_m_s", None)
+    if into is not None:
+        into = numbers(into, "trajectory.heading_into_wind_ned_m_s", 3, error=ScenarioError)
     if "waypoints_file" in table:
         if set(table) != {"waypoints_file"}:
             raise ScenarioError("give either waypoints_file or times_s + positions_ned_m, not both",
                                 key="trajectory.waypoints_file")
         times, points = read_waypoints_csv((base_dir or Path(".")) / table["waypoints_file"])
-        return SplineTrajectory(times, points, heading)
+        return SplineTrajectory(times, points, heading, into)
     for key in ("times_s", "positions_ned_m"):
         if key not in table:
             raise ScenarioError("missing", key=f"trajectory.{key}")
-    return SplineTrajectory(table["times_s"], table["positions_ned_m"], heading)
+    return SplineTrajectory(table["times_s"], table["positions_ned_m"], heading, into)
 
 
 def read_waypoints_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -190,7 +201,8 @@ def read_waypoints_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return arr[:, 0], arr[:, 1:]
 
 
-def _params(model: dict, base_dir: Path | None) -> tuple[AirshipParams, AirshipParams]:
+def _params(model: dict, base_dir: Path | None, with_actuators: bool = False) -> tuple:
+    """(nominal, truth) parameters, and with ``with_actuators`` their actuator sets after them."""
     def path_of(key):
         v = model.get(key)
         if v is None:
@@ -201,6 +213,16 @@ def _params(model: dict, base_dir: Path | None) -> tuple[AirshipParams, AirshipP
 
     nominal = load_params(path_of("params"))
     truth = load_params(path_of("truth_params")) if model.get("truth_params") else nominal
+    acts = ()
+    if with_actuators:
+        nominal_acts = load_actuators(path_of("params"))
+        if nominal_acts is None:
+            raise ScenarioError("actuators enabled, but the parameter file has no [actuators]", key="actuators.enabled")
+        truth_acts = load_actuators(path_of("truth_params")) if model.get("truth_params") else nominal_acts
+        if truth_acts is None or truth_acts.command_names != nominal_acts.command_names:
+            raise ScenarioError("the truth parameter file must have the same actuators as the nominal one",
+                                key="model.truth_params")
+        acts = (nominal_acts, truth_acts)
     scale = model.get("truth_scale", {})
     if not isinstance(scale, dict):
         raise ScenarioError("expected a table of multipliers", key="model.truth_scale")
@@ -216,7 +238,7 @@ def _params(model: dict, base_dir: Path | None) -> tuple[AirshipParams, AirshipP
             truth = dataclasses.replace(truth, **changes)
         except ParameterError as exc:
             raise ScenarioError(str(exc), key=f"model.truth_scale.{exc.key}") from None
-    return nominal, truth
+    return (nominal, truth, *acts)
 
 
 def scenario_from_dict(doc: dict, base_dir: Path | None = None, source: str | None = None) -> Scenario:
@@ -244,7 +266,14 @@ def scenario_from_dict(doc: dict, base_dir: Path | None = None, source: str | No
     for key, table in gains.items():
         if not isinstance(table, dict):
             raise ScenarioError("expected a table of gains", key=f"gains.{key}")
-    nominal, truth = _params(doc.get("model", {}), base_dir)
+    act = doc.get("actuators", {})
+    enabled = act.get("enabled", bool(act))
+    if not isinstance(enabled, bool):
+        raise ScenarioError(f"expected true or false, got {enabled!r}", key="actuators.enabled")
+    nominal, truth, *acts = _params(doc.get("model", {}), base_dir, with_actuators=enabled)
+    if enabled and doc.get("limits"):
+        raise ScenarioError("give [limits] (a wrench box) or [actuators], not both: the actuators' own limits "
+                            "bound the wrench", key="limits")
     sensors = make_sensors(doc.get("sensors"))
     scenario = Scenario(
         name=name,
@@ -268,6 +297,10 @@ def scenario_from_dict(doc: dict, base_dir: Path | None = None, source: str | No
         wind=make_wind(doc.get("wind")),
         sensors=sensors,
         estimator=_estimator(doc.get("estimator")),
+        actuators=acts[0] if acts else None,
+        truth_actuators=acts[1] if acts else None,
+        faults=make_faults(act.get("fault"), acts[1] if acts else None) if enabled else (),
+        governor=_governor(act) if enabled else None,
         source=source,
     )
     validate_scenario(scenario)
@@ -279,6 +312,18 @@ def _limits(table) -> WrenchLimits:
         return WrenchLimits.from_table(table)
     except ConfigError as exc:
         raise ScenarioError(exc.message, key=exc.key) from None
+
+
+def _governor(table: dict) -> BoundGovernor | None:
+    on = table.get("bound_governor", True)
+    if not isinstance(on, bool):
+        raise ScenarioError(f"expected true or false, got {on!r}", key="actuators.bound_governor")
+    if not on:
+        return None
+    return BoundGovernor(
+        number(table.get("governor_time_constant_s", 2.0), "actuators.governor_time_constant_s", gt=0,
+               error=ScenarioError),
+        number(table.get("governor_threshold", 0.5), "actuators.governor_threshold", ge=0, lt=1, error=ScenarioError))
 
 
 def _estimator(table) -> EstimatorSpec:
@@ -332,6 +377,9 @@ def build_controller(scenario: Scenario, law: str | None = None, observer: str |
         observer=make_observer(observer, dt, scenario.gains.get("observer")),
         dt=dt,
         limiter=None if scenario.limits.unlimited else WrenchLimiter(scenario.limits, dt),
+        actuation=None if scenario.actuators is None else Actuation(scenario.actuators, dt),
+        governor=None if scenario.governor is None else BoundGovernor(scenario.governor.time_constant_s,
+                                                                         scenario.governor.threshold),
     )
 
 
@@ -342,6 +390,14 @@ def build_plant(scenario: Scenario) -> Plant:
     return Plant(AirshipModel(scenario.truth_params), scenario.disturbance, dt,
                  np.concatenate([scenario.y0, scenario.x0]),
                  wind=None if scenario.wind is None else scenario.wind.field(dt))
+
+
+def build_actuated_plant(scenario: Scenario, plant: Plant | None = None) -> ActuatedPlant | None:
+    """The scenario's truth actuators (with its faults) in front of ``plant`` (default a new
+    :func:`build_plant`), or None when the scenario flies a wrench (no actuators)."""
+    if scenario.truth_actuators is None:
+        return None
+    return ActuatedPlant(plant or build_plant(scenario), scenario.truth_actuators, scenario.faults)
 
 
 def build_estimator(scenario: Scenario):

@@ -15,8 +15,9 @@ from typing import Callable
 
 import numpy as np
 
+from airship_fc.core.estimator import WindEstimator
 from airship_fc.core.kinematics import wrap_angle
-from airship_fc.scenario import Scenario, build_controller, build_estimator, build_plant
+from airship_fc.scenario import Scenario, build_actuated_plant, build_controller, build_estimator, build_plant
 
 
 @dataclass
@@ -38,6 +39,13 @@ class SimulationResult:
     controller does not run: the wrench is zero, ``e1`` the truth's error and ``y_est`` NaN;
     with its first state it starts tracking there (the bound restarts around its error, as in
     the service).
+
+    With actuators (docs/model.md "Actuators"): ``wrench`` is what the true actuators applied
+    (the mean over each period), ``demand`` (n, 6) what the law asked for, ``commands`` and
+    ``positions`` (n, n_commands) the allocation's commands and the true actuator positions at
+    the start of each period (N, rad; ``meta["actuators"]["commands"]`` names the columns),
+    ``unmet`` (n,) the allocation left an axis unmet, ``airspeed`` (n,) the true airspeed m/s,
+    ``power_w`` (n,) the propellers' electric power (momentum theory); otherwise None.
     """
 
     t: np.ndarray
@@ -55,10 +63,16 @@ class SimulationResult:
     meta: dict = field(default_factory=dict)
     y_est: np.ndarray | None = None
     x_est: np.ndarray | None = None
+    demand: np.ndarray | None = None
+    commands: np.ndarray | None = None
+    positions: np.ndarray | None = None
+    unmet: np.ndarray | None = None
+    airspeed: np.ndarray | None = None
+    power_w: np.ndarray | None = None
 
     ARRAYS = ("t", "y", "x", "y_ref", "y_ref_dot", "e1", "e2", "varpi", "wrench", "disturbance", "delta_hat",
               "violation")
-    OPTIONAL = ("y_est", "x_est")
+    OPTIONAL = ("y_est", "x_est", "demand", "commands", "positions", "unmet", "airspeed", "power_w")
 
     @property
     def e1_true(self) -> np.ndarray:
@@ -90,6 +104,7 @@ def simulate(scenario: Scenario, law: str | None = None, observer: str | None = 
     observer = observer or scenario.observer
     ctrl = build_controller(scenario, law, observer)
     plant = build_plant(scenario)
+    vehicle = build_actuated_plant(scenario, plant)
     n = scenario.n_steps
     sub = scenario.substeps
     dt = scenario.control_dt
@@ -99,11 +114,12 @@ def simulate(scenario: Scenario, law: str | None = None, observer: str | None = 
     dist = scenario.disturbance.wrench_list
     every = max(1, n // 200)
     wall0 = time.perf_counter()
+    rec = None if vehicle is None else _ActuatorRecord(n, ctrl, vehicle)
     if scenario.sensors is None:
-        _fly_exact(ctrl, plant, n, sub, dt, dist, out, violation, progress, every)
+        _fly_exact(ctrl, plant, n, sub, dt, dist, out, violation, progress, every, rec)
         estimated = {}
     else:
-        estimated = _fly_sensed(scenario, ctrl, plant, n, sub, dt, dist, out, violation, progress, every)
+        estimated = _fly_sensed(scenario, ctrl, plant, n, sub, dt, dist, out, violation, progress, every, rec)
     wall = time.perf_counter() - wall0
     if progress is not None:
         progress(n, n)
@@ -119,11 +135,73 @@ def simulate(scenario: Scenario, law: str | None = None, observer: str | None = 
     }
     if estimated:
         meta["estimator"] = estimated.pop("estimator")
-    return SimulationResult(t=np.arange(n) * dt, violation=violation, meta=meta, **out, **estimated)
+    extra = {}
+    if rec is not None:
+        extra, meta["actuators"] = rec.finish(out)
+    return SimulationResult(t=np.arange(n) * dt, violation=violation, meta=meta, **out, **estimated, **extra)
 
 
-def _fly_exact(ctrl, plant, n, sub, dt, dist, out, violation, progress, every) -> None:
-    """The paper's loop: the controller sees the true state at every step."""
+class _ActuatorRecord:
+    """Drives the truth actuators with the controller's commands and records them (actuated
+    flights only): :meth:`period` replaces ``plant.advance(tau, sub)``."""
+
+    def __init__(self, n: int, ctrl, vehicle):
+        nc = vehicle.actuators.n_commands
+        self.ctrl, self.vehicle = ctrl, vehicle
+        self.demand = np.zeros((n, 6))
+        self.commands = np.zeros((n, nc))
+        self.positions = np.zeros((n, nc))
+        self.unmet = np.zeros(n, dtype=bool)
+        self.airspeed = np.zeros(n)
+        self.power = np.zeros(n)
+        self.wrench = np.zeros((n, 6))
+        self.events: list = []
+        #: the controller's wind (NED m/s) for the re-check after a failure: the estimate with
+        #: sensors, the truth without
+        self.wind_ned = lambda: None if vehicle.plant.air is None else vehicle.plant.air[0]
+
+    def air_frd(self) -> tuple:
+        return self.vehicle.air_frd()
+
+    def period(self, k: int, tracking: bool, sub: int, dt: float) -> None:
+        ctrl, veh = self.ctrl, self.vehicle
+        act = ctrl.actuation
+        self.positions[k] = veh.positions
+        self.airspeed[k] = veh.airspeed_m_s
+        self.power[k] = veh.actuators.electric_power_w(veh.positions)
+        if tracking:
+            self.demand[k] = ctrl.ctx.demand
+            self.commands[k] = act.commands
+            self.unmet[k] = bool(act.unmet)
+        # before tracking the commands stay zero (the vehicle holds zero thrust, centred surfaces)
+        veh.advance(self.commands[k], sub)
+        self.wrench[k] = veh.wrench
+        if tracking:
+            for name in act.report(k, veh.positions):
+                t = round((k + 1) * dt, 6)
+                self.events.append((t, f"detected: {act.events[-1][1]}"))
+                check = ctrl.recheck(k + 1, self.wind_ned())
+                self.events.append((t, ("bounds still achievable: " if check.feasible else
+                                        "CANNOT hold the bound schedule, flying on best effort: ") + check.describe()))
+
+    def finish(self, out: dict) -> tuple[dict, dict]:
+        out["wrench"] = self.wrench
+        act, veh = self.ctrl.actuation, self.vehicle
+        gov = self.ctrl.governor
+        meta = {"commands": list(veh.actuators.command_names),
+                "faults": [[round(t, 6), text] for t, text in veh.fault_log],
+                "events": [[t, text] for t, text in self.events],
+                "failed": dict(act.failed),
+                "allocation_calls": act.allocator.calls,
+                "bound_time_held_s": 0.0 if gov is None else gov.held_s,
+                "rearms": 0 if gov is None else gov.rearms}
+        return {"demand": self.demand, "commands": self.commands, "positions": self.positions,
+                "unmet": self.unmet, "airspeed": self.airspeed, "power_w": self.power}, meta
+
+
+def _fly_exact(ctrl, plant, n, sub, dt, dist, out, violation, progress, every, rec=None) -> None:
+    """The paper's loop: the controller sees the true state at every step (and, with
+    actuators, the true airspeed)."""
     ctx = ctrl.ctx
     Y, X, YR, YRD, E1, E2, W, TAU, D, DH = (out[k] for k in ("y", "x", "y_ref", "y_ref_dot", "e1", "e2", "varpi",
                                                             "wrench", "disturbance", "delta_hat"))
@@ -131,7 +209,7 @@ def _fly_exact(ctrl, plant, n, sub, dt, dist, out, violation, progress, every) -
     for k in range(n):
         q = plant.q
         y, x = q[:6], q[6:]
-        tau = step(k, y, x)
+        tau = step(k, y, x) if rec is None else step(k, y, x, rec.air_frd())
         Y[k] = y
         X[k] = x
         ref = ctx.ref
@@ -144,15 +222,21 @@ def _fly_exact(ctrl, plant, n, sub, dt, dist, out, violation, progress, every) -
         D[k] = dist(k * dt)
         DH[k] = ctrl.delta_hat
         violation[k] = ctx.violation
-        advance(tau, sub)
+        if rec is None:
+            advance(tau, sub)
+        else:
+            rec.period(k, True, sub, dt)
         if progress is not None and k % every == 0:
             progress(k, n)
 
 
-def _fly_sensed(scenario, ctrl, plant, n, sub, dt, dist, out, violation, progress, every) -> dict:
+def _fly_sensed(scenario, ctrl, plant, n, sub, dt, dist, out, violation, progress, every, rec=None) -> dict:
     """Truth -> sensors -> estimator -> controller, each step; returns the estimates."""
     suite = scenario.sensors.suite(dt)
     estimator = build_estimator(scenario)
+    wind = WindEstimator()
+    if rec is not None:
+        rec.wind_ned = lambda: wind.wind_ned
     ctx = ctrl.ctx
     y_est, x_est = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
     zero = np.zeros(6)
@@ -162,6 +246,7 @@ def _fly_sensed(scenario, ctrl, plant, n, sub, dt, dist, out, violation, progres
         for m in suite.sample(k, q):
             estimator.add(m)
         est = estimator.estimate(k)
+        air = None if rec is None else suite.air_data(k, rec.air_frd())
         out["y"][k], out["x"][k] = q[:6], q[6:]
         out["disturbance"][k] = dist(k * dt)
         if est is None:  # no state yet: the controller waits (as the service does)
@@ -177,7 +262,9 @@ def _fly_sensed(scenario, ctrl, plant, n, sub, dt, dist, out, violation, progres
             if not tracking:  # the controller takes over with its first state (as the service does)
                 ctrl.start_tracking(k, est[0])
                 tracking = True
-            tau = ctrl.step(k, est[0], est[1])
+            if air is not None:
+                wind.update(est[0], est[1], air, dt)
+            tau = ctrl.step(k, est[0], est[1], None if air is None else wind.air_frd(est[0], est[1]))
             y_est[k], x_est[k] = est
             out["y_ref"][k], out["y_ref_dot"][k] = ctx.ref[0], ctx.ref[1]
             out["e1"][k], out["e2"][k], out["varpi"][k] = ctx.e1, ctx.e2, ctx.varpi
@@ -185,7 +272,10 @@ def _fly_sensed(scenario, ctrl, plant, n, sub, dt, dist, out, violation, progres
             violation[k] = ctx.violation
         out["wrench"][k] = tau
         estimator.applied(k, tau, None if est is None else ctrl.delta_hat)
-        plant.advance(tau, sub)
+        if rec is None:
+            plant.advance(tau, sub)
+        else:
+            rec.period(k, tracking, sub, dt)
         if progress is not None and k % every == 0:
             progress(k, n)
     info = {"kind": scenario.estimator.kind, "late_measurements": estimator.late,

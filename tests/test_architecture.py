@@ -25,10 +25,12 @@ ALLOWED = {
     "mavlink": {"core", "runtime", "errors", "validate"},
     "telemetry": {"runtime", "errors", "validate"},
     "simulation": {"core", "sim", "scenario", "errors"},
+    "feasibility": {"core", "scenario", "simulation", "errors"},
     "analysis": {"core", "simulation", "scenario", "mavlink", "telemetry", "errors", "validate"},
     "service": {"core", "scenario", "mavlink", "telemetry", "runtime", "errors", "validate"},
     "demo": {"analysis", "mavlink", "progress", "runtime", "scenario", "simulation", "errors"},
-    "cli": {"analysis", "console", "core", "demo", "errors", "progress", "scenario", "service", "simulation"},
+    "cli": {"analysis", "console", "core", "demo", "errors", "feasibility", "progress", "scenario", "service",
+            "simulation"},
 }
 
 

@@ -156,7 +156,7 @@ def test_gains_are_validated_by_name():
     with pytest.raises(ConfigError, match="p1"):
         make_law("ftss", {"p1": 1.2})
     with pytest.raises(ConfigError, match="controller.law"):
-        make_law("pid")
+        make_law("lqr")
     assert make_law("ftss", {"alpha1": 0.5}).gains.alpha1 == 0.5
     assert FTGains().c == pytest.approx(2 / 3)
     assert isinstance(make_law("ft"), FTLaw) and isinstance(make_law("sm"), SMLaw)

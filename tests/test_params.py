@@ -29,7 +29,11 @@ def test_every_entry_has_a_unit_and_a_source():
     with open(default_params_path(), "rb") as fh:
         doc = tomllib.load(fh)
     for key, entry in doc.items():
-        if isinstance(entry, dict):
+        if key == "actuators":  # arrays of tables, each actuator with its own source
+            for kind in ("propeller", "fin"):
+                for a in entry[kind]:
+                    assert len(a["source"]) > 10, a["name"]
+        elif isinstance(entry, dict):
             assert entry["unit"] and len(entry["source"]) > 20, key
 
 

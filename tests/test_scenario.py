@@ -62,7 +62,7 @@ def test_wrong_types_are_named():
     doc["bounds"]["final"] = [5, 5, 5]
     _raises(doc, "bounds.final.*6 finite")
     doc = _doc()
-    doc["controller"]["law"] = "pid"
+    doc["controller"]["law"] = "lqr"
     _raises(doc, "controller.law")
     doc = _doc()
     doc["disturbance"] = {"kind": "tornado"}

@@ -12,7 +12,7 @@ import pytest
 from airship_fc.core.kinematics import rot_zeta
 from airship_fc.errors import ScenarioError
 from airship_fc.scenario import default_scenario_path, load_scenario
-from airship_fc.sim.sensors import AHRS, GNSS, AhrsSpec, GnssSpec, SensorSpec, make_sensors
+from airship_fc.sim.sensors import AHRS, GNSS, AhrsSpec, AirDataSpec, GnssSpec, SensorSpec, make_sensors
 
 DT = 0.01
 STILL = np.array([10.0, -20.0, -19000.0, 0.01, -0.02, 3.1, 2.0, 0.5, -0.1, 0.001, 0.002, -0.003])
@@ -75,7 +75,8 @@ def test_gnss_errors_have_the_specified_white_part_bias_and_correlation_time():
     g = GnssSpec(rate_hz=5.0, latency_s=0.0, position_white_std_m=(0.3, 0.4, 0.5),
                  position_bias_std_m=(1.5, 2.0, 2.5), position_bias_time_s=60.0, velocity_std_m_s=(0.05, 0.06, 0.08))
     ahrs = AhrsSpec(rate_hz=5.0, latency_s=0.0)
-    e = _errors_across_seeds(SensorSpec(gnss=g, ahrs=ahrs), GNSS, 301, 2000, dt=0.2)  # 0..60 s
+    spec = SensorSpec(gnss=g, ahrs=ahrs, air_data=AirDataSpec(rate_hz=5.0, latency_s=0.2))
+    e = _errors_across_seeds(spec, GNSS, 301, 2000, dt=0.2)  # 0..60 s
     white, bias = np.array(g.position_white_std_m), np.array(g.position_bias_std_m)
     total = e[:, 0, :3].std(axis=0)
     np.testing.assert_allclose(total, np.hypot(white, bias), rtol=0.07)  # std error 1.6 %

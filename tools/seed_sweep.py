@@ -34,7 +34,9 @@ from airship_fc.progress import Progress
 from airship_fc.scenario import load_scenario
 from airship_fc.simulation import simulate
 
-KEEP = ("max_normalized_error", "bound_violations", "control_rms", "control_increment_rms", "estimator_error_rms")
+KEEP = ("max_normalized_error", "bound_violations", "control_rms", "control_increment_rms", "estimator_error_rms",
+        "error_rms", "settle_spread", "convergence_spread", "saturation_fraction", "electric_energy_j",
+        "control_abs_integral")
 
 
 def seeded(scenario, seed: int, offset_m: float, offset_deg: float):
@@ -66,9 +68,22 @@ def _fly(path: str, law: str, seed: int | None, offset_m: float, offset_deg: flo
         m = compute_metrics(simulate(scenario, law=law))
         row = {k: m.get(k) for k in KEEP}
         row["estimate_max_normalized_error"] = m["estimate"]["max_normalized_error"] if "estimate" in m else None
+        act = m.get("actuators") or {}
+        row["bound_rearms"] = act.get("rearms")
+        row["bound_time_held_s"] = act.get("bound_time_held_s")
     except AirshipFcError as exc:  # the vehicle left the model's domain: a failed run, kept as such
         row = {"failed": str(exc)}
     return {"law": law, "seed": seed, "wall_s": time.perf_counter() - t0, **row}
+
+
+def _median_scalar(rows, key):
+    v = [r[key] for r in rows if r.get(key) is not None]
+    return float(np.median(v)) if v else None
+
+
+def _median_of(rows, key):
+    v = [r[key] for r in rows if r.get(key) is not None]
+    return np.median(np.array(v), axis=0).tolist() if v else None
 
 
 def summarize(rows: list[dict], laws: list[str]) -> dict:
@@ -90,6 +105,15 @@ def summarize(rows: list[dict], laws: list[str]) -> dict:
             (np.median(inc, axis=0) / np.maximum(np.array(ref["control_increment_rms"]), 1e-300)).tolist(),
             "control_rms_median": np.median([r["control_rms"] for r in ok], axis=0).tolist() if ok else None,
             "noise_free_max_normalized_error": None if ref is None else ref["max_normalized_error"],
+            "violation_samples_median": float(np.median([r["bound_violations"] for r in ok])) if ok else None,
+            "error_rms_median": _median_of(ok, "error_rms"),
+            "settle_spread_median": _median_scalar(ok, "settle_spread"),
+            "settle_spread_unsettled": sum(r.get("settle_spread") is None for r in ok),
+            "saturation_fraction_median": _median_scalar(ok, "saturation_fraction"),
+            "electric_energy_mj_median": (None if _median_scalar(ok, "electric_energy_j") is None
+                                          else _median_scalar(ok, "electric_energy_j") / 1e6),
+            "control_abs_integral_median": _median_of(ok, "control_abs_integral"),
+            "bound_rearms_median": _median_scalar(ok, "bound_rearms"),
         }
     return out
 
@@ -111,6 +135,21 @@ def write_report(summary: dict, rows: list[dict], out: Path, scenario_name: str,
         row(f"max normalized truth error, {q}", lambda s, q=q: f"{s['max_normalized_error'][q]:.3f}")
     row("noise-free run: max normalized error",
         lambda s: "—" if s["noise_free_max_normalized_error"] is None else f"{s['noise_free_max_normalized_error']:.3f}")
+    def fmt(v, f=".3g"):
+        return "—" if v is None else format(v, f)
+
+    row("bound-violating samples, median", lambda s: fmt(s.get("violation_samples_median"), ".0f"))
+    row("truth RMS error n/e/d m, median", lambda s: "—" if s.get("error_rms_median") is None else
+        " / ".join(f"{v:.2f}" for v in s["error_rms_median"][:3]))
+    row("truth RMS error roll/pitch/yaw deg, median", lambda s: "—" if s.get("error_rms_median") is None else
+        " / ".join(f"{math.degrees(v):.2f}" for v in s["error_rms_median"][3:]))
+    row("settle spread (|e|/ϖ ≤ 0.5), median (runs unsettled)",
+        lambda s: f"{fmt(s.get('settle_spread_median'))} ({s.get('settle_spread_unsettled', '—')})")
+    row("electric energy MJ, median", lambda s: fmt(s.get("electric_energy_mj_median")))
+    row("∫|F| dt kN·s, median (x+y+z)", lambda s: "—" if s.get("control_abs_integral_median") is None else
+        f"{sum(s['control_abs_integral_median'][:3]) / 1e3:.0f}")
+    row("saturation fraction (allocation short), median", lambda s: fmt(s.get("saturation_fraction_median"), ".3f"))
+    row("bound restarts, median", lambda s: fmt(s.get("bound_rearms_median"), ".0f"))
     for i, a in enumerate(axes):
         row(f"Δ{a} RMS median (noise-free)", lambda s, i=i: f"{s['control_increment_rms_median'][i]:.3g} "
             f"({'—' if s['control_increment_rms_noise_free'] is None else format(s['control_increment_rms_noise_free'][i], '.3g')})")
@@ -122,7 +161,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m tools.seed_sweep", description=__doc__.split("\n\n")[0])
     p.add_argument("--scenario", required=True)
     p.add_argument("--seeds", type=int, default=50)
-    p.add_argument("--laws", default="ftss,ft,sm")
+    p.add_argument("--laws", default="ftss,ft,sm,pid")
     p.add_argument("--offset-m", type=float, default=5.0)
     p.add_argument("--offset-deg", type=float, default=2.0)
     p.add_argument("--duration", type=float, default=None)

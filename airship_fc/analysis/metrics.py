@@ -14,6 +14,8 @@ from airship_fc.core.kinematics import rot_gamma_inv, rot_zeta
 
 #: A component has converged once |e_i| stays at or below this fraction of |e_i(0)|.
 CONVERGENCE_FRACTION = 0.05
+#: A component has settled once |e_i| / ϖ_i stays at or below this to the end (robust to noise).
+SETTLE_FRACTION = 0.5
 COMPONENTS = ("north", "east", "down", "roll", "pitch", "yaw")
 
 
@@ -62,12 +64,31 @@ def _tracking(t: np.ndarray, e1: np.ndarray, varpi: np.ndarray) -> dict:
         spread = (max(known) - min(known)) / float(np.mean(known))
     else:
         spread = None
+    settle = _settled(t, norm)
+    sk = [c for c in settle if c is not None]
+    settle_spread = ((max(sk) - min(sk)) / float(np.mean(sk)) if len(sk) == len(settle) and sk and np.mean(sk) > 0
+                     else None)
     t_conv = max(known) if len(known) == len(conv) and known else None
     after = t >= t_conv if t_conv is not None else np.zeros(t.shape, bool)
     return {"max_normalized_error": float(norm.max()),
             "bound_violations": int(np.count_nonzero((norm >= 1.0).any(axis=1))),
             "convergence_time_s": conv, "convergence_spread": spread, "steady_rms": _rms(e1[after]),
+            "settle_time_s": settle, "settle_spread": settle_spread, "error_rms": _rms(e1),
             "after": after}
+
+
+def _settled(t: np.ndarray, norm: np.ndarray) -> list[float | None]:
+    """Per component, the first time after which |e_i|/ϖ_i ≤ SETTLE_FRACTION holds to the end."""
+    out = []
+    for i in range(norm.shape[1]):
+        outside = np.nonzero(norm[:, i] > SETTLE_FRACTION)[0]
+        if outside.size == 0:
+            out.append(float(t[0]))
+        elif outside[-1] == norm.shape[0] - 1:
+            out.append(None)
+        else:
+            out.append(float(t[outside[-1] + 1]))
+    return out
 
 
 def estimator_errors(r) -> np.ndarray:
@@ -106,6 +127,12 @@ def compute_metrics(r) -> dict:
         "wall_time_s": wall,
         "realtime_factor": duration / wall if wall > 0 else None,
     }
+    if getattr(r, "unmet", None) is not None:
+        dt = float(r.t[1] - r.t[0]) if r.t.size > 1 else 0.0
+        out["saturation_fraction"] = float(np.mean(r.unmet))
+        out["electric_energy_j"] = float(np.sum(r.power_w) * dt)
+        out["control_abs_integral"] = [float(v) for v in np.sum(np.abs(r.wrench), axis=0) * dt]
+        out["actuators"] = r.meta.get("actuators")
     if getattr(r, "y_est", None) is not None:
         view = _tracking(r.t, r.e1, r.varpi)
         view.pop("after")

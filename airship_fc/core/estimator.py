@@ -35,7 +35,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from airship_fc.core.kinematics import rot_zeta, wrap_angle
+from airship_fc.core.kinematics import rot_zeta, rot_zeta_entries, wrap_angle
 from airship_fc.core.model import AirshipModel
 from airship_fc.errors import ConfigError
 from airship_fc.validate import Flag, Number, Numbers, Text, check, check_fields
@@ -313,3 +313,34 @@ class ModelEkf:
         w = self._wrench.get(j, _ZERO)
         F = self._transition(q, w)
         return self._predict(q, w), F @ P @ F.T + self.Q
+
+
+class WindEstimator:
+    """The air mass's velocity from air-data outputs: ``W = R_ζ (v − v_r)`` in NED, low-passed
+    with time constant ``time_constant_s`` (the wind changes slowly where the airship is; the
+    anemometer's noise does not); the controller's air-relative velocity is then
+    ``v − R_ζᵀ Ŵ`` in body axes, from the current state estimate."""
+
+    def __init__(self, time_constant_s: float = 10.0):
+        self.time_constant_s = float(time_constant_s)
+        self.wind_ned: list | None = None
+
+    def update(self, y, x, air_frd, dt: float) -> None:
+        r = rot_zeta_entries(*(f(a) for a in y[3:6] for f in (math.sin, math.cos)))
+        d = [x[0] - air_frd[0], x[1] - air_frd[1], x[2] - air_frd[2]]
+        w = [r[0] * d[0] + r[1] * d[1] + r[2] * d[2], r[3] * d[0] + r[4] * d[1] + r[5] * d[2],
+             r[6] * d[0] + r[7] * d[1] + r[8] * d[2]]
+        if self.wind_ned is None:
+            self.wind_ned = w
+        else:
+            a = 1.0 - math.exp(-dt / self.time_constant_s)
+            self.wind_ned = [p + a * (v - p) for p, v in zip(self.wind_ned, w)]
+
+    def air_frd(self, y, x) -> tuple | None:
+        """v − R_ζᵀ Ŵ (body FRD, m/s), or None before the first air-data output."""
+        if self.wind_ned is None:
+            return None
+        r = rot_zeta_entries(*(f(a) for a in y[3:6] for f in (math.sin, math.cos)))
+        wn, we, wd = self.wind_ned
+        return (x[0] - (r[0] * wn + r[3] * we + r[6] * wd), x[1] - (r[1] * wn + r[4] * we + r[7] * wd),
+                x[2] - (r[2] * wn + r[5] * we + r[8] * wd))

@@ -3,6 +3,7 @@
 - :class:`FTSSLaw`: the paper's fixed-time synchronized backstepping law (eq. 33-47).
 - :class:`FTLaw`: finite-time baseline (eq. 65-66, form chosen in docs/decisions.md).
 - :class:`SMLaw`: sliding-mode baseline (eq. 67-68).
+- :class:`PIDLaw`: the cascaded PID practitioners fly (ours, after ArduPilot Blimp's Loiter).
 
 ``ctx`` is the :class:`~airship_fc.core.controller.StepContext` of the current step: errors
 ``e1, e2``, bounds, the known dynamics ``F(e1, e2)`` and the matrices ``M R⁻¹``. No law
@@ -21,7 +22,7 @@ import numpy as np
 from airship_fc.core.bounds import MAX_NORMALIZED_ERROR
 from airship_fc.core.nns import sig_elementwise, sig_pair_gain, sig_pair_gains
 from airship_fc.errors import ConfigError
-from airship_fc.validate import Number, check, check_fields, from_table, one_of
+from airship_fc.validate import Number, Numbers, check, check_fields, from_table, one_of
 
 _HALF_PI = 0.5 * math.pi
 POSITIVE = Number(gt=0)
@@ -55,7 +56,8 @@ def lemma3_exponents(gains, section: str, *pairs) -> None:
 @dataclass(frozen=True)
 class FTSSGains:
     """Table 1 (FTSS). ``p < 1 < g`` (Lemma 3); ``nns_epsilon`` regularises ``‖ξ‖^(p-1)``
-    (airship_fc.core.nns)."""
+    (airship_fc.core.nns). ``anti_windup_rate`` k_χ (1/s, ours; 0 = off, the paper's law): the
+    auxiliary system of :class:`FTSSLaw` that takes up what the actuators could not deliver."""
 
     alpha1: float = check(0.3, POSITIVE)
     alpha2: float = check(0.6, POSITIVE)
@@ -66,6 +68,7 @@ class FTSSGains:
     g1: float = check(1.1, Number())
     g2: float = check(1.1, Number())
     nns_epsilon: float = check(1e-4, Number(ge=0))
+    anti_windup_rate: float = check(0.0, Number(ge=0))
 
     def __post_init__(self) -> None:
         check_fields(self, "gains.ftss.")
@@ -80,6 +83,14 @@ class FTSSLaw:
     Step 2: ``τ = M R⁻¹ (-F(e1, e2) + ė2* + ψ2) - δ̂``, ``ψ2 = -α2 sig^p2(ξ2) - β2 sig^g2(ξ2)``.
     Closed loop: ``ξ̇1 = Ω ξ2 + ψ1``, ``ξ̇2 = ψ2 + R M⁻¹ δ̃``.
     After each call, ``xi1`` and ``xi2`` hold the step's transformed errors.
+
+    Anti-windup (ours, docs/decisions.md §17; on when ``anti_windup_rate`` k_χ > 0): with the
+    wrench deficit Δτ = τ_achieved − τ_demand of the last period (``ctx.deficit``, R M⁻¹ Δτ in
+    acceleration units), the auxiliary state ``χ̇ = −k_χ χ + R M⁻¹ Δτ`` carries the part of ξ2
+    the actuators could not act on, and step 2 works on ``z = ξ2 − χ``:
+    ``τ = M R⁻¹ (−F + ė2* + ψ2(z) − k_χ χ) − δ̂``, so that ``ż = ψ2(z) + R M⁻¹ δ̃`` — the paper's
+    ξ2 dynamics — whatever the saturation; χ decays once the actuators deliver again, and
+    then z = ξ2 (the paper's law exactly when nothing saturates).
     """
 
     name = "ftss"
@@ -88,10 +99,14 @@ class FTSSLaw:
         self.gains = gains or FTSSGains()
         self.xi1 = [0.0] * 6
         self.xi2 = [0.0] * 6
+        self.chi = [0.0] * 6
+        self._t = None
 
     def reset(self) -> None:
         self.xi1 = [0.0] * 6
         self.xi2 = [0.0] * 6
+        self.chi = [0.0] * 6
+        self._t = None
 
     def virtual_control(self, e1, e2, w, wd, wdd):
         """Step 1 of the backstepping for errors ``e1``, ``e2`` and bound ``ϖ, ϖ̇, ϖ̈`` (6 each).
@@ -149,15 +164,33 @@ class FTSSLaw:
         G = self.gains
         e1, w, wd, wdd = ctx.floats
         _, e2s_dot, xi1, xi2, *_ = self.virtual_control(e1, ctx.e2, w, wd, wdd)
+        self.xi1 = xi1
+        self.xi2 = xi2
+        F = ctx.F.tolist()
+        k_chi = G.anti_windup_rate
+        if k_chi > 0.0:
+            return self._command_anti_windup(ctx, delta_hat, e2s_dot, xi2, F, k_chi)
         m2 = G.nns_epsilon * G.nns_epsilon
         for v in xi2:
             m2 += v * v
         c2 = -sig_pair_gain(m2, G.alpha2, G.p2, G.beta2, G.g2)  # eq. (44): ψ2 = c2 ξ2
-        F = ctx.F.tolist()
         acc = [e2s_dot[i] + c2 * xi2[i] - F[i] for i in range(6)]
-        self.xi1 = xi1
-        self.xi2 = xi2
         return ctx.MRinv @ acc - delta_hat  # eq. (41)
+
+    def _command_anti_windup(self, ctx, delta_hat, e2s_dot, xi2, F, k_chi):
+        G = self.gains
+        dt = 0.0 if self._t is None else ctx.t - self._t
+        self._t = ctx.t
+        deficit = ctx.deficit
+        chi = [c + dt * (-k_chi * c + d) for c, d in zip(self.chi, deficit)]  # χ̇ = −k_χ χ + R M⁻¹ Δτ
+        self.chi = chi
+        z = [xi2[i] - chi[i] for i in range(6)]
+        m2 = G.nns_epsilon * G.nns_epsilon
+        for v in z:
+            m2 += v * v
+        c2 = -sig_pair_gain(m2, G.alpha2, G.p2, G.beta2, G.g2)
+        acc = [e2s_dot[i] + c2 * z[i] - k_chi * chi[i] - F[i] for i in range(6)]
+        return ctx.MRinv @ acc - delta_hat
 
 
 @dataclass(frozen=True)
@@ -234,11 +267,85 @@ class SMLaw:
         return ctx.MRinv @ (-v - ctx.F) - delta_hat  # eq. (67)
 
 
+@dataclass(frozen=True)
+class PIDGains:
+    """Cascaded PID per generalized coordinate [north, east, down (m); roll, pitch, yaw (rad)].
+
+    ``pos_p`` 1/s: position error -> velocity correction, limited to ``vel_max`` (m/s, rad/s);
+    ``vel_p`` 1/s and ``vel_i`` 1/s²: velocity error -> acceleration, the integral term limited
+    to ``vel_imax`` (m/s², rad/s²); ``ff`` the share of the reference's acceleration fed
+    forward. Defaults: the tuning of docs/decisions.md §18 (a damped second-order loop of
+    bandwidth ω, ``vel_p = 2ζω``, ``pos_p = ω/(2ζ)``, ``vel_i = vel_p ω/8``, ζ = 0.9, with
+    ω = 0.1 rad/s on translation and 0.3 rad/s on attitude).
+    """
+
+    pos_p: tuple = check((0.0556,) * 3 + (0.1667,) * 3, Numbers(6, ge=0))
+    vel_p: tuple = check((0.18,) * 3 + (0.54,) * 3, Numbers(6, ge=0))
+    vel_i: tuple = check((0.00225,) * 3 + (0.02025,) * 3, Numbers(6, ge=0))
+    vel_imax: tuple = check((0.02,) * 3 + (0.002,) * 3, Numbers(6, ge=0))
+    vel_max: tuple = check((2.0,) * 3 + (0.05,) * 3, Numbers(6, gt=0))
+    ff: float = check(1.0, Number(ge=0, le=1))
+
+    def __post_init__(self) -> None:
+        check_fields(self, "gains.pid.")
+
+
+class PIDLaw:
+    """Position -> velocity -> acceleration cascade, output scaled by the inertia (in the
+    spirit of ArduPilot Blimp's ``Loiter::run``: position PIDs give velocity targets within a
+    speed limit, velocity PIDs give the outputs, an integrator limit and output scaling;
+    docs/decisions.md §18). Element-wise on the six coordinates:
+
+    ``v_c = clip(-K_p e1, ±v_max)``, ``e_v = e2 - v_c`` (ė1 = e2 = ẏ - ẏ_c),
+    ``a = ff ÿ_c - K_v e_v - K_i ∫e_v``, ``τ = M R⁻¹ a``.
+
+    It uses neither the model's forces F nor the observer's δ̂ (the integral does their work):
+    that is what a practitioner's loiter controller has. Anti-windup: the integral holds while
+    the previous period's allocation left an axis unmet (conditional integration) and is
+    clamped to ``vel_imax``.
+    """
+
+    name = "pid"
+
+    def __init__(self, gains: PIDGains | None = None):
+        self.gains = gains or PIDGains()
+        self.reset()
+
+    def reset(self) -> None:
+        self.integral = [0.0] * 6
+        self._t = None
+
+    def command(self, ctx, delta_hat: np.ndarray) -> np.ndarray:
+        G = self.gains
+        e1 = ctx.floats[0]
+        e2 = ctx.e2.tolist()
+        ydd = ctx.ref[2].tolist()
+        dt = 0.0 if self._t is None else ctx.t - self._t
+        self._t = ctx.t
+        hold = bool(ctx.saturated)
+        acc = [0.0] * 6
+        for i in range(6):
+            vm = G.vel_max[i]
+            vc = min(max(-G.pos_p[i] * e1[i], -vm), vm)
+            ev = e2[i] - vc
+            ki = G.vel_i[i]
+            if ki > 0.0:
+                if not hold:
+                    lim = G.vel_imax[i] / ki
+                    self.integral[i] = min(max(self.integral[i] + ev * dt, -lim), lim)
+                i_term = ki * self.integral[i]
+            else:
+                i_term = 0.0
+            acc[i] = G.ff * ydd[i] - G.vel_p[i] * ev - i_term
+        return ctx.MRinv @ acc
+
+
 #: name -> (law class, gains class). A new law is one new class and one line here.
 LAWS = {
     "ftss": (FTSSLaw, FTSSGains),
     "ft": (FTLaw, FTGains),
     "sm": (SMLaw, SMGains),
+    "pid": (PIDLaw, PIDGains),
 }
 
 

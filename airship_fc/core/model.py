@@ -165,10 +165,12 @@ class AirshipModel:
         f, n = self._terms(float(y[3]), float(y[4]), x)
         return np.array([f[0] - n[0], f[1] - n[1], f[2] - n[2], f[3] - n[3], f[4] - n[4], f[5] - n[5]])
 
-    def net_forces_trig(self, sf: float, cf: float, st: float, ct: float, x: list) -> np.ndarray:
+    def net_forces_trig(self, sf: float, cf: float, st: float, ct: float, x: list, wind_frd=None) -> np.ndarray:
         """:meth:`net_forces` from sin/cos of roll and pitch and ``x`` as 6 floats (the
-        controller's fast path: it has them already)."""
-        f, n = self._terms_trig(sf, cf, st, ct, *x)
+        controller's fast path: it has them already); ``wind_frd`` the air mass's velocity in
+        body axes (m/s; None: still air), for the added-mass and aerodynamic terms."""
+        f, n = self._terms_trig(sf, cf, st, ct, *x) if wind_frd is None else self._terms_trig(sf, cf, st, ct, *x,
+                                                                                             *wind_frd)
         return np.array([f[0] - n[0], f[1] - n[1], f[2] - n[2], f[3] - n[3], f[4] - n[4], f[5] - n[5]])
 
     def derivative_list(self, q: list, wrench_body: list, air=None) -> list:

@@ -22,6 +22,18 @@ class Trajectory(Protocol):
         ...
 
 
+def heading_derivatives(vx, vy, ax, ay, jx, jy, hh):
+    """``ψ = atan2(ė, ṅ)`` of a horizontal velocity (ṅ, ė) = (vx, vy), |v|² = ``hh``, and its
+    first two time derivatives from the acceleration (ax, ay) and jerk (jx, jy)."""
+    c = vx * ay - vy * ax
+    c_dot = vx * jy - vy * jx
+    hh_dot = 2.0 * (vx * ax + vy * ay)
+    psi = math.atan2(vy, vx)
+    psi_dot = c / hh
+    psi_ddot = (c_dot * hh - c * hh_dot) / (hh * hh)
+    return psi, psi_dot, psi_ddot
+
+
 class PathTrajectory:
     """A position path in NED plus the attitude reference of eq. (62).
 
@@ -46,13 +58,7 @@ class PathTrajectory:
             raise ScenarioError(f"reference horizontal speed is {math.sqrt(hh):.3g} m/s at t = {t} s: "
                                 "the heading reference (eq. 62) is undefined")
         h = math.sqrt(hh)
-        # yaw: ψ = atan2(ė, ṅ)
-        c = vx * ay - vy * ax
-        c_dot = vx * jy - vy * jx
-        hh_dot = 2.0 * (vx * ax + vy * ay)
-        psi = math.atan2(vy, vx)
-        psi_dot = c / hh
-        psi_ddot = (c_dot * hh - c * hh_dot) / (hh * hh)
+        psi, psi_dot, psi_ddot = heading_derivatives(vx, vy, ax, ay, jx, jy, hh)
         # pitch: θ = atan2(w, h), w = -ḋ the climb rate
         w, w_dot, w_ddot = -vz, -az, -jz
         s = vx * ax + vy * ay
@@ -110,9 +116,13 @@ class SplineTrajectory(PathTrajectory):
     With ``heading_rad`` the attitude reference is level at that constant heading instead of
     eq. (62)'s velocity direction: how an airship keeps station (nose into the wind, at zero
     ground speed, where eq. 62 is undefined) and flies a survey leg crabbing across the wind.
+    With ``heading_into_wind_ned_m_s`` = W (a forecast wind, NED m/s) the attitude is level and
+    the nose points into the relative wind, ``ψ = atan2(ė − W_e, ṅ − W_n)``: the way airships fly
+    a leg across the wind (weathervaning; crabbing costs the Munk moment, docs/scenarios.md).
     """
 
-    def __init__(self, times_s, positions_ned_m, heading_rad: float | None = None):
+    def __init__(self, times_s, positions_ned_m, heading_rad: float | None = None,
+                 heading_into_wind_ned_m_s=None):
         from scipy.interpolate import make_interp_spline  # here: scipy.interpolate takes 0.4 s to import
 
         t = np.asarray(times_s, dtype=float)
@@ -133,8 +143,29 @@ class SplineTrajectory(PathTrajectory):
         if heading_rad is not None and not math.isfinite(heading_rad):
             raise ScenarioError(f"expected a finite heading, got {heading_rad!r}", key="trajectory.heading_rad")
         self.heading_rad = None if heading_rad is None else float(heading_rad)
+        self.wind = None
+        if heading_into_wind_ned_m_s is not None:
+            w = [float(v) for v in heading_into_wind_ned_m_s]
+            if heading_rad is not None:
+                raise ScenarioError("give heading_rad or heading_into_wind_ned_m_s, not both",
+                                    key="trajectory.heading_into_wind_ned_m_s")
+            if len(w) != 3 or not all(map(math.isfinite, w)) or math.hypot(w[0], w[1]) < 0.5:
+                raise ScenarioError(f"expected 3 finite NED components with a horizontal wind of at least 0.5 m/s "
+                                    f"(the heading is undefined in still air), got {heading_into_wind_ned_m_s!r}",
+                                    key="trajectory.heading_into_wind_ned_m_s")
+            self.wind = w
 
     def evaluate(self, t: float) -> np.ndarray:
+        if self.wind is not None:
+            p, v, a, j = self.position_derivatives(t)
+            hx, hy = v[0] - self.wind[0], v[1] - self.wind[1]
+            hh = hx * hx + hy * hy
+            if hh < 0.01:
+                raise ScenarioError(f"the airspeed of the reference is {math.sqrt(hh):.3g} m/s at t = {t} s: "
+                                    "the into-wind heading is undefined", key="trajectory.heading_into_wind_ned_m_s")
+            psi, psi_dot, psi_ddot = heading_derivatives(hx, hy, a[0], a[1], j[0], j[1], hh)
+            return np.array([[p[0], p[1], p[2], 0.0, 0.0, psi], [v[0], v[1], v[2], 0.0, 0.0, psi_dot],
+                             [a[0], a[1], a[2], 0.0, 0.0, psi_ddot]])
         if self.heading_rad is None:
             return super().evaluate(t)
         p, v, a, _ = self.position_derivatives(t)

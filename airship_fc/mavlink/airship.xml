@@ -26,6 +26,7 @@
       <entry value="0" name="AIRSHIP_LAW_FTSS"><description>Fixed-time synchronized backstepping law (the paper's).</description></entry>
       <entry value="1" name="AIRSHIP_LAW_FT"><description>Finite-time baseline.</description></entry>
       <entry value="2" name="AIRSHIP_LAW_SM"><description>Sliding-mode baseline.</description></entry>
+      <entry value="3" name="AIRSHIP_LAW_PID"><description>Cascaded PID baseline (position, velocity, wrench; after ArduPilot Blimp's loiter controller).</description></entry>
     </enum>
   </enums>
   <messages>

@@ -393,8 +393,10 @@ AIRSHIP_LAW_FT = 1
 enums["AIRSHIP_LAW"][1] = EnumEntry("AIRSHIP_LAW_FT", """Finite-time baseline.""")
 AIRSHIP_LAW_SM = 2
 enums["AIRSHIP_LAW"][2] = EnumEntry("AIRSHIP_LAW_SM", """Sliding-mode baseline.""")
-AIRSHIP_LAW_ENUM_END = 3
-enums["AIRSHIP_LAW"][3] = EnumEntry("AIRSHIP_LAW_ENUM_END", """""")
+AIRSHIP_LAW_PID = 3
+enums["AIRSHIP_LAW"][3] = EnumEntry("AIRSHIP_LAW_PID", """Cascaded PID baseline (position, velocity, wrench; after ArduPilot Blimp's loiter controller).""")
+AIRSHIP_LAW_ENUM_END = 4
+enums["AIRSHIP_LAW"][4] = EnumEntry("AIRSHIP_LAW_ENUM_END", """""")
 
 # HL_FAILURE_FLAG
 enums["HL_FAILURE_FLAG"] = Enum()

@@ -46,6 +46,7 @@ class Law(IntEnum):
     FTSS = mavlink.AIRSHIP_LAW_FTSS
     FT = mavlink.AIRSHIP_LAW_FT
     SM = mavlink.AIRSHIP_LAW_SM
+    PID = mavlink.AIRSHIP_LAW_PID
 
     @classmethod
     def of(cls, name: str) -> "Law":

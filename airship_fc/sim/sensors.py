@@ -9,7 +9,10 @@ Two units, each sampled at its own rate and delivered after its own latency:
   body rates. Attitude error = Gauss–Markov bias + white noise; rate error = a slowly drifting
   gyro bias (Gauss–Markov, the data sheet's in-run bias stability) + white noise.
 
-Defaults and their sources: docs/model.md "Sensors". Sampling happens at control instants
+A third unit, **air data** (a 3-axis ultrasonic anemometer on a boom, Gill WindMaster class),
+measures the air-relative velocity in body axes: the fins' effectiveness and the nominal
+model's aerodynamic terms need it; it feeds the controller's wind estimate, not the state
+estimator. Defaults and their sources: docs/model.md "Sensors". Sampling happens at control instants
 (``k·dt``): a sensor with rate f samples every ``round(1/(f·dt))`` control steps and its
 measurement is delivered ``round(latency/dt)`` steps later (both must be whole numbers of
 steps within 1 %, or the scenario is refused). Values are rounded to single precision and
@@ -33,6 +36,7 @@ from airship_fc.errors import ScenarioError
 from airship_fc.validate import Integer, Number, Numbers, check, check_fields, from_table, known_keys
 
 _DEG = math.pi / 180.0
+AIR_DATA = "air_data"
 __all__ = ["AHRS", "GNSS", "Measurement", "GnssSpec", "AhrsSpec", "SensorSpec", "SensorSuite", "make_sensors"]
 
 
@@ -69,11 +73,24 @@ class AhrsSpec:
 
 
 @dataclass(frozen=True)
+class AirDataSpec:
+    """Air-relative velocity sensor (body FRD): rate Hz, latency s, 1-σ white error per axis m/s."""
+
+    rate_hz: float = check(10.0, Number(gt=0))
+    latency_s: float = check(0.1, Number(ge=0))
+    velocity_std_m_s: tuple = check((0.2, 0.2, 0.2), Numbers(3, ge=0))
+
+    def __post_init__(self):
+        check_fields(self, "sensors.air_data.", ScenarioError)
+
+
+@dataclass(frozen=True)
 class SensorSpec:
     """The sensor suite of a scenario ([sensors]); ``seed`` feeds every unit's random stream."""
 
     gnss: GnssSpec = field(default_factory=GnssSpec)
     ahrs: AhrsSpec = field(default_factory=AhrsSpec)
+    air_data: AirDataSpec = field(default_factory=AirDataSpec)
     seed: int = check(0, Integer(ge=0))
 
     def __post_init__(self):
@@ -85,7 +102,8 @@ class SensorSpec:
     def schedule(self, dt: float) -> dict:
         """Per unit: (sample every n control steps, delivered after m steps), checked."""
         return {GNSS: _schedule(self.gnss.rate_hz, self.gnss.latency_s, dt, "sensors.gnss"),
-                AHRS: _schedule(self.ahrs.rate_hz, self.ahrs.latency_s, dt, "sensors.ahrs")}
+                AHRS: _schedule(self.ahrs.rate_hz, self.ahrs.latency_s, dt, "sensors.ahrs"),
+                AIR_DATA: _schedule(self.air_data.rate_hz, self.air_data.latency_s, dt, "sensors.air_data")}
 
 
 def _schedule(rate_hz: float, latency_s: float, dt: float, section: str) -> tuple[int, int]:
@@ -107,11 +125,12 @@ def make_sensors(table: dict | None) -> SensorSpec | None:
         return None
     if not isinstance(table, dict):
         raise ScenarioError(f"expected a table, got {table!r}", key="sensors")
-    known_keys(table, ("gnss", "ahrs", "seed"), "sensors", error=ScenarioError)
+    known_keys(table, ("gnss", "ahrs", "air_data", "seed"), "sensors", error=ScenarioError)
     gnss = from_table(GnssSpec, table.get("gnss"), "sensors.gnss", error=ScenarioError)
     ahrs = from_table(AhrsSpec, table.get("ahrs"), "sensors.ahrs", error=ScenarioError)
+    air = from_table(AirDataSpec, table.get("air_data"), "sensors.air_data", error=ScenarioError)
     return from_table(SensorSpec, {k: v for k, v in table.items() if k == "seed"}, "sensors", error=ScenarioError,
-                      gnss=gnss, ahrs=ahrs)
+                      gnss=gnss, ahrs=ahrs, air_data=air)
 
 
 class _GaussMarkov:
@@ -143,7 +162,12 @@ class SensorSuite:
         self.dt = float(dt)
         sched = spec.schedule(dt)
         (self.gnss_every, self.gnss_lag), (self.ahrs_every, self.ahrs_lag) = sched[GNSS], sched[AHRS]
-        gnss_rng, ahrs_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(spec.seed).spawn(2))
+        self.air_every, self.air_lag = sched[AIR_DATA]
+        # spawn(3): the first two children are those spawn(2) gave before air data existed
+        gnss_rng, ahrs_rng, air_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(spec.seed).spawn(3))
+        self._air_rng = air_rng
+        self._air_pending: deque = deque()
+        self.air_velocity: tuple | None = None
         self._gnss_rng, self._ahrs_rng = gnss_rng, ahrs_rng
         g, a = spec.gnss, spec.ahrs
         self._pos_bias = _GaussMarkov(g.position_bias_std_m, g.position_bias_time_s, self.gnss_every * dt, gnss_rng)
@@ -179,6 +203,19 @@ class SensorSuite:
         z = np.concatenate([q[3:6], q[9:12]]) + err
         z[2] = (z[2] + math.pi) % (2.0 * math.pi) - math.pi
         return Measurement(AHRS, self.time_ms(k), _single(z))
+
+    def air_data(self, k: int, air_velocity_frd_m_s) -> tuple | None:
+        """The air-data unit, called once per control step with the true air-relative velocity
+        (body FRD, 3 floats): samples it where the unit does and returns the newest output
+        delivered by step ``k`` (m/s, single precision; None before the first)."""
+        pending = self._air_pending
+        if k % self.air_every == 0:
+            n = self._air_rng.standard_normal(3)
+            z = [v + s * e for v, s, e in zip(air_velocity_frd_m_s, self.spec.air_data.velocity_std_m_s, n.tolist())]
+            pending.append((k + self.air_lag, _single(z)))
+        while pending and pending[0][0] <= k:
+            self.air_velocity = pending.popleft()[1]
+        return self.air_velocity
 
     def sample(self, k: int, q: np.ndarray) -> list[Measurement]:
         """Measure the true state ``q`` (12,) of control step ``k`` where a unit samples, and

@@ -1,0 +1,404 @@
+"""Actuators: what the airship can really push with, and how a wrench is shared among them.
+
+An :class:`ActuatorSet` (``[actuators]`` of a parameter file, docs/model.md "Actuators") is a
+list of propellers and fins in body FRD about the centre of volume:
+
+- a **propeller** pushes along its axis with a thrust in ``thrust_range_n`` (negative: reversed
+  pitch); a *vectored* one turns its axis about ``tilt_axis_frd`` within ``±tilt_max_rad``.
+  Thrust follows its command with a first-order lag; the tilt is rate limited.
+- a **fin** (an all-moving tail surface) deflects within ``±deflection_max_rad`` at a limited
+  rate; its force is ``q S C_Lα δ`` along ``force_axis_frd`` with ``q = ½ ρ V_a²`` from the
+  airspeed V_a, so it is worth nothing in still air and little at 19 km.
+
+Allocation works on *virtual* inputs ``u`` in which the wrench is linear, ``τ = B(V_a) u``: one
+per fixed propeller (its thrust), two per vectored propeller (the force components along its
+axis and along the tilt direction) and one per fin (its deflection);
+:mod:`airship_fc.core.allocation` shares a wrench among them. :class:`ActuatorState`
+is the one model of the actuators' dynamics: the SITL integrates it as the truth (with faults),
+the controller steps it as its prediction of what the actuators deliver — the *achieved*
+wrench the disturbance observer is fed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from airship_fc.errors import ParameterError
+from airship_fc.validate import known_keys, number, numbers
+
+AXES = ("fx", "fy", "fz", "mx", "my", "mz")
+
+
+def _unit(v, key: str) -> tuple[float, float, float]:
+    v = numbers(v, key, 3, error=ParameterError)
+    n = math.sqrt(sum(c * c for c in v))
+    if n < 1e-9:
+        raise ParameterError("must not be the zero vector", key=key)
+    return tuple(c / n for c in v)
+
+
+def _thrust_and_tilt(a: float, b: float, lo: float, hi: float, tilt_max: float) -> list:
+    """Thrust and tilt that come closest to the force (a along the axis, b along the tilt
+    direction) within the thrust range [lo, hi] and ±tilt_max: forward thrust at atan2(b, a) or
+    reversed thrust at atan2(-b, -a), each clamped, whichever lands nearer (a reversed propeller
+    gives less, so near the tilt plane's normal the forward one usually wins)."""
+    mag = math.hypot(a, b)
+    if mag == 0.0:
+        return [0.0, 0.0]
+    best = None
+    for t, lam in ((mag, math.atan2(b, a)), (-mag, math.atan2(-b, -a))):
+        lam = min(max(lam, -tilt_max), tilt_max)
+        t = min(max(t, lo), hi)
+        err = (t * math.cos(lam) - a) ** 2 + (t * math.sin(lam) - b) ** 2
+        if best is None or err < best[0]:
+            best = (err, t, lam)
+    return [best[1], best[2]]
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@dataclass(frozen=True)
+class Propeller:
+    """One propeller. Positions m FRD from the CV; thrust N; tilt rad; time constant s; rate rad/s."""
+
+    name: str
+    position_frd_m: tuple
+    axis_frd: tuple
+    thrust_range_n: tuple
+    diameter_m: float
+    time_constant_s: float
+    tilt_axis_frd: tuple | None = None
+    tilt_max_rad: float = 0.0
+    tilt_rate_rad_s: float = 0.0
+    figure_of_merit: float = 0.7
+    motor_efficiency: float = 0.9
+    source: str = ""
+
+    @property
+    def vectored(self) -> bool:
+        return self.tilt_axis_frd is not None and self.tilt_max_rad > 0
+
+    @property
+    def tilt_direction_frd(self) -> tuple:
+        """Where the thrust turns for a positive tilt: tilt axis × thrust axis."""
+        return _cross(self.tilt_axis_frd, self.axis_frd)
+
+    @property
+    def max_abs_thrust_n(self) -> float:
+        return max(abs(self.thrust_range_n[0]), abs(self.thrust_range_n[1]))
+
+    def electric_power_w(self, thrust_n: float, air_density_kg_m3: float) -> float:
+        """Momentum theory (static, no inflow): P = |T|^1.5 / (FM η √(2ρA)); conservative in
+        forward flight, where the inflow lowers the induced power (docs/model.md)."""
+        area = math.pi * 0.25 * self.diameter_m ** 2
+        return abs(thrust_n) ** 1.5 / (self.figure_of_merit * self.motor_efficiency
+                                       * math.sqrt(2.0 * air_density_kg_m3 * area))
+
+
+@dataclass(frozen=True)
+class Fin:
+    """One all-moving fin: centre of pressure m FRD, force direction for positive deflection,
+    area m², lift slope 1/rad, deflection rad, rate rad/s."""
+
+    name: str
+    position_frd_m: tuple
+    force_axis_frd: tuple
+    area_m2: float
+    lift_slope_per_rad: float
+    deflection_max_rad: float
+    rate_rad_s: float
+    source: str = ""
+
+
+_PROP_KEYS = {"name", "position_frd_m", "axis_frd", "thrust_range_n", "diameter_m", "time_constant_s",
+              "tilt_axis_frd", "tilt_max_rad", "tilt_rate_rad_s", "figure_of_merit", "motor_efficiency", "source"}
+_FIN_KEYS = {"name", "position_frd_m", "force_axis_frd", "area_m2", "lift_slope_per_rad", "deflection_max_rad",
+             "rate_rad_s", "source"}
+
+
+def _propeller(t: dict, key: str) -> Propeller:
+    known_keys(t, _PROP_KEYS, key, error=ParameterError)
+    for k in ("name", "position_frd_m", "axis_frd", "thrust_range_n", "diameter_m", "time_constant_s", "source"):
+        if k not in t:
+            raise ParameterError("missing", key=f"{key}.{k}")
+    lo, hi = numbers(t["thrust_range_n"], f"{key}.thrust_range_n", 2, error=ParameterError)
+    if not lo <= 0.0 < hi:
+        raise ParameterError(f"expected [min <= 0, max > 0] N, got {[lo, hi]}", key=f"{key}.thrust_range_n")
+    tilt_axis = t.get("tilt_axis_frd")
+    axis = _unit(t["axis_frd"], f"{key}.axis_frd")
+    tilt_max = number(t.get("tilt_max_rad", 0.0), f"{key}.tilt_max_rad", ge=0, le=math.pi / 2, error=ParameterError)
+    if tilt_axis is not None:
+        tilt_axis = _unit(tilt_axis, f"{key}.tilt_axis_frd")
+        if abs(sum(a * b for a, b in zip(axis, tilt_axis))) > 1e-6:
+            raise ParameterError("must be perpendicular to axis_frd", key=f"{key}.tilt_axis_frd")
+        if tilt_max <= 0:
+            raise ParameterError("a vectored propeller needs tilt_max_rad > 0", key=f"{key}.tilt_max_rad")
+    return Propeller(
+        name=str(t["name"]), position_frd_m=numbers(t["position_frd_m"], f"{key}.position_frd_m", 3,
+                                                    error=ParameterError),
+        axis_frd=axis, thrust_range_n=(lo, hi),
+        diameter_m=number(t["diameter_m"], f"{key}.diameter_m", gt=0, error=ParameterError),
+        time_constant_s=number(t["time_constant_s"], f"{key}.time_constant_s", gt=0, error=ParameterError),
+        tilt_axis_frd=tilt_axis, tilt_max_rad=tilt_max,
+        tilt_rate_rad_s=(0.0 if tilt_axis is None else
+                         number(t.get("tilt_rate_rad_s"), f"{key}.tilt_rate_rad_s", gt=0, error=ParameterError,
+                                expected="a tilt rate > 0 rad/s for a vectored propeller")),
+        figure_of_merit=number(t.get("figure_of_merit", 0.7), f"{key}.figure_of_merit", gt=0, le=1,
+                               error=ParameterError),
+        motor_efficiency=number(t.get("motor_efficiency", 0.9), f"{key}.motor_efficiency", gt=0, le=1,
+                                error=ParameterError),
+        source=str(t["source"]))
+
+
+def _fin(t: dict, key: str) -> Fin:
+    known_keys(t, _FIN_KEYS, key, error=ParameterError)
+    for k in _FIN_KEYS:
+        if k not in t:
+            raise ParameterError("missing", key=f"{key}.{k}")
+    return Fin(
+        name=str(t["name"]), position_frd_m=numbers(t["position_frd_m"], f"{key}.position_frd_m", 3,
+                                                    error=ParameterError),
+        force_axis_frd=_unit(t["force_axis_frd"], f"{key}.force_axis_frd"),
+        area_m2=number(t["area_m2"], f"{key}.area_m2", gt=0, error=ParameterError),
+        lift_slope_per_rad=number(t["lift_slope_per_rad"], f"{key}.lift_slope_per_rad", gt=0, error=ParameterError),
+        deflection_max_rad=number(t["deflection_max_rad"], f"{key}.deflection_max_rad", gt=0, le=math.pi / 4,
+                                  error=ParameterError),
+        rate_rad_s=number(t["rate_rad_s"], f"{key}.rate_rad_s", gt=0, error=ParameterError),
+        source=str(t["source"]))
+
+
+@dataclass(frozen=True)
+class ActuatorSet:
+    """The propellers and fins of one airship, and the air density their forces use.
+
+    ``commands`` (what is sent to the vehicle, in this order): per propeller its thrust N and,
+    if vectored, its tilt rad; per fin its deflection rad — :attr:`command_names` names them.
+    """
+
+    propellers: tuple = ()
+    fins: tuple = ()
+    air_density_kg_m3: float = 0.104
+    _columns: tuple = field(default=(), repr=False, compare=False)
+
+    def __post_init__(self):
+        names = [a.name for a in self.propellers + self.fins]
+        if len(set(names)) != len(names):
+            raise ParameterError(f"actuator names must be unique, got {names}", key="actuators")
+        if not names:
+            raise ParameterError("an actuator set needs at least one propeller or fin", key="actuators")
+        object.__setattr__(self, "_columns", self._build_columns())
+
+    @classmethod
+    def from_table(cls, table: dict, air_density_kg_m3: float) -> "ActuatorSet":
+        if not isinstance(table, dict):
+            raise ParameterError("expected a table with [[actuators.propeller]] and [[actuators.fin]]",
+                                 key="actuators")
+        known_keys(table, {"propeller", "fin"}, "actuators", error=ParameterError)
+        props = table.get("propeller", [])
+        fins = table.get("fin", [])
+        for key, lst in (("actuators.propeller", props), ("actuators.fin", fins)):
+            if not isinstance(lst, list) or not all(isinstance(t, dict) for t in lst):
+                raise ParameterError("expected an array of tables", key=key)
+        return cls(tuple(_propeller(t, f"actuators.propeller[{i}]") for i, t in enumerate(props)),
+                   tuple(_fin(t, f"actuators.fin[{i}]") for i, t in enumerate(fins)), float(air_density_kg_m3))
+
+    # -- structure ----------------------------------------------------------------------
+    @property
+    def names(self) -> tuple:
+        return tuple(a.name for a in self.propellers + self.fins)
+
+    @property
+    def command_names(self) -> tuple:
+        out = []
+        for p in self.propellers:
+            out.append(f"{p.name}.thrust_n")
+            if p.vectored:
+                out.append(f"{p.name}.tilt_rad")
+        out += [f"{f.name}.deflection_rad" for f in self.fins]
+        return tuple(out)
+
+    @property
+    def n_commands(self) -> int:
+        return len(self.command_names)
+
+    @property
+    def n_virtual(self) -> int:
+        return sum(2 if p.vectored else 1 for p in self.propellers) + len(self.fins)
+
+    def command_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper limit of every command (N or rad)."""
+        lo, hi = [], []
+        for p in self.propellers:
+            lo.append(p.thrust_range_n[0])
+            hi.append(p.thrust_range_n[1])
+            if p.vectored:
+                lo.append(-p.tilt_max_rad)
+                hi.append(p.tilt_max_rad)
+        for f in self.fins:
+            lo.append(-f.deflection_max_rad)
+            hi.append(f.deflection_max_rad)
+        return np.array(lo), np.array(hi)
+
+    def virtual_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The box of the virtual inputs: the bounding box of each propeller's reachable forces
+        (along its axis within the thrust range; across it up to max|T| sin(tilt_max)), and the
+        fins' deflection range."""
+        lo, hi = [], []
+        for p in self.propellers:
+            lo.append(p.thrust_range_n[0])
+            hi.append(p.thrust_range_n[1])
+            if p.vectored:
+                b = p.max_abs_thrust_n * math.sin(p.tilt_max_rad)
+                lo.append(-b)
+                hi.append(b)
+        for f in self.fins:
+            lo.append(-f.deflection_max_rad)
+            hi.append(f.deflection_max_rad)
+        return np.array(lo), np.array(hi)
+
+    def _unit_columns(self):
+        """(static columns of the propellers' virtual inputs (6, n_p), fin columns per unit q·δ
+        (6, n_f)), computed once."""
+        return self._columns
+
+    def _build_columns(self):
+        props, fins = [], []
+        for p in self.propellers:
+            dirs = [p.axis_frd] + ([p.tilt_direction_frd] if p.vectored else [])
+            for d in dirs:
+                props.append(tuple(d) + _cross(p.position_frd_m, d))
+        for f in self.fins:
+            k = f.area_m2 * f.lift_slope_per_rad
+            d = tuple(k * c for c in f.force_axis_frd)
+            fins.append(d + _cross(f.position_frd_m, d))
+        return np.array(props).T.reshape(6, -1), np.array(fins).T.reshape(6, -1)
+
+    def effectiveness(self, airspeed_m_s: float) -> np.ndarray:
+        """B (6, n_virtual): the wrench (N, N·m) per unit of each virtual input at airspeed V_a."""
+        props, fins = self._unit_columns()
+        q = 0.5 * self.air_density_kg_m3 * airspeed_m_s * airspeed_m_s
+        return np.hstack([props, q * fins])
+
+    # -- virtual inputs <-> commands <-> wrench -------------------------------------------
+    def commands_from_virtual(self, u) -> np.ndarray:
+        """Commands each actuator can take for virtual inputs ``u``: a vectored propeller's
+        force (a, b) becomes the thrust and tilt within their ranges that come closest to it
+        (forward or reversed thrust, never tilting past ±tilt_max); fins clamped."""
+        u = np.asarray(u, dtype=float).tolist()
+        out = []
+        i = 0
+        for p in self.propellers:
+            lo, hi = p.thrust_range_n
+            if p.vectored:
+                a, b = u[i], u[i + 1]
+                i += 2
+                out += _thrust_and_tilt(a, b, lo, hi, p.tilt_max_rad)
+            else:
+                out.append(min(max(u[i], lo), hi))
+                i += 1
+        for f in self.fins:
+            out.append(min(max(u[i], -f.deflection_max_rad), f.deflection_max_rad))
+            i += 1
+        return np.array(out)
+
+    def virtual_from_commands(self, c) -> np.ndarray:
+        """The virtual inputs actuator positions ``c`` (thrust, tilt, deflection) amount to."""
+        c = np.asarray(c, dtype=float).tolist()
+        out = []
+        i = 0
+        for p in self.propellers:
+            if p.vectored:
+                t, lam = c[i], c[i + 1]
+                out += [t * math.cos(lam), t * math.sin(lam)]
+                i += 2
+            else:
+                out.append(c[i])
+                i += 1
+        out += c[i:i + len(self.fins)]
+        return np.array(out)
+
+    def wrench(self, positions, airspeed_m_s: float) -> np.ndarray:
+        """Body FRD wrench (6,) N, N·m of actuator positions (thrust N, tilt rad, deflection rad)."""
+        props, fins = self._columns
+        v = self.virtual_from_commands(positions)
+        n = props.shape[1]
+        q = 0.5 * self.air_density_kg_m3 * airspeed_m_s * airspeed_m_s
+        return props @ v[:n] + q * (fins @ v[n:])
+
+    def thrusts(self, positions) -> list:
+        """The propellers' thrusts (N) in ``positions``."""
+        out, i = [], 0
+        for p in self.propellers:
+            out.append(float(positions[i]))
+            i += 2 if p.vectored else 1
+        return out
+
+    def electric_power_w(self, positions) -> float:
+        return sum(p.electric_power_w(t, self.air_density_kg_m3) for p, t in zip(self.propellers,
+                                                                                  self.thrusts(positions)))
+
+    def authority(self, airspeed_m_s: float) -> np.ndarray:
+        """Per axis, the largest |τ_i| the box can produce alone (N, N·m): Σ_j |B_ij| max|u_j|."""
+        lo, hi = self.virtual_bounds()
+        return np.abs(self.effectiveness(airspeed_m_s)) @ np.maximum(np.abs(lo), np.abs(hi))
+
+    def command_index(self, name: str) -> list[int]:
+        """Indices in the command vector of the actuator ``name`` (thrust[, tilt] or deflection)."""
+        idx = [i for i, n in enumerate(self.command_names) if n.split(".")[0] == name]
+        if not idx:
+            raise ParameterError(f"no actuator named {name!r} (have: {', '.join(self.names)})", key="actuators")
+        return idx
+
+
+class ActuatorState:
+    """The actuators' positions (the command vector's order) and their dynamics.
+
+    Thrust: first-order lag of time constant τ (exact discretisation over each step), tilts and
+    fins: move toward their command at most at their rate; everything inside its limits.
+    ``faults`` maps a command index to a fixed position (a lost propeller: thrust 0; a stuck
+    fin: its deflection): the SITL's truth uses it; the controller's prediction marks the
+    actuators it knows have failed the same way.
+    """
+
+    def __init__(self, actuators: ActuatorSet, positions=None):
+        self.actuators = actuators
+        n = actuators.n_commands
+        self.positions = np.zeros(n) if positions is None else np.array(positions, dtype=float)
+        self.lo, self.hi = actuators.command_limits()
+        tau, rate = [], []
+        for p in actuators.propellers:
+            tau.append(p.time_constant_s)
+            rate.append(math.inf)
+            if p.vectored:
+                tau.append(0.0)
+                rate.append(p.tilt_rate_rad_s)
+        for f in actuators.fins:
+            tau.append(0.0)
+            rate.append(f.rate_rad_s)
+        self._tau = tau
+        self._rate = rate
+        self.faults: dict[int, float] = {}
+
+    def step(self, commands, dt: float) -> np.ndarray:
+        """Advance ``dt`` s toward ``commands``; returns the new positions (and keeps them)."""
+        c = np.asarray(commands, dtype=float).tolist()
+        pos = self.positions.tolist()
+        lo, hi = self.lo.tolist(), self.hi.tolist()
+        for i in range(len(pos)):
+            target = min(max(c[i], lo[i]), hi[i])
+            tau = self._tau[i]
+            if tau > 0.0:
+                p = pos[i] + (target - pos[i]) * (1.0 - math.exp(-dt / tau))
+            else:
+                d = self._rate[i] * dt
+                p = pos[i] + min(max(target - pos[i], -d), d)
+            pos[i] = min(max(p, lo[i]), hi[i])
+        for i, v in self.faults.items():
+            pos[i] = v
+        self.positions = np.array(pos)
+        return self.positions
