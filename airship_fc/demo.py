@@ -52,9 +52,18 @@ def merge_flight(record_path, truth_path):
     if estimated:  # judged against the truth: the SITL's state; the service's are the estimates
         extra = {"y_est": y, "x_est": x}
         y, x = tru["q"][steps, :6], tru["q"][steps, 6:]
+    wrench = rows["wrench"]
+    if "commands" in rows and "positions" in tru:  # actuators: what acted is the SITL's, the commands the service's
+        wrench = tru["wrench"][steps]
+        extra.update(commands=rows["commands"], demand=rows["demand"], unmet=rows["unmet"].astype(bool),
+                     positions=tru["positions"][steps], airspeed=tru["airspeed"][steps], power_w=tru["power_w"][steps])
+        truth_meta = json.loads(str(tru["meta"]))
+        act = dict(meta.get("actuators") or {})
+        act["faults"] = truth_meta.get("actuators", {}).get("faults", [])
+        meta["actuators"] = act
     return SimulationResult(
         t=rows["t"], y=y, x=x, y_ref=rows["y_ref"], y_ref_dot=rows["y_ref_dot"], e1=rows["e1"],
-        e2=rows["e2"], varpi=rows["varpi"], wrench=rows["wrench"], disturbance=tru["disturbance"][steps],
+        e2=rows["e2"], varpi=rows["varpi"], wrench=wrench, disturbance=tru["disturbance"][steps],
         delta_hat=rows["delta_hat"], violation=rows["violation"].astype(bool), meta=meta, **extra)
 
 

@@ -235,6 +235,7 @@ def _fly_sensed(scenario, ctrl, plant, n, sub, dt, dist, out, violation, progres
     suite = scenario.sensors.suite(dt)
     estimator = build_estimator(scenario)
     wind = WindEstimator()
+    pending_air = None
     if rec is not None:
         rec.wind_ned = lambda: wind.wind_ned
     ctx = ctrl.ctx
@@ -247,6 +248,8 @@ def _fly_sensed(scenario, ctrl, plant, n, sub, dt, dist, out, violation, progres
             estimator.add(m)
         est = estimator.estimate(k)
         air = None if rec is None else suite.air_data(k, rec.air_frd())
+        if air is not None and suite.air_delivered_step == k:
+            pending_air = (suite.air_delivered_time_ms, air)
         out["y"][k], out["x"][k] = q[:6], q[6:]
         out["disturbance"][k] = dist(k * dt)
         if est is None:  # no state yet: the controller waits (as the service does)
@@ -262,8 +265,9 @@ def _fly_sensed(scenario, ctrl, plant, n, sub, dt, dist, out, violation, progres
             if not tracking:  # the controller takes over with its first state (as the service does)
                 ctrl.start_tracking(k, est[0])
                 tracking = True
-            if air is not None:
-                wind.update(est[0], est[1], air, dt)
+            if pending_air is not None:  # an air-data output arrived: used now (as the service does)
+                wind.add(pending_air[0], est[0], est[1], pending_air[1])
+                pending_air = None
             tau = ctrl.step(k, est[0], est[1], None if air is None else wind.air_frd(est[0], est[1]))
             y_est[k], x_est[k] = est
             out["y_ref"][k], out["y_ref_dot"][k] = ctx.ref[0], ctx.ref[1]

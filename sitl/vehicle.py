@@ -24,6 +24,15 @@ Clocks:
   setpoint with ``step == k`` arrives. Until then it re-sends them every 0.2 s (lost datagrams).
 A setpoint with a NaN/inf component, from another system, or for another target is
 ignored and counted. It never imports the control service.
+
+With a scenario whose ``[actuators]`` are enabled the airship flies on its propellers and fins
+(``airship_fc.sim.actuators``: lag, rate and magnitude limits, fin effectiveness from the
+airspeed, the scenario's faults). It takes AIRSHIP_ACTUATOR_SETPOINT (the commands, as the
+service allocates them) or AIRSHIP_WRENCH_SETPOINT, which it allocates itself as an
+autopilot's control allocation does (the same allocator). Every period it reports the
+actuators' positions (ACTUATOR_OUTPUT_STATUS, SI units in the set's order), and its air data
+(AIRSHIP_AIR_DATA: the air-data unit's outputs with sensors, the truth at the telemetry rate
+without).
 """
 
 from __future__ import annotations
@@ -42,6 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from airship_fc.console import add_verbosity_arguments, fail, setup_logging
+from airship_fc.core.actuation import Actuation
 from airship_fc.core.kinematics import rot_zeta
 from airship_fc.errors import AirshipFcError
 from airship_fc.mavlink import messages
@@ -51,7 +61,7 @@ from airship_fc.mavlink.signing import load_key, signing_counters
 from airship_fc.mavlink.state import Home
 from airship_fc.runtime.clock import FixedRateClock
 from airship_fc.runtime.realtime import check_priority, prepare_loop
-from airship_fc.scenario import build_plant, load_scenario
+from airship_fc.scenario import build_actuated_plant, build_plant, load_scenario
 
 log = logging.getLogger(__name__)
 #: a real-time SITL that was not scheduled makes up at most this much simulated time at once
@@ -78,6 +88,10 @@ class SimVehicle:
         self.dt = scenario.control_dt
         self.substeps = scenario.substeps
         self.plant = build_plant(scenario)
+        self.vehicle = build_actuated_plant(scenario, self.plant)  # None: the airship takes a wrench
+        self.onboard = None if self.vehicle is None else Actuation(scenario.actuators, self.dt)
+        self.commands = None if self.vehicle is None else np.zeros(self.vehicle.actuators.n_commands)
+        self.command_source = "wrench"  # or "actuators": what the last setpoint was
         self.lockstep = lockstep
         self.speedup = float(speedup)
         self.system_id = system_id
@@ -100,6 +114,7 @@ class SimVehicle:
         self.noise_std = None if noise_std is None else np.asarray(noise_std, float)
         self._outputs: list = []  # the sensor outputs delivered at step _outputs_step
         self._outputs_step = None
+        self._air = None  # the air-data output delivered at _outputs_step, as a message
         self.rng = np.random.default_rng(seed)
         self.n_steps = None if duration_s is None else int(math.floor(duration_s / self.dt + 1e-9))
         # with a key: sends signed, accepts setpoints and commands only with a good signature
@@ -124,7 +139,11 @@ class SimVehicle:
             # not for this vehicle alone: route it to the other links (a GCS reaches the
             # companion controller through the vehicle, and sees it, as with ArduPilot)
             self.endpoint.forward(bytes(msg.get_msgbuf()), exclude=addr)
-        if msg.get_type() != "AIRSHIP_WRENCH_SETPOINT":
+        kind = msg.get_type()
+        if kind == "AIRSHIP_ACTUATOR_SETPOINT":
+            self._on_actuator_setpoint(msg)
+            return
+        if kind != "AIRSHIP_WRENCH_SETPOINT":
             return
         sysid = msg.get_srcSystem()
         if self.controller_system_id is not None and sysid != self.controller_system_id:
@@ -142,6 +161,7 @@ class SimVehicle:
             return
         mask = msg.valid_mask
         wrench = np.array([v if mask & (1 << i) else 0.0 for i, v in enumerate(values)])
+        self.command_source = "wrench"
         if self.lockstep:
             if msg.step != self.step:
                 self.ignored["wrong_step"] += 1
@@ -154,7 +174,47 @@ class SimVehicle:
             self.wrench_step = self.step
         self.setpoints += 1
 
+    def _on_actuator_setpoint(self, msg) -> None:
+        if self.vehicle is None:
+            self.ignored["actuators_without_actuators"] += 1
+            return
+        if self.controller_system_id is not None and msg.get_srcSystem() != self.controller_system_id:
+            self.ignored["wrong_sender"] += 1
+            return
+        if msg.target_system not in (0, self.system_id):
+            self.ignored["wrong_target"] += 1
+            return
+        n = self.vehicle.actuators.n_commands
+        values = list(msg.commands)[:n]
+        if msg.count != n:
+            self.ignored["wrong_actuator_count"] += 1
+            return
+        if not all(math.isfinite(v) for v in values):
+            self.ignored["non_finite"] += 1
+            return
+        if self.lockstep and msg.step != self.step:
+            self.ignored["wrong_step"] += 1
+            return
+        self.commands = np.array(values)  # clamped to their limits by the actuators themselves
+        self.command_source = "actuators"
+        self.setpoints += 1
+        if self.lockstep:
+            self._advance()
+            self._after_lockstep_advance()
+        else:
+            self.wrench_step = self.step
+
     # -- sending -----------------------------------------------------------------------
+    def _actuator_messages(self, k: int) -> list:
+        """ACTUATOR_OUTPUT_STATUS every period; AIRSHIP_AIR_DATA without sensors at the
+        telemetry rate (the truth; with sensors the air-data unit's outputs go with them)."""
+        if self.vehicle is None:
+            return []
+        out = [messages.actuator_output_status(k, self.dt, self.vehicle.positions)]
+        if self.suite is None and k % self.telemetry_every == 0:
+            out.append(messages.air_data(int(round(k * self.dt * 1e3)), self.vehicle.air_frd()))
+        return out
+
     def _send_state(self) -> None:
         if self.suite is not None:
             self._send_outputs()
@@ -174,6 +234,7 @@ class SimVehicle:
             ep.send(messages.airship_state(t_us, k, yl, xl))
         if "odometry" in self.streams:
             batch.append(messages.odometry(t_us, yl, xl))
+        batch += self._actuator_messages(k)
         if k % self.telemetry_every == 0:
             t_ms = int(round(k * self.dt * 1e3)) & 0xFFFFFFFF
             v_ned = rot_zeta(*y[3:]) @ x[:3]
@@ -199,12 +260,20 @@ class SimVehicle:
         k = self.step
         if self._outputs_step != k:
             self._outputs = self.suite.sample(k, self.plant.q)
+            self._air = None
+            if self.vehicle is not None:
+                air = self.suite.air_data(k, self.vehicle.air_frd())
+                if self.suite.air_delivered_step == k:  # a new output: sent once, re-sent with the step
+                    self._air = messages.air_data(self.suite.air_delivered_time_ms, air)
             self._outputs_step = k
         ep = self.endpoint
         batch = self._housekeeping(k)
         if "sensors" in self.streams:
             for m in self._outputs:
                 batch += messages.sensor_output(m, self.home)
+            if self._air is not None:
+                batch.append(self._air)
+        batch += self._actuator_messages(k)
         t_us = messages.time_usec(k, self.dt)
         if "airship_state" in self.streams:
             q = self.plant.q
@@ -220,9 +289,24 @@ class SimVehicle:
         if self.truth_log:
             self._truth["t"].append(k * self.dt)
             self._truth["q"].append(self.plant.q.copy())
-            self._truth["wrench"].append(self.wrench.copy())
             self._truth["disturbance"].append(self.scenario.disturbance.wrench(k * self.dt))
-        self.plant.advance(self.wrench, self.substeps)
+        if self.vehicle is None:
+            if self.truth_log:
+                self._truth["wrench"].append(self.wrench.copy())
+            self.plant.advance(self.wrench, self.substeps)
+        else:
+            veh = self.vehicle
+            if self.command_source == "wrench":  # the vehicle's own control allocation
+                self.onboard.apply(self.wrench, veh.airspeed_m_s)
+                self.commands = self.onboard.commands
+            if self.truth_log:
+                t = self._truth
+                for key, v in (("positions", veh.positions.copy()), ("commands", np.array(self.commands, float)),
+                               ("airspeed", veh.airspeed_m_s), ("power_w", veh.actuators.electric_power_w(veh.positions))):
+                    t.setdefault(key, []).append(v)
+            veh.advance(self.commands, self.substeps)
+            if self.truth_log:
+                self._truth["wrench"].append(veh.wrench.copy())
         self.step += 1
 
     async def run(self) -> None:
@@ -278,6 +362,9 @@ class SimVehicle:
     def _lockstep_setpoint(self, wrench: np.ndarray) -> None:
         self.wrench = wrench
         self._advance()
+        self._after_lockstep_advance()
+
+    def _after_lockstep_advance(self) -> None:
         if self._done():
             if self._waiter is not None and not self._waiter.done():
                 self._waiter.set_result(None)
@@ -288,6 +375,8 @@ class SimVehicle:
     def _realtime_period(self) -> None:
         if self.wrench_step is not None and self.step - self.wrench_step > self.setpoint_timeout_steps:
             self.wrench = np.zeros(6)  # setpoints stopped: no command is safer than an old one
+            if self.commands is not None:
+                self.commands = np.zeros_like(self.commands)
             self.wrench_step = None
         self._send_state()
         self._advance()
@@ -314,10 +403,16 @@ class SimVehicle:
     def write_truth_log(self) -> None:
         if not self.truth_log or not self._truth["t"]:
             return
+        extra = {k: np.asarray(self._truth[k]) for k in ("positions", "commands", "airspeed", "power_w")
+                 if k in self._truth}
+        meta = {"scenario": self.scenario.name, "control_rate_hz": self.scenario.control_rate_hz,
+                "physics_rate_hz": self.scenario.physics_rate_hz, "lockstep": self.lockstep}
+        if self.vehicle is not None:
+            meta["actuators"] = {"commands": list(self.vehicle.actuators.command_names),
+                                 "faults": [[round(t, 6), text] for t, text in self.vehicle.fault_log]}
         np.savez(self.truth_log, t=np.asarray(self._truth["t"]), q=np.asarray(self._truth["q"]),
                  wrench=np.asarray(self._truth["wrench"]), disturbance=np.asarray(self._truth["disturbance"]),
-                 meta=json.dumps({"scenario": self.scenario.name, "control_rate_hz": self.scenario.control_rate_hz,
-                                  "physics_rate_hz": self.scenario.physics_rate_hz, "lockstep": self.lockstep}))
+                 meta=json.dumps(meta), **extra)
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -6,12 +6,14 @@ from tools.bench import run_all
 def test_every_benchmark_runs_and_reports():
     lines = []
     res = run_all("quick", out=lines.append)
-    assert set(res) >= {"machine", "step", "plant", "sim", "mavlink_lockstep", "realtime_100hz", "realtime_100hz_gcs",
+    assert set(res) >= {"machine", "step", "allocation", "plant", "sim", "mavlink_lockstep", "realtime_100hz", "realtime_100hz_gcs",
                         "realtime_500hz", "memory", "pairs", "timer_floor_100hz"}
     assert set(res["step"]) == {"ftss+paper", "ftss+accel-free", "ft+paper", "sm+paper"}
     for r in res["step"].values():
         assert 0 < r["median_us"] <= r["p99_us"] <= r["max_us"]
     assert res["sim"]["realtime_factor"] > 0 and len(res["sim"]["runs"]) == 2
+    a = res["allocation"]
+    assert 0 < a["median_us"] <= a["p99_us"] <= a["max_us"] and a["n"] > 0 and 0 <= a["unmet_fraction"] <= 1
     assert res["mavlink_lockstep"]["steps"] == 200
     assert res["realtime_100hz"]["periods"] > 0 and res["realtime_100hz"]["period_jitter"]["n"] > 0
     f = res["timer_floor_100hz"]
@@ -19,5 +21,5 @@ def test_every_benchmark_runs_and_reports():
     assert res["pairs"]["pairs"] == 2 and len(res["pairs"]["overruns"]) == 2
     assert res["memory"]["rss_mb_max"] > 10
     text = "\n".join(lines)
-    for label in ("control step ftss + paper", "real-time factor", "real time 100 Hz", "500 Hz", "RSS", "pairs", "bare timerfd loop"):
+    for label in ("control step ftss + paper", "allocation + actuator prediction", "real-time factor", "real time 100 Hz", "500 Hz", "RSS", "pairs", "bare timerfd loop"):
         assert label in text

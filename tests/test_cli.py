@@ -45,7 +45,7 @@ def test_reproduce_writes_14_figures_metrics_and_report(tmp_path):
     assert p.returncode == 0, p.stderr
     for num, name in figure_files().items():
         f = out / name
-        if num == 17:  # the truth-vs-estimate figure: only for flights with sensors
+        if num in (17, 18):  # truth vs estimate, actuators: only for flights with sensors, actuators
             assert not f.exists()
             continue
         assert f.stat().st_size > 10_000, name

@@ -21,7 +21,7 @@ def _ids(xml: Path) -> set[int]:
 
 def test_message_ids_outside_common_and_ardupilotmega():
     ours = _ids(dialect.XML)
-    assert ours == {44000, 44001, 44002, 44003}
+    assert ours == {44000, 44001, 44002, 44003, 44004, 44005}
     base = Path(v20.__file__).parent
     for name in ("common.xml", "ardupilotmega.xml", "development.xml", "all.xml"):
         assert not ours & _ids(base / name), name

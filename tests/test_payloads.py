@@ -45,7 +45,7 @@ def test_status_fills_unknown_fields_with_null_and_refuses_unknown_names():
     s = BUILT["status"]
     assert s["mode"] == "tracking" and s["law"] is None and s["state_age_s"] is None  # inf -> null
     replayed = payloads.status(mode="custom 4", replayed_from="x.tlog", note="not an airship")
-    assert set(replayed) == set(FIELDS["status"]) | set(OPTIONAL["status"])
+    assert set(replayed) == set(FIELDS["status"]) | {"replayed_from", "note"}  # optional ones only when given
     with pytest.raises(TypeError, match="mde"):
         payloads.status(mde="tracking")
 

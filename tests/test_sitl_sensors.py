@@ -115,7 +115,8 @@ def test_lockstep_over_mavlink_with_wind_and_sensors_is_bit_identical_to_the_in_
     ref = simulate(load_scenario(SCENARIO), duration_s=5.0)
     first = int(r["step"][0])
     assert first == 12 and np.all(ref.wrench[:first] == 0)  # no state before the first GNSS output
-    np.testing.assert_array_equal(r["wrench"], ref.wrench[first:])
+    # with actuators: the same commands (the truth's wrench is the actuators', not the service's)
+    np.testing.assert_array_equal(r["commands"], ref.commands[first:])
     np.testing.assert_array_equal(r["y"], ref.y_est[first:])
     np.testing.assert_array_equal(r["x"], ref.x_est[first:])
     summary = json.loads(out)

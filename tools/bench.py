@@ -27,12 +27,15 @@ import socket
 import subprocess
 import sys
 import time
+from importlib import resources
+from pathlib import Path
 
 import numpy as np
 import scipy
 
+from airship_fc.core.actuation import Actuation
 from airship_fc.runtime.processes import free_port, wait_for_line
-from airship_fc.scenario import build_controller, build_plant, paper_scenario
+from airship_fc.scenario import build_controller, build_plant, load_scenario, paper_scenario
 from airship_fc.simulation import simulate
 from airship_fc.telemetry.zenoh_bus import open_session, subscribe
 
@@ -65,6 +68,24 @@ def bench_step(law: str, observer: str, n_states: int, repeats: int) -> dict:
             ctrl.step(k, y, x)
             times.append(clock() - t0)
     return _pct(times)
+
+
+def bench_allocation(seconds: float) -> dict:
+    """The allocation on the control path: the stratosphere scenario's own demands (a sensed
+    flight with actuators), replayed through a fresh Actuation (allocation + actuator
+    prediction), timed per period; and the whole control step with it."""
+    s = load_scenario(Path(str(resources.files("airship_fc") / "data" / "stratosphere_wind.toml")))
+    run = simulate(s, duration_s=seconds)
+    act = Actuation(s.actuators, s.control_dt)
+    times, unmet = [], 0
+    ok = ~np.isnan(run.demand).any(axis=1) & (np.abs(run.demand).sum(axis=1) > 0)
+    for tau, va in zip(run.demand[ok], run.airspeed[ok]):
+        t0 = time.perf_counter()
+        act.apply(tau, va)
+        times.append(time.perf_counter() - t0)
+        unmet += bool(act.unmet)
+    return {**_pct(times), "unmet_fraction": unmet / max(1, len(times)),
+            "sim_realtime_factor": run.meta["duration_s"] / run.meta["wall_time_s"]}
 
 
 def bench_plant(n: int) -> dict:
@@ -254,9 +275,9 @@ def bench_pairs(n: int, seconds: float, priority: int | None = None) -> dict:
 # -- the table -------------------------------------------------------------------------
 SIZES = {
     "full": {"states": 3000, "repeats": 3, "sim": (60.0, 150.0, 300.0), "mavlink_s": 300.0, "rt_s": 60.0,
-             "rt500_s": 20.0, "mem_s": 1200.0, "pairs": 10, "pairs_s": 30.0},
+             "rt500_s": 20.0, "mem_s": 1200.0, "pairs": 10, "pairs_s": 30.0, "alloc_s": 100.0},
     "quick": {"states": 50, "repeats": 1, "sim": (1.0, 2.0), "mavlink_s": 2.0, "rt_s": 1.5, "rt500_s": 1.0,
-              "mem_s": 5.0, "pairs": 2, "pairs_s": 1.5},
+              "mem_s": 5.0, "pairs": 2, "pairs_s": 1.5, "alloc_s": 1.0},
 }
 
 
@@ -282,6 +303,11 @@ def run_all(size: str = "full", only: set | None = None, out=print, overrides: d
             r = bench_step(law, observer, z["states"], z["repeats"])
             res["step"][f"{law}+{observer}"] = r
             row(f"control step {law} + {observer}", r)
+    if want("allocation"):
+        r = res["allocation"] = bench_allocation(z["alloc_s"])
+        row("allocation + actuator prediction (period)", r, "us",
+            f"short on {100 * r['unmet_fraction']:.0f} % of periods; sensed flight with actuators "
+            f"{r['sim_realtime_factor']:.0f}x real time")
     if want("plant"):
         r = res["plant"] = bench_plant(z["states"])
         row(f"plant period ({r['physics_steps_per_period']} RK4 steps)", r)
@@ -327,7 +353,7 @@ def run_all(size: str = "full", only: set | None = None, out=print, overrides: d
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="airship-bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="tiny sizes (what the smoke test runs)")
-    p.add_argument("--only", default=None, help="comma-separated subset: step,plant,sim,mavlink,realtime,"
+    p.add_argument("--only", default=None, help="comma-separated subset: step,allocation,plant,sim,mavlink,realtime,"
                                                 "realtime500,memory,pairs")
     p.add_argument("--json", dest="json_path", default=None, help="also write the results here")
     p.add_argument("--realtime-seconds", type=float, default=None, help="length of the 100 Hz runs (default 60)")

@@ -78,6 +78,7 @@ def figure_files() -> dict[int, str]:
         10: "fig10_ftss_errors.png", 11: "fig11_ft_velocity_errors.png", 12: "fig12_sm_velocity_errors.png",
         13: "fig13_ftss_velocity_errors.png", 14: "fig14_forces.png", 15: "fig15_torques.png",
         16: "fig16_estimation_errors.png", 17: "fig17_truth_estimate_increments.png",
+        18: "fig18_actuators.png",
     }
 
 
@@ -253,7 +254,63 @@ def write_figures(results: dict, out_dir: str | Path) -> list[Path]:
     sensed = {law: r for law, r in results.items() if r.y_est is not None}
     if sensed:
         _sensed_figure(plt, sensed, out / names[17], written)
+    actuated = {law: r for law, r in results.items() if r.commands is not None}
+    if actuated:
+        _actuator_figure(plt, actuated, out / names[18], written)
     return written
+
+
+def _actuator_figure(plt, results: dict, path: Path, written: list) -> None:
+    """Fig. 18 (flights with actuators), for the first law: propeller thrusts and tilts, fin
+    deflections (commanded dashed, delivered solid), the law's wrench against what the
+    actuators delivered, and where the allocation fell short (shaded)."""
+    law, r = next(iter(results.items()))
+    names = r.meta.get("actuators", {}).get("commands") or [f"command {j}" for j in range(r.commands.shape[1])]
+    i = _idx(r.t)
+    t = r.t[i]
+    fig, axes = plt.subplots(3, 2, figsize=(14, 11), sharex=True)
+    groups = (("thrust_n", axes[0, 0], "thrust (kN)", 1e-3), ("tilt_rad", axes[1, 0], "tilt (deg)", 180 / np.pi),
+              ("deflection_rad", axes[2, 0], "fin deflection (deg)", 180 / np.pi))
+    for suffix, ax, label, scale in groups:
+        for j, name in enumerate(names):
+            if not name.endswith(suffix):
+                continue
+            line, = ax.plot(t, scale * r.positions[i, j], lw=1.0, label=name.split(".")[0])
+            ax.plot(t, scale * r.commands[i, j], lw=0.6, ls="--", color=line.get_color())
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=3)
+    axes[0, 0].set_title(f"Fig. 18  actuators ({_label(law)}): delivered (solid), commanded (dashed)")
+    short = r.unmet[i].astype(bool)
+    for c, (ax, unit, scale) in enumerate(((axes[0, 1], "force (kN)", 1e-3), (axes[1, 1], "torque (kN·m)", 1e-3))):
+        for a, name in enumerate(("x", "y", "z")):
+            line, = ax.plot(t, scale * r.wrench[i, 3 * c + a], lw=1.0, label=f"{'F' if c == 0 else 'M'}{name} delivered")
+            ax.plot(t, scale * r.demand[i, 3 * c + a], lw=0.5, ls=":", color=line.get_color())
+        lim = np.nanmax(np.abs(scale * r.wrench[i, 3 * c:3 * c + 3])) * 1.5 + 1e-9
+        ax.set_ylim(-lim, lim)  # the law's demand may be far outside: what was delivered is the scale
+        ax.set_ylabel(unit)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=3)
+    axes[0, 1].set_title("law's wrench (dotted) and what the actuators delivered (solid)")
+    ax = axes[2, 1]
+    ax.fill_between(t, 0, short.astype(float), step="post", color="tab:red", alpha=0.3, lw=0,
+                    label=f"allocation short ({100 * np.mean(r.unmet):.0f} % of periods)")
+    if r.power_w is not None:
+        ax2 = ax.twinx()
+        ax2.plot(t, 1e-3 * r.power_w[i], color="k", lw=0.8, label="electric power")
+        ax2.set_ylabel("propulsion electric power (kW)")
+        ax2.legend(fontsize=7, loc="upper right")
+    ax.set_ylim(0, 1.05)
+    ax.set_yticks([])
+    ax.set_xlabel("time (s)")
+    axes[2, 0].set_xlabel("time (s)")
+    ax.legend(fontsize=7, loc="upper left")
+    for text_t, text in (r.meta.get("actuators") or {}).get("faults", []):
+        for a in axes.flat:
+            a.axvline(text_t, color="tab:red", lw=1, ls="--")
+        axes[0, 0].annotate(text, (text_t, axes[0, 0].get_ylim()[1]), fontsize=7, color="tab:red", va="top")
+    fig.tight_layout()
+    _save(plt, fig, path, written)
 
 
 def _sensed_figure(plt, results: dict, path: Path, written: list) -> None:

@@ -324,6 +324,14 @@ class WindEstimator:
     def __init__(self, time_constant_s: float = 10.0):
         self.time_constant_s = float(time_constant_s)
         self.wind_ned: list | None = None
+        self._last_ms: int | None = None
+
+    def add(self, time_ms: int, y, x, air_frd) -> None:
+        """One air-data output (measured at ``time_ms``, vehicle clock) with the state estimate
+        of the period it is used in; the filter steps by the time between outputs."""
+        dt = 0.0 if self._last_ms is None else max(0, time_ms - self._last_ms) * 1e-3
+        self._last_ms = time_ms
+        self.update(y, x, air_frd, dt)
 
     def update(self, y, x, air_frd, dt: float) -> None:
         r = rot_zeta_entries(*(f(a) for a in y[3:6] for f in (math.sin, math.cos)))

@@ -64,12 +64,30 @@
       <field type="uint32_t" name="overruns">Control periods whose deadline was missed since start.</field>
       <field type="uint32_t" name="frames_rejected">Received frames rejected (wrong sender, malformed, non-finite) since start.</field>
       <field type="float" name="state_age" units="s">Age of the newest valid state.</field>
+      <extensions/>
+      <field type="uint8_t" name="allocation_unmet" display="bitmask">Bit i set: the control allocation could not meet wrench component i (force x, y, z, torque x, y, z) this period.</field>
+      <field type="uint16_t" name="actuators_failed" display="bitmask">Bit j set: actuator j of the vehicle's actuator set (docs/model.md, in its order) is declared failed (lost or stuck).</field>
     </message>
     <message id="44003" name="AIRSHIP_SIM_STEP">
       <description>Lockstep simulator with sensors: every sensor output delivered at step `step` (ATTITUDE, LOCAL_POSITION_NED, ...) has been sent; the controller answers with the AIRSHIP_WRENCH_SETPOINT of this step. Re-sent, with the outputs, until it is answered.</description>
       <field type="uint64_t" name="time_usec" units="us">Simulation time of the step.</field>
       <field type="uint32_t" name="step">Simulation step counter (control periods since start).</field>
       <field type="uint8_t" name="outputs">Number of sensor output messages sent for this step (a receiver that counts fewer lost some).</field>
+    </message>
+    <message id="44004" name="AIRSHIP_ACTUATOR_SETPOINT">
+      <description>Actuator commands of the control allocation, in the order of the vehicle's actuator set (docs/model.md: per propeller its thrust in N and, if vectored, its tilt in rad; per fin its deflection in rad). Held by the vehicle until the next one. Lockstep: answers the state of `step`, as AIRSHIP_WRENCH_SETPOINT.</description>
+      <field type="uint64_t" name="time_usec" units="us">Timestamp: simulation time in lockstep, else time since the sender booted.</field>
+      <field type="uint32_t" name="step">Step counter of the state this setpoint answers.</field>
+      <field type="uint8_t" name="target_system">System ID of the vehicle.</field>
+      <field type="uint8_t" name="target_component">Component ID of the vehicle.</field>
+      <field type="uint8_t" name="count">Number of commands used (the rest are 0).</field>
+      <field type="double[16]" name="commands">Commands in SI units (N, rad), in the actuator set's order (double: the vehicle applies exactly what was allocated, so that a lockstep flight over MAVLink is the in-process one to the bit).</field>
+      <field type="uint8_t" name="unmet" display="bitmask">Bit i set: the allocation could not meet wrench component i (force x, y, z, torque x, y, z).</field>
+    </message>
+    <message id="44005" name="AIRSHIP_AIR_DATA">
+      <description>Air data unit output: the velocity of the vehicle relative to the air mass, in body FRD axes (a 3-axis ultrasonic anemometer). Stamped with the instant measured.</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Instant measured (vehicle clock).</field>
+      <field type="float[3]" name="velocity_frd" units="m/s">Air-relative velocity along body FRD x, y, z.</field>
     </message>
   </messages>
 </mavlink>

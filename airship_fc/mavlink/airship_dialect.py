@@ -6360,6 +6360,8 @@ MAVLINK_MSG_ID_AIRSHIP_WRENCH_SETPOINT = 44000
 MAVLINK_MSG_ID_AIRSHIP_STATE = 44001
 MAVLINK_MSG_ID_AIRSHIP_CONTROL_STATUS = 44002
 MAVLINK_MSG_ID_AIRSHIP_SIM_STEP = 44003
+MAVLINK_MSG_ID_AIRSHIP_ACTUATOR_SETPOINT = 44004
+MAVLINK_MSG_ID_AIRSHIP_AIR_DATA = 44005
 MAVLINK_MSG_ID_SYS_STATUS = 1
 MAVLINK_MSG_ID_SYSTEM_TIME = 2
 MAVLINK_MSG_ID_PING = 4
@@ -6670,22 +6672,22 @@ class MAVLink_airship_control_status_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_AIRSHIP_CONTROL_STATUS
     msgname = "AIRSHIP_CONTROL_STATUS"
-    fieldnames = ["time_usec", "step", "mode", "failsafe_flags", "law", "tracking_error", "error_bound", "normalized_error_max", "disturbance_estimate", "overruns", "frames_rejected", "state_age"]
-    ordered_fieldnames = ["time_usec", "step", "tracking_error", "error_bound", "normalized_error_max", "disturbance_estimate", "overruns", "frames_rejected", "state_age", "failsafe_flags", "mode", "law"]
-    fieldtypes = ["uint64_t", "uint32_t", "uint8_t", "uint16_t", "uint8_t", "float", "float", "float", "float", "uint32_t", "uint32_t", "float"]
-    fielddisplays_by_name: Dict[str, str] = {"failsafe_flags": "bitmask"}
+    fieldnames = ["time_usec", "step", "mode", "failsafe_flags", "law", "tracking_error", "error_bound", "normalized_error_max", "disturbance_estimate", "overruns", "frames_rejected", "state_age", "allocation_unmet", "actuators_failed"]
+    ordered_fieldnames = ["time_usec", "step", "tracking_error", "error_bound", "normalized_error_max", "disturbance_estimate", "overruns", "frames_rejected", "state_age", "failsafe_flags", "mode", "law", "allocation_unmet", "actuators_failed"]
+    fieldtypes = ["uint64_t", "uint32_t", "uint8_t", "uint16_t", "uint8_t", "float", "float", "float", "float", "uint32_t", "uint32_t", "float", "uint8_t", "uint16_t"]
+    fielddisplays_by_name: Dict[str, str] = {"failsafe_flags": "bitmask", "allocation_unmet": "bitmask", "actuators_failed": "bitmask"}
     fieldenums_by_name: Dict[str, str] = {"mode": "AIRSHIP_MODE", "failsafe_flags": "AIRSHIP_FAILSAFE_FLAGS", "law": "AIRSHIP_LAW"}
     fieldunits_by_name: Dict[str, str] = {"time_usec": "us", "tracking_error": "m", "error_bound": "m", "disturbance_estimate": "N", "state_age": "s"}
-    native_format = bytearray(b"<QIffffIIfHBB")
-    orders = [0, 1, 10, 9, 11, 2, 3, 4, 5, 6, 7, 8]
-    lengths = [1, 1, 6, 6, 1, 6, 1, 1, 1, 1, 1, 1]
-    array_lengths = [0, 0, 6, 6, 0, 6, 0, 0, 0, 0, 0, 0]
+    native_format = bytearray(b"<QIffffIIfHBBBH")
+    orders = [0, 1, 10, 9, 11, 2, 3, 4, 5, 6, 7, 8, 12, 13]
+    lengths = [1, 1, 6, 6, 1, 6, 1, 1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 6, 6, 0, 6, 0, 0, 0, 0, 0, 0, 0, 0]
     crc_extra = 163
-    unpacker = struct.Struct("<QI6f6ff6fIIfHBB")
+    unpacker = struct.Struct("<QI6f6ff6fIIfHBBBH")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, time_usec: int, step: int, mode: int, failsafe_flags: int, law: int, tracking_error: Sequence[float], error_bound: Sequence[float], normalized_error_max: float, disturbance_estimate: Sequence[float], overruns: int, frames_rejected: int, state_age: float):
+    def __init__(self, time_usec: int, step: int, mode: int, failsafe_flags: int, law: int, tracking_error: Sequence[float], error_bound: Sequence[float], normalized_error_max: float, disturbance_estimate: Sequence[float], overruns: int, frames_rejected: int, state_age: float, allocation_unmet: int = 0, actuators_failed: int = 0):
         MAVLink_message.__init__(self, MAVLink_airship_control_status_message.id, MAVLink_airship_control_status_message.msgname)
         self._fieldnames = MAVLink_airship_control_status_message.fieldnames
         self._instance_field = MAVLink_airship_control_status_message.instance_field
@@ -6702,9 +6704,11 @@ class MAVLink_airship_control_status_message(MAVLink_message):
         self.overruns = overruns
         self.frames_rejected = frames_rejected
         self.state_age = state_age
+        self.allocation_unmet = allocation_unmet
+        self.actuators_failed = actuators_failed
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.step, self.tracking_error[0], self.tracking_error[1], self.tracking_error[2], self.tracking_error[3], self.tracking_error[4], self.tracking_error[5], self.error_bound[0], self.error_bound[1], self.error_bound[2], self.error_bound[3], self.error_bound[4], self.error_bound[5], self.normalized_error_max, self.disturbance_estimate[0], self.disturbance_estimate[1], self.disturbance_estimate[2], self.disturbance_estimate[3], self.disturbance_estimate[4], self.disturbance_estimate[5], self.overruns, self.frames_rejected, self.state_age, self.failsafe_flags, self.mode, self.law), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.step, self.tracking_error[0], self.tracking_error[1], self.tracking_error[2], self.tracking_error[3], self.tracking_error[4], self.tracking_error[5], self.error_bound[0], self.error_bound[1], self.error_bound[2], self.error_bound[3], self.error_bound[4], self.error_bound[5], self.normalized_error_max, self.disturbance_estimate[0], self.disturbance_estimate[1], self.disturbance_estimate[2], self.disturbance_estimate[3], self.disturbance_estimate[4], self.disturbance_estimate[5], self.overruns, self.frames_rejected, self.state_age, self.failsafe_flags, self.mode, self.law, self.allocation_unmet, self.actuators_failed), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -6753,6 +6757,95 @@ class MAVLink_airship_sim_step_message(MAVLink_message):
 # Define name on the class for backwards compatibility (it is now msgname).
 # Done with setattr to hide the class variable from mypy.
 setattr(MAVLink_airship_sim_step_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_airship_actuator_setpoint_message(MAVLink_message):
+    """
+    Actuator commands of the control allocation, in the order of the
+    vehicle's actuator set (docs/model.md: per propeller its thrust in
+    N and, if vectored, its tilt in rad; per fin its deflection in
+    rad). Held by the vehicle until the next one. Lockstep: answers
+    the state of `step`, as AIRSHIP_WRENCH_SETPOINT.
+    """
+
+    id = MAVLINK_MSG_ID_AIRSHIP_ACTUATOR_SETPOINT
+    msgname = "AIRSHIP_ACTUATOR_SETPOINT"
+    fieldnames = ["time_usec", "step", "target_system", "target_component", "count", "commands", "unmet"]
+    ordered_fieldnames = ["time_usec", "commands", "step", "target_system", "target_component", "count", "unmet"]
+    fieldtypes = ["uint64_t", "uint32_t", "uint8_t", "uint8_t", "uint8_t", "double", "uint8_t"]
+    fielddisplays_by_name: Dict[str, str] = {"unmet": "bitmask"}
+    fieldenums_by_name: Dict[str, str] = {}
+    fieldunits_by_name: Dict[str, str] = {"time_usec": "us"}
+    native_format = bytearray(b"<QdIBBBB")
+    orders = [0, 2, 3, 4, 5, 1, 6]
+    lengths = [1, 16, 1, 1, 1, 1, 1]
+    array_lengths = [0, 16, 0, 0, 0, 0, 0]
+    crc_extra = 252
+    unpacker = struct.Struct("<Q16dIBBBB")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, time_usec: int, step: int, target_system: int, target_component: int, count: int, commands: Sequence[float], unmet: int):
+        MAVLink_message.__init__(self, MAVLink_airship_actuator_setpoint_message.id, MAVLink_airship_actuator_setpoint_message.msgname)
+        self._fieldnames = MAVLink_airship_actuator_setpoint_message.fieldnames
+        self._instance_field = MAVLink_airship_actuator_setpoint_message.instance_field
+        self._instance_offset = MAVLink_airship_actuator_setpoint_message.instance_offset
+        self.time_usec = time_usec
+        self.step = step
+        self.target_system = target_system
+        self.target_component = target_component
+        self.count = count
+        self.commands = commands
+        self.unmet = unmet
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.commands[0], self.commands[1], self.commands[2], self.commands[3], self.commands[4], self.commands[5], self.commands[6], self.commands[7], self.commands[8], self.commands[9], self.commands[10], self.commands[11], self.commands[12], self.commands[13], self.commands[14], self.commands[15], self.step, self.target_system, self.target_component, self.count, self.unmet), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_airship_actuator_setpoint_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_airship_air_data_message(MAVLink_message):
+    """
+    Air data unit output: the velocity of the vehicle relative to the
+    air mass, in body FRD axes (a 3-axis ultrasonic anemometer).
+    Stamped with the instant measured.
+    """
+
+    id = MAVLINK_MSG_ID_AIRSHIP_AIR_DATA
+    msgname = "AIRSHIP_AIR_DATA"
+    fieldnames = ["time_boot_ms", "velocity_frd"]
+    ordered_fieldnames = ["time_boot_ms", "velocity_frd"]
+    fieldtypes = ["uint32_t", "float"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {}
+    fieldunits_by_name: Dict[str, str] = {"time_boot_ms": "ms", "velocity_frd": "m/s"}
+    native_format = bytearray(b"<If")
+    orders = [0, 1]
+    lengths = [1, 3]
+    array_lengths = [0, 3]
+    crc_extra = 36
+    unpacker = struct.Struct("<I3f")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, time_boot_ms: int, velocity_frd: Sequence[float]):
+        MAVLink_message.__init__(self, MAVLink_airship_air_data_message.id, MAVLink_airship_air_data_message.msgname)
+        self._fieldnames = MAVLink_airship_air_data_message.fieldnames
+        self._instance_field = MAVLink_airship_air_data_message.instance_field
+        self._instance_offset = MAVLink_airship_air_data_message.instance_offset
+        self.time_boot_ms = time_boot_ms
+        self.velocity_frd = velocity_frd
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_boot_ms, self.velocity_frd[0], self.velocity_frd[1], self.velocity_frd[2]), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_airship_air_data_message, "name", mavlink_msg_deprecated_name_property())
 
 
 class MAVLink_sys_status_message(MAVLink_message):
@@ -16832,6 +16925,8 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_AIRSHIP_STATE: MAVLink_airship_state_message,
     MAVLINK_MSG_ID_AIRSHIP_CONTROL_STATUS: MAVLink_airship_control_status_message,
     MAVLINK_MSG_ID_AIRSHIP_SIM_STEP: MAVLink_airship_sim_step_message,
+    MAVLINK_MSG_ID_AIRSHIP_ACTUATOR_SETPOINT: MAVLink_airship_actuator_setpoint_message,
+    MAVLINK_MSG_ID_AIRSHIP_AIR_DATA: MAVLink_airship_air_data_message,
     MAVLINK_MSG_ID_SYS_STATUS: MAVLink_sys_status_message,
     MAVLINK_MSG_ID_SYSTEM_TIME: MAVLink_system_time_message,
     MAVLINK_MSG_ID_PING: MAVLink_ping_message,
@@ -17502,7 +17597,7 @@ class MAVLink(object):
         """
         self.send(self.airship_state_encode(time_usec, step, position_ned, attitude, velocity_frd, rates_frd), force_mavlink1=force_mavlink1)
 
-    def airship_control_status_encode(self, time_usec: int, step: int, mode: int, failsafe_flags: int, law: int, tracking_error: Sequence[float], error_bound: Sequence[float], normalized_error_max: float, disturbance_estimate: Sequence[float], overruns: int, frames_rejected: int, state_age: float) -> MAVLink_airship_control_status_message:
+    def airship_control_status_encode(self, time_usec: int, step: int, mode: int, failsafe_flags: int, law: int, tracking_error: Sequence[float], error_bound: Sequence[float], normalized_error_max: float, disturbance_estimate: Sequence[float], overruns: int, frames_rejected: int, state_age: float, allocation_unmet: int = 0, actuators_failed: int = 0) -> MAVLink_airship_control_status_message:
         """
         What the airship_fc control service is doing: mode, health, errors
         against bounds, disturbance estimate.
@@ -17519,11 +17614,13 @@ class MAVLink(object):
         overruns                  : Control periods whose deadline was missed since start. (type:uint32_t)
         frames_rejected           : Received frames rejected (wrong sender, malformed, non-finite) since start. (type:uint32_t)
         state_age                 : Age of the newest valid state. [s] (type:float)
+        allocation_unmet          : Bit i set: the control allocation could not meet wrench component i (force x, y, z, torque x, y, z) this period. (type:uint8_t)
+        actuators_failed          : Bit j set: actuator j of the vehicle's actuator set (docs/model.md, in its order) is declared failed (lost or stuck). (type:uint16_t)
 
         """
-        return MAVLink_airship_control_status_message(time_usec, step, mode, failsafe_flags, law, tracking_error, error_bound, normalized_error_max, disturbance_estimate, overruns, frames_rejected, state_age)
+        return MAVLink_airship_control_status_message(time_usec, step, mode, failsafe_flags, law, tracking_error, error_bound, normalized_error_max, disturbance_estimate, overruns, frames_rejected, state_age, allocation_unmet, actuators_failed)
 
-    def airship_control_status_send(self, time_usec: int, step: int, mode: int, failsafe_flags: int, law: int, tracking_error: Sequence[float], error_bound: Sequence[float], normalized_error_max: float, disturbance_estimate: Sequence[float], overruns: int, frames_rejected: int, state_age: float, force_mavlink1: bool = False) -> None:
+    def airship_control_status_send(self, time_usec: int, step: int, mode: int, failsafe_flags: int, law: int, tracking_error: Sequence[float], error_bound: Sequence[float], normalized_error_max: float, disturbance_estimate: Sequence[float], overruns: int, frames_rejected: int, state_age: float, allocation_unmet: int = 0, actuators_failed: int = 0, force_mavlink1: bool = False) -> None:
         """
         What the airship_fc control service is doing: mode, health, errors
         against bounds, disturbance estimate.
@@ -17540,9 +17637,11 @@ class MAVLink(object):
         overruns                  : Control periods whose deadline was missed since start. (type:uint32_t)
         frames_rejected           : Received frames rejected (wrong sender, malformed, non-finite) since start. (type:uint32_t)
         state_age                 : Age of the newest valid state. [s] (type:float)
+        allocation_unmet          : Bit i set: the control allocation could not meet wrench component i (force x, y, z, torque x, y, z) this period. (type:uint8_t)
+        actuators_failed          : Bit j set: actuator j of the vehicle's actuator set (docs/model.md, in its order) is declared failed (lost or stuck). (type:uint16_t)
 
         """
-        self.send(self.airship_control_status_encode(time_usec, step, mode, failsafe_flags, law, tracking_error, error_bound, normalized_error_max, disturbance_estimate, overruns, frames_rejected, state_age), force_mavlink1=force_mavlink1)
+        self.send(self.airship_control_status_encode(time_usec, step, mode, failsafe_flags, law, tracking_error, error_bound, normalized_error_max, disturbance_estimate, overruns, frames_rejected, state_age, allocation_unmet, actuators_failed), force_mavlink1=force_mavlink1)
 
     def airship_sim_step_encode(self, time_usec: int, step: int, outputs: int) -> MAVLink_airship_sim_step_message:
         """
@@ -17571,6 +17670,70 @@ class MAVLink(object):
 
         """
         self.send(self.airship_sim_step_encode(time_usec, step, outputs), force_mavlink1=force_mavlink1)
+
+    def airship_actuator_setpoint_encode(self, time_usec: int, step: int, target_system: int, target_component: int, count: int, commands: Sequence[float], unmet: int) -> MAVLink_airship_actuator_setpoint_message:
+        """
+        Actuator commands of the control allocation, in the order of the
+        vehicle's actuator set (docs/model.md: per propeller its
+        thrust in N and, if vectored, its tilt in rad; per fin its
+        deflection in rad). Held by the vehicle until the next one.
+        Lockstep: answers the state of `step`, as
+        AIRSHIP_WRENCH_SETPOINT.
+
+        time_usec                 : Timestamp: simulation time in lockstep, else time since the sender booted. [us] (type:uint64_t)
+        step                      : Step counter of the state this setpoint answers. (type:uint32_t)
+        target_system             : System ID of the vehicle. (type:uint8_t)
+        target_component          : Component ID of the vehicle. (type:uint8_t)
+        count                     : Number of commands used (the rest are 0). (type:uint8_t)
+        commands                  : Commands in SI units (N, rad), in the actuator set's order (double: the vehicle applies exactly what was allocated, so that a lockstep flight over MAVLink is the in-process one to the bit). (type:double)
+        unmet                     : Bit i set: the allocation could not meet wrench component i (force x, y, z, torque x, y, z). (type:uint8_t)
+
+        """
+        return MAVLink_airship_actuator_setpoint_message(time_usec, step, target_system, target_component, count, commands, unmet)
+
+    def airship_actuator_setpoint_send(self, time_usec: int, step: int, target_system: int, target_component: int, count: int, commands: Sequence[float], unmet: int, force_mavlink1: bool = False) -> None:
+        """
+        Actuator commands of the control allocation, in the order of the
+        vehicle's actuator set (docs/model.md: per propeller its
+        thrust in N and, if vectored, its tilt in rad; per fin its
+        deflection in rad). Held by the vehicle until the next one.
+        Lockstep: answers the state of `step`, as
+        AIRSHIP_WRENCH_SETPOINT.
+
+        time_usec                 : Timestamp: simulation time in lockstep, else time since the sender booted. [us] (type:uint64_t)
+        step                      : Step counter of the state this setpoint answers. (type:uint32_t)
+        target_system             : System ID of the vehicle. (type:uint8_t)
+        target_component          : Component ID of the vehicle. (type:uint8_t)
+        count                     : Number of commands used (the rest are 0). (type:uint8_t)
+        commands                  : Commands in SI units (N, rad), in the actuator set's order (double: the vehicle applies exactly what was allocated, so that a lockstep flight over MAVLink is the in-process one to the bit). (type:double)
+        unmet                     : Bit i set: the allocation could not meet wrench component i (force x, y, z, torque x, y, z). (type:uint8_t)
+
+        """
+        self.send(self.airship_actuator_setpoint_encode(time_usec, step, target_system, target_component, count, commands, unmet), force_mavlink1=force_mavlink1)
+
+    def airship_air_data_encode(self, time_boot_ms: int, velocity_frd: Sequence[float]) -> MAVLink_airship_air_data_message:
+        """
+        Air data unit output: the velocity of the vehicle relative to the air
+        mass, in body FRD axes (a 3-axis ultrasonic anemometer).
+        Stamped with the instant measured.
+
+        time_boot_ms              : Instant measured (vehicle clock). [ms] (type:uint32_t)
+        velocity_frd              : Air-relative velocity along body FRD x, y, z. [m/s] (type:float)
+
+        """
+        return MAVLink_airship_air_data_message(time_boot_ms, velocity_frd)
+
+    def airship_air_data_send(self, time_boot_ms: int, velocity_frd: Sequence[float], force_mavlink1: bool = False) -> None:
+        """
+        Air data unit output: the velocity of the vehicle relative to the air
+        mass, in body FRD axes (a 3-axis ultrasonic anemometer).
+        Stamped with the instant measured.
+
+        time_boot_ms              : Instant measured (vehicle clock). [ms] (type:uint32_t)
+        velocity_frd              : Air-relative velocity along body FRD x, y, z. [m/s] (type:float)
+
+        """
+        self.send(self.airship_air_data_encode(time_boot_ms, velocity_frd), force_mavlink1=force_mavlink1)
 
     def sys_status_encode(self, onboard_control_sensors_present: int, onboard_control_sensors_enabled: int, onboard_control_sensors_health: int, load: int, voltage_battery: int, current_battery: int, battery_remaining: int, drop_rate_comm: int, errors_comm: int, errors_count1: int, errors_count2: int, errors_count3: int, errors_count4: int, onboard_control_sensors_present_extended: int = 0, onboard_control_sensors_enabled_extended: int = 0, onboard_control_sensors_health_extended: int = 0) -> MAVLink_sys_status_message:
         """

@@ -65,13 +65,45 @@ def wrench_setpoint(step: int, dt_s: float, target_system: int, target_component
 
 def control_status(step: int, dt_s: float, mode: Mode, flags: FailsafeFlag, law: Law, error, bound,
                    normalized_error_max: float, disturbance_estimate, overruns: int, frames_rejected: int,
-                   state_age_s: float):
+                   state_age_s: float, allocation_unmet: int = 0, actuators_failed: int = 0):
     """AIRSHIP_CONTROL_STATUS: ``error`` = e1 and ``bound`` = ϖ (m ×3, rad ×3),
-    ``disturbance_estimate`` = δ̂ (N ×3, N·m ×3, body FRD)."""
+    ``disturbance_estimate`` = δ̂ (N ×3, N·m ×3, body FRD); ``allocation_unmet`` the axes
+    the allocation missed (bit i), ``actuators_failed`` the failed actuators (bit j)."""
     return mavlink.MAVLink_airship_control_status_message(
         time_usec(step, dt_s), step & 0xFFFFFFFF, int(mode), int(flags), int(law), _floats(error), _floats(bound),
         float(normalized_error_max), _floats(disturbance_estimate), overruns & 0xFFFFFFFF, frames_rejected & 0xFFFFFFFF,
-        min(state_age_s, 1e9))
+        min(state_age_s, 1e9), allocation_unmet & 0xFF, actuators_failed & 0xFFFF)
+
+
+AXIS_BITS = {"fx": 1, "fy": 2, "fz": 4, "mx": 8, "my": 16, "mz": 32}
+
+
+def axes_mask(axes) -> int:
+    """The bitmask of wrench axes named as in :data:`airship_fc.core.actuators.AXES`."""
+    return sum(AXIS_BITS[a] for a in axes)
+
+
+def actuator_setpoint(step: int, dt_s: float, target_system: int, target_component: int, commands, unmet: int = 0):
+    """AIRSHIP_ACTUATOR_SETPOINT: the actuator commands (N, rad, the set's order; at most 16)."""
+    c = [float(v) for v in commands]
+    if len(c) > 16:
+        raise ValueError(f"AIRSHIP_ACTUATOR_SETPOINT carries at most 16 commands, got {len(c)}")
+    return mavlink.MAVLink_airship_actuator_setpoint_message(time_usec(step, dt_s), step & 0xFFFFFFFF, target_system,
+                                                             target_component, len(c), c + [0.0] * (16 - len(c)),
+                                                             unmet & 0xFF)
+
+
+def actuator_output_status(step: int, dt_s: float, positions):
+    """ACTUATOR_OUTPUT_STATUS (standard): the actuators' positions in SI units (N, rad) in the
+    set's order, ``active`` = one bit per used channel."""
+    p = [float(v) for v in positions]
+    return mavlink.MAVLink_actuator_output_status_message(time_usec(step, dt_s), (1 << len(p)) - 1,
+                                                          p + [0.0] * (32 - len(p)))
+
+
+def air_data(time_ms: int, velocity_frd):
+    """AIRSHIP_AIR_DATA: an air-data output (air-relative velocity, body FRD, m/s)."""
+    return mavlink.MAVLink_airship_air_data_message(time_ms & 0xFFFFFFFF, _floats(velocity_frd))
 
 
 def statustext(text: str, severity: int = mavlink.MAV_SEVERITY_INFO):

@@ -31,6 +31,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate", type=float, default=None, help="control rate in Hz (default: the scenario's)")
     p.add_argument("--mode", choices=("standby", "tracking"), default=None, help="mode at start (default tracking)")
     p.add_argument("--lockstep", action="store_true", default=None, help="follow the vehicle's lockstep clock")
+    p.add_argument("--setpoint", choices=("actuators", "wrench"), default=None,
+                   help="with actuators: send the allocation's commands (default) or the law's wrench")
     p.add_argument("--sitl", action="store_true",
                    help="also start the built-in SITL airship (airship-sitl) on the --connect port")
     p.add_argument("--failsafe-periods", type=int, default=None)

@@ -65,6 +65,9 @@ class ServiceConfig:
     scenario: str | None = check(None, Text(optional=True))
     mode: str = check("tracking", Text(choices=("standby", "tracking")))  # at start
     lockstep: bool = check(False, Flag())
+    #: with a scenario that has actuators: send the allocation's commands (AIRSHIP_ACTUATOR_SETPOINT)
+    #: or the law's wrench (AIRSHIP_WRENCH_SETPOINT), which the vehicle then allocates itself
+    setpoint: str = check("actuators", Text(choices=("actuators", "wrench")))
     #: failsafe after this many control periods without a valid state: 0.5 s at 100 Hz, above
     #: the 0.1 s gaps of the 10 Hz ATTITUDE + position streams of the fallback sources
     failsafe_periods: int = check(50, Integer(ge=1))

@@ -21,6 +21,9 @@ class FlightRecord:
     def add(self, **row) -> None:
         for k in self.FIELDS:
             self.rows[k].append(row[k])
+        for k in ("commands", "demand", "unmet"):  # with actuators: allocation commands (N, rad), law's wrench
+            if k in row:
+                self.rows.setdefault(k, []).append(row[k])
 
     def save(self, path, meta: dict) -> None:
         arrays = {k: np.asarray(v) for k, v in self.rows.items()}

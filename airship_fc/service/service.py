@@ -20,12 +20,13 @@ import time
 
 import numpy as np
 
-from airship_fc.core.estimator import AHRS, GNSS
+from airship_fc.core.estimator import AHRS, GNSS, WindEstimator
 from airship_fc.core.observers import FLIGHT_DEFAULT_OBSERVER
 from airship_fc.errors import InvalidStateError, LinkError
 from airship_fc.mavlink import messages
 from airship_fc.mavlink.enums import ALL_AXES_VALID, Law, Mode
 from airship_fc.mavlink.link import parse_url
+from airship_fc.mavlink.messages import axes_mask
 from airship_fc.mavlink.signing import signing_counters
 from airship_fc.mavlink.state import VehicleState
 from airship_fc.runtime.realtime import GcMonitor, prepare_loop
@@ -76,9 +77,18 @@ class ControlService:
                                               AHRS: scenario.sensors.ahrs.latency_s}, scenario.estimator.kind,
                                              {GNSS: 1.0 / scenario.sensors.gnss.rate_hz,
                                               AHRS: 1.0 / scenario.sensors.ahrs.rate_hz})
+        # with actuators: the allocation runs here; air data feed the wind estimate the model
+        # and the fins need; the actuators' reported positions feed the fault monitor
+        self.actuation = self.controller.actuation
+        self.send_actuators = self.actuation is not None and config.setpoint == "actuators"
+        self.wind = WindEstimator()
+        self._air_pending = None
+        self.actuator_positions = None
         self.link = VehicleLink(config, self._on_state, self._on_state_rejected, self._on_set_mode,
                                 on_output=None if self.estimation is None else self._on_output,
-                                on_sim_step=None if self.estimation is None else self._on_sim_step)
+                                on_sim_step=None if self.estimation is None else self._on_sim_step,
+                                on_air_data=None if self.actuation is None else self._on_air_data,
+                                on_actuator_status=None if self.actuation is None else self._on_actuator_status)
         self.clock = LockstepClock(self) if config.lockstep else RealtimeClock(self, self.dt)
         self.state: VehicleState | None = None
         self.jitter, self.latency, self.compute = DurationStats(), DurationStats(), DurationStats()
@@ -94,6 +104,7 @@ class ControlService:
         self._stepped = False  # the law ran in this period
         self._stop = asyncio.Event()
         self._first_outputs = asyncio.Event()  # with sensors: a GNSS and an AHRS output arrived
+        self.actuator_events: list[Event] = []
 
     # -- what the vehicle link reports -------------------------------------------------------
     def _on_state(self, state: VehicleState) -> None:
@@ -126,6 +137,30 @@ class ControlService:
             if state is not None:
                 self.state = state
         return self.state
+
+    def _on_air_data(self, time_ms: int, velocity_frd) -> None:
+        """An air-data output: used in the next period the law runs, with that period's state
+        (as simulate() does: the same wind estimate, to the bit, in lockstep)."""
+        self._air_pending = (time_ms, velocity_frd)
+
+    def _on_actuator_status(self, positions) -> None:
+        self.actuator_positions = positions
+        if self.modes.mode != Mode.TRACKING or self.actuation.last is None:
+            return
+        for name in self.actuation.report(self._step, positions):
+            detail = self.actuation.events[-1][1]
+            log.warning("%s", detail)
+            self.link.send_statustext(f"airship_fc: actuator {name} {self.actuation.failed[name]}"[:50])
+            check = self.controller.recheck(self._step, self.wind.wind_ned)
+            events = [Event("actuator_failed", detail)]
+            if check is not None and not check.feasible:
+                events.append(Event("bounds_infeasible", "with the actuators left: " + check.describe()))
+                self.link.send_statustext("airship_fc: bounds NOT achievable, best effort")
+                log.warning("bound schedule not achievable after the failure: %s", check.describe())
+            else:
+                self.link.send_statustext("airship_fc: bounds still achievable")
+            self.actuator_events.extend(events)
+            self._publish_events(events)
 
     def _on_state_rejected(self) -> None:
         self._publish_events(self.modes.state_rejected())
@@ -178,7 +213,13 @@ class ControlService:
             ctrl.start_tracking(k_ref, state.y)
             self.modes.tracking_started()
         try:
-            tau = ctrl.step(k_ref, state.y, state.x)
+            air = None
+            if self.actuation is not None:
+                if self._air_pending is not None:
+                    self.wind.add(self._air_pending[0], state.y, state.x, self._air_pending[1])
+                    self._air_pending = None
+                air = self.wind.air_frd(state.y, state.x)
+            tau = ctrl.step(k_ref, state.y, state.x, air)
         except InvalidStateError:
             self._publish_events(self.modes.controller_refused_state())
             return np.zeros(6), ALL_AXES_VALID
@@ -193,7 +234,10 @@ class ControlService:
             self.record.add(step=k_ref, t=ctx.t, y=state.y.copy(), x=state.x.copy(), y_ref=ctx.ref[0].copy(),
                             y_ref_dot=ctx.ref[1].copy(), e1=ctx.e1.copy(), e2=ctx.e2.copy(), varpi=ctx.varpi.copy(),
                             wrench=tau.copy(), delta_hat=ctrl.delta_hat.copy(), violation=ctx.violation,
-                            mode=int(self.modes.mode))
+                            mode=int(self.modes.mode),
+                            **({} if self.actuation is None else {
+                                "commands": self.actuation.commands.copy(), "demand": ctx.demand.copy(),
+                                "unmet": bool(self.actuation.unmet)}))
         return tau, ALL_AXES_VALID
 
     def send_setpoint(self, step: int, tau: np.ndarray, mask: int) -> None:
@@ -201,7 +245,14 @@ class ControlService:
             tau, mask = np.zeros(6), ALL_AXES_VALID
             self.modes.command_fault()
         self.last_setpoint = (step, tau, mask)
-        self.link.send_setpoint(step, self.dt, tau, mask)
+        act = self.actuation
+        if act is None:
+            self.link.send_setpoint(step, self.dt, tau, mask)
+        elif self.send_actuators:  # tracking: the allocation's commands; otherwise neutral (no thrust)
+            commands = act.commands if self._stepped else np.zeros(act.actuators.n_commands)
+            self.link.send_actuator_setpoint(step, self.dt, commands, axes_mask(act.unmet) if self._stepped else 0)
+        else:  # the vehicle allocates: it gets the law's wrench
+            self.link.send_setpoint(step, self.dt, self.controller.ctx.demand if self._stepped else tau, mask)
 
     def _after_step(self, step: int) -> None:
         self.steps_done += 1
@@ -209,8 +260,11 @@ class ControlService:
             self._send_status(step)
         if self.telemetry is not None:
             ctrl, sp = self.controller, self.last_setpoint
+            act = None
+            if self.actuation is not None and self._stepped:
+                act = (ctrl.ctx.demand, self.actuation.commands, self.actuator_positions)
             self.telemetry.period(step, self.steps_done, self.state, ctrl.ctx if self._stepped else None,
-                                  ctrl.delta_hat, None if sp is None else (sp[1], sp[2], ctrl.ctx.saturated),
+                                  ctrl.delta_hat, None if sp is None else (sp[1], sp[2], ctrl.ctx.saturated, act),
                                   self._status)
         self._stepped = False
         if self.n_steps is not None and self.steps_done >= self.n_steps:
@@ -224,7 +278,15 @@ class ControlService:
         self.link.send_status(step, self.dt, self.modes.mode, self.modes.flags, Law.of(self.law),
                               ctx.e1 if have else _ZERO, ctx.varpi if have else _ZERO,
                               ctx.normalized_error if have else 0.0, ctrl.delta_hat if have else _ZERO,
-                              self.clock.overruns, self.link.frames_rejected, age)
+                              self.clock.overruns, self.link.frames_rejected, age,
+                              *self._actuator_masks(have))
+
+    def _actuator_masks(self, tracking: bool) -> tuple[int, int]:
+        act = self.actuation
+        if act is None:
+            return 0, 0
+        failed = sum(1 << i for i, n in enumerate(act.actuators.names) if n in act.failed)
+        return (axes_mask(act.unmet) if tracking else 0), failed
 
     def _status(self) -> dict:
         st, tel = self.state, self.telemetry.publisher
@@ -238,7 +300,9 @@ class ControlService:
             state_age_s=time.monotonic() - st.received_s if st is not None else None,
             frames_received=sum(self.link.endpoint.received.values()), frames_rejected=self.link.frames_rejected,
             frames_rejected_by_reason=self.link.rejected_by_reason(), saturated_periods=self.saturated_periods,
-            telemetry_published=tel.published, telemetry_dropped=tel.dropped)
+            telemetry_published=tel.published, telemetry_dropped=tel.dropped,
+            **({} if self.actuation is None else {"actuators_failed": dict(self.actuation.failed),
+                                                  "allocation_unmet_periods": self.actuation.unmet_periods}))
 
     @property
     def saturated_periods(self) -> int:
@@ -269,6 +333,16 @@ class ControlService:
             "state_source": self.state.source if self.state else None,
             "estimator": None if self.estimation is None else self.estimation.summary(),
             "vehicle_state_messages_not_used": dict(self.link.not_used),
+            "actuators": None if self.actuation is None else {
+                "setpoint": "actuators" if self.send_actuators else "wrench",
+                "commands": list(self.actuation.actuators.command_names),
+                "failed": dict(self.actuation.failed),
+                "events": [[k * self.dt, text] for k, text in self.actuation.events],
+                "allocation_periods": self.actuation.periods,
+                "allocation_unmet_periods": self.actuation.unmet_periods,
+                "bound_time_held_s": None if self.controller.governor is None else self.controller.governor.held_s,
+                "bound_rearms_by_governor": None if self.controller.governor is None else self.controller.governor.rearms,
+                "wind_estimate_ned_m_s": self.wind.wind_ned},
         }
 
     # -- lifecycle -------------------------------------------------------------------------

@@ -37,13 +37,17 @@ class VehicleLink:
 
     def __init__(self, config: ServiceConfig, on_state: Callable[[VehicleState], None],
                  on_state_rejected: Callable[[], None], on_set_mode: Callable[[Mode], None],
-                 on_output=None, on_sim_step=None):
+                 on_output=None, on_sim_step=None, on_air_data=None, on_actuator_status=None):
         self.config = config
         self.on_state = on_state
         self.on_state_rejected = on_state_rejected
         self.on_set_mode = on_set_mode
         self.on_output = on_output
         self.on_sim_step = on_sim_step
+        #: with actuators: ``on_air_data(time_ms, velocity_frd)`` (AIRSHIP_AIR_DATA) and
+        #: ``on_actuator_status(positions)`` (ACTUATOR_OUTPUT_STATUS, SI units, the set's order)
+        self.on_air_data = on_air_data
+        self.on_actuator_status = on_actuator_status
         self.not_used: Counter = Counter()  # vehicle state messages while estimating from outputs
         self.assembler = StateAssembler(home=Home(*config.home) if config.home else None)
         key = load_key(config.signing_key_file) if config.signing_key_file else None
@@ -71,6 +75,9 @@ class VehicleLink:
         if name == "COMMAND_LONG":
             self._on_command(msg)
             return
+        if name in ("AIRSHIP_AIR_DATA", "ACTUATOR_OUTPUT_STATUS"):
+            self._on_actuator_message(msg, name, src)
+            return
         if name not in STATE_MESSAGES and name != "AIRSHIP_SIM_STEP":
             return
         if self.vehicle_system_id is not None and src != self.vehicle_system_id:
@@ -86,6 +93,25 @@ class VehicleLink:
         elif state is not None:
             self.heard.set()
             self.on_state(state)
+
+    def _on_actuator_message(self, msg, name: str, src: int) -> None:
+        if self.vehicle_system_id is not None and src != self.vehicle_system_id:
+            self.rejected["wrong_system"] += 1
+            return
+        if name == "AIRSHIP_AIR_DATA":
+            v = [float(a) for a in msg.velocity_frd]
+            if not all(math.isfinite(a) and abs(a) < 200.0 for a in v):
+                self.rejected["air_data_implausible"] += 1
+                return
+            if self.on_air_data is not None:
+                self.on_air_data(int(msg.time_boot_ms), v)
+        elif self.on_actuator_status is not None:
+            n = bin(msg.active).count("1")
+            p = [float(a) for a in msg.actuator[:n]]
+            if not all(math.isfinite(a) for a in p):
+                self.rejected["actuator_status_non_finite"] += 1
+                return
+            self.on_actuator_status(p)
 
     def _on_sensor_message(self, msg, name: str) -> None:
         now = time.monotonic()
@@ -132,6 +158,10 @@ class VehicleLink:
     def send_setpoint(self, step: int, dt_s: float, wrench_body, valid_mask: int = ALL_AXES_VALID) -> None:
         self.endpoint.send(messages.wrench_setpoint(step, dt_s, self.vehicle_system_id or 0,
                                                     self.vehicle_component_id, wrench_body, valid_mask))
+
+    def send_actuator_setpoint(self, step: int, dt_s: float, commands, unmet_mask: int = 0) -> None:
+        self.endpoint.send(messages.actuator_setpoint(step, dt_s, self.vehicle_system_id or 0,
+                                                      self.vehicle_component_id, commands, unmet_mask))
 
     def send_statustext(self, text: str) -> None:
         self.endpoint.send(messages.statustext(text))

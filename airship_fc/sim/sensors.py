@@ -168,6 +168,8 @@ class SensorSuite:
         self._air_rng = air_rng
         self._air_pending: deque = deque()
         self.air_velocity: tuple | None = None
+        self.air_delivered_step: int | None = None  # the step the newest output was delivered at
+        self.air_delivered_time_ms = 0
         self._gnss_rng, self._ahrs_rng = gnss_rng, ahrs_rng
         g, a = spec.gnss, spec.ahrs
         self._pos_bias = _GaussMarkov(g.position_bias_std_m, g.position_bias_time_s, self.gnss_every * dt, gnss_rng)
@@ -214,7 +216,9 @@ class SensorSuite:
             z = [v + s * e for v, s, e in zip(air_velocity_frd_m_s, self.spec.air_data.velocity_std_m_s, n.tolist())]
             pending.append((k + self.air_lag, _single(z)))
         while pending and pending[0][0] <= k:
-            self.air_velocity = pending.popleft()[1]
+            step, self.air_velocity = pending.popleft()
+            self.air_delivered_step = k
+            self.air_delivered_time_ms = self.time_ms(step - self.air_lag)  # the instant measured
         return self.air_velocity
 
     def sample(self, k: int, q: np.ndarray) -> list[Measurement]:

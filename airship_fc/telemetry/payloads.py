@@ -59,11 +59,18 @@ def observer(name: str, delta_hat) -> dict:
     return {"observer": name, "disturbance_force_frd_n": d[:3], "disturbance_torque_frd_n_m": d[3:]}
 
 
-def wrench(wrench_body, valid_mask: int, saturated_axes) -> dict:
-    """The applied wrench (body FRD, N ×3, N·m ×3), its valid mask, the axes the limits cut."""
+def wrench(wrench_body, valid_mask: int, saturated_axes, actuators=None) -> dict:
+    """The applied wrench (body FRD, N ×3, N·m ×3), its valid mask, the axes the limits cut;
+    with ``actuators`` = (demand, commands, positions) the optional actuator fields."""
     w = _floats(wrench_body)
-    return {"force_frd_n": w[:3], "torque_frd_n_m": w[3:], "valid_mask": valid_mask,
-            "saturated_axes": list(saturated_axes)}
+    out = {"force_frd_n": w[:3], "torque_frd_n_m": w[3:], "valid_mask": valid_mask,
+           "saturated_axes": list(saturated_axes)}
+    if actuators is not None:
+        demand, commands, positions = actuators
+        out["demand_frd"] = _floats(demand)
+        out["actuator_commands"] = _floats(commands)
+        out["actuator_positions"] = None if positions is None else _floats(positions)
+    return out
 
 
 def status(**values) -> dict:

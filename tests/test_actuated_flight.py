@@ -1,0 +1,162 @@
+"""Flights on the airship's own propellers and fins: limits, failures, the bound governor, the
+PID baseline, the into-wind heading, and the feasibility check (docs/decisions.md §17-19)."""
+
+import json
+import math
+import subprocess
+import sys
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from airship_fc.core.bounds import PrescribedBound
+from airship_fc.core.controller import BoundGovernor
+from airship_fc.core.reference import SplineTrajectory
+from airship_fc.mavlink.tlog import read_tlog
+from airship_fc.runtime.processes import free_port
+from airship_fc.scenario import build_controller, load_scenario
+from airship_fc.simulation import simulate
+
+DATA = Path(str(resources.files("airship_fc") / "data"))
+WIND = DATA / "stratosphere_wind.toml"
+FAILURE = DATA / "stratosphere_prop_failure.toml"
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _inside(r, acts):
+    lo, hi = acts.command_limits()
+    return (np.all(r.commands >= lo - 1e-9) and np.all(r.commands <= hi + 1e-9)
+            and np.all(r.positions >= lo - 1e-9) and np.all(r.positions <= hi + 1e-9))
+
+
+def test_every_command_and_position_stays_inside_its_limits_in_the_realistic_flight():
+    sc = load_scenario(WIND)
+    r = simulate(sc, duration_s=120.0)
+    assert r.commands.shape == (12000, 12) and np.isfinite(r.commands).all() and np.isfinite(r.wrench).all()
+    assert _inside(r, sc.truth_actuators)
+    assert np.max(np.abs(r.e1_true) / r.varpi) < 1.0  # the truth inside its bound
+    # what the truth was pushed with is what the actuators produce (not the law's demand)
+    assert np.max(np.abs(r.wrench[:, :3])) <= np.sum(sc.truth_actuators.authority(20.0)[:3])
+
+
+def test_a_lost_propeller_is_detected_shared_out_reported_and_the_flight_goes_on():
+    sc = load_scenario(FAILURE)
+    r = simulate(sc, duration_s=230.0)
+    act = r.meta["actuators"]
+    assert act["faults"] == [[200.0, "starboard lost"]]
+    assert act["failed"] == {"starboard": "lost"}
+    (t_detect, text), (t_check, check) = act["events"]
+    assert 200.0 < t_detect <= 200.6 and "starboard lost" in text and t_check == t_detect
+    assert "bound schedule" in check
+    i_thrust = act["commands"].index("starboard.thrust_n")
+    k_detect = int(round(t_detect * 100))
+    assert np.all(r.commands[k_detect + 1:, i_thrust] == 0.0)  # no longer asked of it
+    assert np.all(r.positions[20001:, i_thrust] == 0.0)  # and it gives nothing
+    assert _inside(r, sc.truth_actuators) and np.isfinite(r.wrench).all()
+    # the others took its share: the truth stayed inside the bound through the failure
+    assert np.max(np.abs(r.e1_true[19000:]) / r.varpi[19000:]) < 1.0
+
+
+def test_bound_governor_derivatives_follow_the_chain_rule():
+    """ϖ̇ = σ ϖ'(s): the governor's ϖ̇ and ϖ̈ are the time derivatives of its own ϖ(t)."""
+    b = PrescribedBound((40.0,) * 6, (5.0,) * 6, (0.05,) * 6)
+    g = BoundGovernor(time_constant_s=2.0, threshold=0.5)
+    dt = 0.01
+    rows = []
+    for k in range(3000):
+        starving = 500 <= k < 1500  # held back for 10 s, then released
+        rows.append(g.evaluate(b, dt, starving))
+    w = np.array([r[0][0] for r in rows])
+    wd = np.array([r[1][0] for r in rows])
+    wdd = np.array([r[2][0] for r in rows])
+    # forward differences: first order in dt (λ dt = 5e-4, dt / T = 5e-3)
+    np.testing.assert_allclose(np.diff(w) / dt, wd[:-1], rtol=1e-3, atol=1e-3 * np.abs(wd).max())
+    np.testing.assert_allclose(np.diff(wd) / dt, wdd[:-1], rtol=1e-2, atol=1e-2 * np.abs(wdd).max())
+    assert 5.0 < g.held_s < 10.0  # σ relaxed toward 0 and back (2 s time constant)
+    assert np.all(np.diff(w) <= 1e-12)  # never widens
+
+
+def test_into_wind_heading_and_its_derivatives_against_finite_differences():
+    traj = SplineTrajectory([0, 100, 200, 300, 400, 500], [[0, 0, -19000], [0, 0, -19000], [200, 50, -19000],
+                                                           [600, 100, -19000], [900, 100, -19000],
+                                                           [1000, 100, -19000]],
+                            heading_into_wind_ned_m_s=[0.0, -8.0, 0.0])
+    h = 1e-3
+    for t in (50.0, 150.0, 260.0, 410.0):
+        r = traj.evaluate(t)
+        v = r[1, :2]
+        assert r[0, 5] == pytest.approx(math.atan2(v[1] + 8.0, v[0]))  # nose into the relative wind
+        d1 = (traj.evaluate(t + h)[0, 5] - traj.evaluate(t - h)[0, 5]) / (2 * h)
+        d2 = (traj.evaluate(t + h)[1, 5] - traj.evaluate(t - h)[1, 5]) / (2 * h)
+        assert r[1, 5] == pytest.approx(d1, rel=1e-5, abs=1e-10)
+        assert r[2, 5] == pytest.approx(d2, rel=1e-4, abs=1e-10)
+        assert r[0, 3] == r[0, 4] == 0.0
+
+
+def test_pid_integral_is_limited_and_holds_while_the_allocation_falls_short():
+    sc = load_scenario(WIND)
+    ctrl = build_controller(sc, "pid")
+    law = ctrl.law
+    y = sc.y0.copy()
+    y[0] += 10.0  # 14 m north of the hold point, at rest
+    x = np.zeros(6)
+    for k in range(200):
+        ctrl.step(k, y, x)
+    lim = np.array(law.gains.vel_imax) / np.array(law.gains.vel_i)
+    assert np.all(np.abs(law.integral) <= lim + 1e-12)
+    before = list(law.integral)
+    ctrl.ctx.saturated = ("fx",)  # as if the last allocation left surge unmet
+    law.command(ctrl.ctx, ctrl.delta_hat)
+    assert law.integral == before
+
+
+def _check_bounds(*args):
+    return subprocess.run([sys.executable, "-m", "airship_fc.cli", "check-bounds", *args], capture_output=True,
+                          text=True, timeout=600, cwd=ROOT)
+
+
+def test_check_bounds_accepts_the_shipped_schedule_and_refuses_a_crabbing_leg(tmp_path):
+    p = _check_bounds("--scenario", str(WIND), "--duration", "60")
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "reference fits the actuators" in p.stdout and "ACCEPTED" in p.stdout
+    crab = tmp_path / "crab.toml"
+    text = WIND.read_text().replace('waypoints_file = "stratosphere_wind_waypoints.csv"',
+                                    f'waypoints_file = "{DATA / "stratosphere_wind_waypoints.csv"}"')
+    crab.write_text(text.replace("heading_into_wind_ned_m_s = [0.0, -8.0, 0.0]", "heading_rad = 1.5707963267948966"))
+    p = _check_bounds("--scenario", str(crab))
+    assert p.returncode == 2, p.stdout + p.stderr
+    assert "needs more than the actuators give" in p.stdout and "no bound schedule can be met" in p.stdout
+
+
+def test_the_service_flies_the_actuators_over_mavlink_and_reports_a_lost_propeller(tmp_path):
+    """SITL + service in lockstep: actuator setpoints out, ACTUATOR_OUTPUT_STATUS and air data
+    back; the starboard propeller is lost at 3 s: the service says so (summary, STATUSTEXT,
+    telemetry event, the status message's failed-actuator bit)."""
+    text = FAILURE.read_text().replace('waypoints_file = "stratosphere_wind_waypoints.csv"',
+                                       f'waypoints_file = "{DATA / "stratosphere_wind_waypoints.csv"}"')
+    scenario = tmp_path / "fail.toml"
+    scenario.write_text(text.replace("at_s = 200.0", "at_s = 3.0"))
+    tlog, tel = tmp_path / "f.tlog", tmp_path / "t.jsonl"
+    p = subprocess.run([sys.executable, "-m", "airship_fc.cli", "run", "--sitl", "--lockstep", "--connect",
+                        f"udpout:127.0.0.1:{free_port()}", "--scenario", str(scenario), "--duration", "6",
+                        "--tlog", str(tlog), "--telemetry-log", str(tel),
+                        "--zenoh-listen", f"tcp/127.0.0.1:{free_port()}"],
+                       capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert p.returncode == 0, p.stderr
+    summary = json.loads(p.stdout)
+    act = summary["actuators"]
+    assert act["setpoint"] == "actuators" and act["failed"] == {"starboard": "lost"}
+    assert 3.0 < act["events"][0][0] <= 3.6
+    names = [m.get_type() for _, m in read_tlog(tlog)]
+    assert "AIRSHIP_ACTUATOR_SETPOINT" in names and "ACTUATOR_OUTPUT_STATUS" in names and "AIRSHIP_AIR_DATA" in names
+    assert "AIRSHIP_WRENCH_SETPOINT" not in names
+    texts = [m.text for _, m in read_tlog(tlog) if m.get_type() == "STATUSTEXT"]
+    assert "airship_fc: actuator starboard lost" in texts
+    failed_bits = {m.actuators_failed for _, m in read_tlog(tlog) if m.get_type() == "AIRSHIP_CONTROL_STATUS"}
+    assert failed_bits == {0, 2}  # none, then bit 1: the starboard propeller, second in the set
+    samples = [json.loads(line).get("payload", {}) for line in tel.read_text().splitlines()[1:]]
+    assert any(e.get("topic") == "events" and e.get("event") == "actuator_failed" for e in samples)
+    status = [e for e in samples if e.get("topic") == "status"]
+    assert status[-1]["actuators_failed"] == {"starboard": "lost"}
