@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from airship_fc.telemetry import payloads
-from airship_fc.telemetry.schema import COMMON, FIELDS, OPTIONAL, validate
+from airship_fc.telemetry.schema import COMMON, FIELDS, validate
 
 Y = np.array([1.0, 2.0, -3.0, 0.1, 0.2, 0.3])
 X = np.array([10.0, 0.5, -0.5, 0.01, 0.02, 0.03])
