@@ -69,7 +69,8 @@ def solve_box_qp(H: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, z
 
 @dataclass(frozen=True)
 class Allocation:
-    """One allocation: ``commands`` (N, rad, the set's command order), ``virtual`` inputs,
+    """One allocation: ``commands`` (N, rad, the set's command order), ``virtual`` inputs
+    (None in a period where the box stage did not run),
     ``wrench`` (6,) what the commands produce at the airspeed used, ``unmet`` the axes whose
     demand could not be met (beyond ``tolerance`` of the axis's authority), ``iterations``."""
 
@@ -80,24 +81,31 @@ class Allocation:
     iterations: int
 
 
+#: residual weights per axis (over each axis's authority): attitude first. When the demand is
+#: beyond the actuators, a newton-metre short on yaw (an airship's unstable axis: the Munk moment)
+#: costs ten times a newton short on surge — as autopilot mixers give attitude priority over
+#: thrust (docs/decisions.md §17)
+ATTITUDE_FIRST = (1.0, 1.0, 1.0, 10.0, 10.0, 10.0)
+
+
 class Allocator:
     """Bounded weighted least squares from a demanded wrench to actuator commands.
 
-    The residual of each axis is weighted by ``axis_weights`` over the axis's authority at the
-    current airspeed (a newton of surge is not a newton-metre of yaw); the inputs are scaled to
+    The residual of each axis is weighted by ``axis_weights`` (default :data:`ATTITUDE_FIRST`)
+    over the axis's authority at the current airspeed (a newton of surge is not a newton-metre
+    of yaw); the inputs are scaled to
     their box, and a small damping ``damping`` (on the scaled inputs) makes the solution unique
     (the least actuator effort among equal residuals). Failed actuators are held at their
     reported position (:meth:`set_failed`) and the rest share the demand.
     """
 
-    def __init__(self, actuators: ActuatorSet, axis_weights=(1.0,) * 6, damping: float = 1e-6,
+    def __init__(self, actuators: ActuatorSet, axis_weights=ATTITUDE_FIRST, damping: float = 1e-6,
                  tolerance: float = 0.01, tilt_every: int = 10):
         self.actuators = actuators
         self.axis_weights = np.asarray(axis_weights, dtype=float)
         self.damping = float(damping)
         self.tolerance = float(tolerance)
         self.lo, self.hi = actuators.virtual_bounds()
-        self._lo0, self._hi0 = self.lo.copy(), self.hi.copy()
         self.scale = np.maximum(np.maximum(np.abs(self.lo), np.abs(self.hi)), 1e-12)
         self._props, self._fins = actuators._unit_columns()
         self._q_half = 0.5 * actuators.air_density_kg_m3

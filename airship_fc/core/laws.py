@@ -274,14 +274,14 @@ class PIDGains:
     ``pos_p`` 1/s: position error -> velocity correction, limited to ``vel_max`` (m/s, rad/s);
     ``vel_p`` 1/s and ``vel_i`` 1/s²: velocity error -> acceleration, the integral term limited
     to ``vel_imax`` (m/s², rad/s²); ``ff`` the share of the reference's acceleration fed
-    forward. Defaults: the tuning of docs/decisions.md §18 (a damped second-order loop of
-    bandwidth ω, ``vel_p = 2ζω``, ``pos_p = ω/(2ζ)``, ``vel_i = vel_p ω/8``, ζ = 0.9, with
-    ω = 0.1 rad/s on translation and 0.3 rad/s on attitude).
+    forward. Defaults: the tuning of docs/decisions.md §18 for the 19 km airship (a damped
+    second-order loop of bandwidth ω, ``vel_p = 2ζω``, ``pos_p = ω/(2ζ)``, ``vel_i = vel_p ω/8``,
+    ζ = 0.9, with ω = 0.4 rad/s on translation and 0.7 rad/s on attitude).
     """
 
-    pos_p: tuple = check((0.0556,) * 3 + (0.1667,) * 3, Numbers(6, ge=0))
-    vel_p: tuple = check((0.18,) * 3 + (0.54,) * 3, Numbers(6, ge=0))
-    vel_i: tuple = check((0.00225,) * 3 + (0.02025,) * 3, Numbers(6, ge=0))
+    pos_p: tuple = check((0.2222,) * 3 + (0.3889,) * 3, Numbers(6, ge=0))
+    vel_p: tuple = check((0.72,) * 3 + (1.26,) * 3, Numbers(6, ge=0))
+    vel_i: tuple = check((0.036,) * 3 + (0.11025,) * 3, Numbers(6, ge=0))
     vel_imax: tuple = check((0.02,) * 3 + (0.002,) * 3, Numbers(6, ge=0))
     vel_max: tuple = check((2.0,) * 3 + (0.05,) * 3, Numbers(6, gt=0))
     ff: float = check(1.0, Number(ge=0, le=1))
