@@ -133,3 +133,15 @@ def test_wrap_angle_range_and_equivalence(rng):
     assert np.all(w >= -np.pi) and np.all(w < np.pi)
     np.testing.assert_allclose(np.cos(w), np.cos(a), atol=1e-12)
     np.testing.assert_allclose(np.sin(w), np.sin(a), atol=1e-12)
+
+
+def test_ned_frd_vector_maps_are_scipys_rotation_and_inverse():
+    from airship_fc.core.kinematics import frd_to_ned, ned_to_frd
+
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        roll, pitch, yaw = rng.uniform(-1.2, 1.2), rng.uniform(-1.2, 1.2), rng.uniform(-3.1, 3.1)
+        v = rng.normal(size=3)
+        rot = Rotation.from_euler("ZYX", [yaw, pitch, roll])  # body FRD -> NED, ZYX Euler angles
+        np.testing.assert_allclose(frd_to_ned(roll, pitch, yaw, v), rot.apply(v), atol=1e-12)
+        np.testing.assert_allclose(ned_to_frd(roll, pitch, yaw, v), rot.inv().apply(v), atol=1e-12)

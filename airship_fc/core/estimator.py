@@ -35,7 +35,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from airship_fc.core.kinematics import rot_zeta, rot_zeta_entries, wrap_angle
+from airship_fc.core.kinematics import frd_to_ned, ned_to_frd, rot_zeta, wrap_angle
 from airship_fc.core.model import AirshipModel
 from airship_fc.errors import ConfigError
 from airship_fc.validate import Flag, Number, Numbers, Text, check, check_fields
@@ -334,10 +334,7 @@ class WindEstimator:
         self.update(y, x, air_frd, dt)
 
     def update(self, y, x, air_frd, dt: float) -> None:
-        r = rot_zeta_entries(*(f(a) for a in y[3:6] for f in (math.sin, math.cos)))
-        d = [x[0] - air_frd[0], x[1] - air_frd[1], x[2] - air_frd[2]]
-        w = [r[0] * d[0] + r[1] * d[1] + r[2] * d[2], r[3] * d[0] + r[4] * d[1] + r[5] * d[2],
-             r[6] * d[0] + r[7] * d[1] + r[8] * d[2]]
+        w = list(frd_to_ned(y[3], y[4], y[5], (x[0] - air_frd[0], x[1] - air_frd[1], x[2] - air_frd[2])))
         if self.wind_ned is None:
             self.wind_ned = w
         else:
@@ -348,7 +345,5 @@ class WindEstimator:
         """v − R_ζᵀ Ŵ (body FRD, m/s), or None before the first air-data output."""
         if self.wind_ned is None:
             return None
-        r = rot_zeta_entries(*(f(a) for a in y[3:6] for f in (math.sin, math.cos)))
-        wn, we, wd = self.wind_ned
-        return (x[0] - (r[0] * wn + r[3] * we + r[6] * wd), x[1] - (r[1] * wn + r[4] * we + r[7] * wd),
-                x[2] - (r[2] * wn + r[5] * we + r[8] * wd))
+        cu, cv, cw = ned_to_frd(y[3], y[4], y[5], self.wind_ned)
+        return x[0] - cu, x[1] - cv, x[2] - cw

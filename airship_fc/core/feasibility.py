@@ -18,7 +18,7 @@ import numpy as np
 
 from airship_fc.core.actuators import AXES
 from airship_fc.core.allocation import Allocator
-from airship_fc.core.kinematics import FrameTerms, rot_zeta_entries
+from airship_fc.core.kinematics import FrameTerms, ned_to_frd
 from airship_fc.core.model import AirshipModel
 
 
@@ -40,12 +40,8 @@ def reference_wrench(model: AirshipModel, trajectory, t: float, air=None, distur
         tau = tau - np.asarray(disturbance, dtype=float)
     u, v, w = x[:3].tolist()
     if air is not None:
-        sf, cf, st, ct, sp, cp = (f(a) for a in y[3:6] for f in (math.sin, math.cos))
-        r = rot_zeta_entries(sf, cf, st, ct, sp, cp)
-        wn, we, wd = air[0]
-        u -= r[0] * wn + r[3] * we + r[6] * wd
-        v -= r[1] * wn + r[4] * we + r[7] * wd
-        w -= r[2] * wn + r[5] * we + r[8] * wd
+        cu, cv, cw = ned_to_frd(*y[3:6].tolist(), air[0])
+        u, v, w = u - cu, v - cv, w - cw
     return tau, math.sqrt(u * u + v * v + w * w)
 
 

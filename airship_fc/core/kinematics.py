@@ -100,6 +100,20 @@ def _trig(*angles) -> list[float]:
     return out
 
 
+def ned_to_frd(roll: float, pitch: float, yaw: float, v_ned) -> tuple:
+    """``R_ζᵀ v``: a NED vector (3 floats) in body FRD axes at attitude (roll, pitch, yaw) rad."""
+    r = rot_zeta_entries(*_trig(roll, pitch, yaw))
+    n, e, d = v_ned
+    return r[0] * n + r[3] * e + r[6] * d, r[1] * n + r[4] * e + r[7] * d, r[2] * n + r[5] * e + r[8] * d
+
+
+def frd_to_ned(roll: float, pitch: float, yaw: float, v_frd) -> tuple:
+    """``R_ζ v``: a body FRD vector (3 floats) in NED axes at attitude (roll, pitch, yaw) rad."""
+    r = rot_zeta_entries(*_trig(roll, pitch, yaw))
+    u, v, w = v_frd
+    return r[0] * u + r[1] * v + r[2] * w, r[3] * u + r[4] * v + r[5] * w, r[6] * u + r[7] * v + r[8] * w
+
+
 def rot_zeta(phi: float, theta: float, psi: float) -> np.ndarray:
     """eq. (11): rotation body FRD -> earth NED, ``ζ̇ = R_ζ v`` (3, 3)."""
     return np.array(rot_zeta_entries(*_trig(phi, theta, psi))).reshape(3, 3)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from airship_fc.core.actuators import ActuatorSet, ActuatorState
-from airship_fc.core.kinematics import rot_zeta_entries
+from airship_fc.core.kinematics import ned_to_frd
 from airship_fc.errors import ScenarioError
 from airship_fc.sim.plant import Plant
 from airship_fc.validate import known_keys, number, one_of
@@ -65,12 +65,8 @@ def air_velocity_body(q, air) -> tuple[float, float, float]:
     u, v, w = q[6], q[7], q[8]
     if air is None:
         return u, v, w
-    phi, theta, psi = q[3], q[4], q[5]
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot_zeta_entries(
-        math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta), math.sin(psi), math.cos(psi))
-    wn, we, wd = air[0]
-    return (u - (r00 * wn + r10 * we + r20 * wd), v - (r01 * wn + r11 * we + r21 * wd),
-            w - (r02 * wn + r12 * we + r22 * wd))
+    cu, cv, cw = ned_to_frd(q[3], q[4], q[5], air[0])
+    return u - cu, v - cv, w - cw
 
 
 class ActuatedPlant:
