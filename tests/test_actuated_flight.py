@@ -160,3 +160,28 @@ def test_the_service_flies_the_actuators_over_mavlink_and_reports_a_lost_propell
     assert any(e.get("topic") == "events" and e.get("event") == "actuator_failed" for e in samples)
     status = [e for e in samples if e.get("topic") == "status"]
     assert status[-1]["actuators_failed"] == {"starboard": "lost"}
+
+
+def test_a_vehicle_that_allocates_itself_gets_the_wrench_and_flies_it_on_its_actuators(tmp_path):
+    """--setpoint wrench: the service sends the law's wrench; the SITL shares it among its
+    actuators with its own allocator (as PX4's control allocation does) and reports them."""
+    text = WIND.read_text().replace('waypoints_file = "stratosphere_wind_waypoints.csv"',
+                                    f'waypoints_file = "{DATA / "stratosphere_wind_waypoints.csv"}"')
+    scenario = tmp_path / "wind.toml"
+    scenario.write_text(text)
+    tlog = tmp_path / "w.tlog"
+    p = subprocess.run([sys.executable, "-m", "airship_fc.cli", "run", "--sitl", "--lockstep", "--setpoint", "wrench",
+                        "--connect", f"udpout:127.0.0.1:{free_port()}", "--scenario", str(scenario), "--duration", "4",
+                        "--tlog", str(tlog), "--no-telemetry"], capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["actuators"]["setpoint"] == "wrench"
+    msgs = [m for _, m in read_tlog(tlog)]
+    names = {m.get_type() for m in msgs}
+    assert "AIRSHIP_WRENCH_SETPOINT" in names and "AIRSHIP_ACTUATOR_SETPOINT" not in names
+    acts = load_scenario(scenario).truth_actuators
+    lo, hi = acts.command_limits()
+    positions = [list(m.actuator[:acts.n_commands]) for m in msgs if m.get_type() == "ACTUATOR_OUTPUT_STATUS"]
+    assert len(positions) > 300
+    p_arr = np.array(positions)
+    assert np.all(p_arr >= lo - 1e-3) and np.all(p_arr <= hi + 1e-3)  # float32 on the wire
+    assert np.abs(p_arr[-1]).max() > 0  # the vehicle's own allocation moved them

@@ -15,7 +15,7 @@ _DIRECT = {"connect": "connection", "scenario": "scenario", "law": "law", "obser
            "mode": "mode", "lockstep": "lockstep", "failsafe_periods": "failsafe_periods", "duration": "duration_s",
            "tlog": "tlog", "record": "record", "connect_timeout": "connect_timeout_s",
            "vehicle_sysid": "vehicle_system_id", "realtime_priority": "realtime_priority",
-           "signing_key": "signing_key_file"}
+           "signing_key": "signing_key_file", "setpoint": "setpoint"}
 _TELEMETRY = {"zenoh_listen": "listen", "zenoh_connect": "connect", "vehicle_id": "vehicle_id",
               "telemetry_log": "log"}
 
