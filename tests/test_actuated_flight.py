@@ -185,3 +185,39 @@ def test_a_vehicle_that_allocates_itself_gets_the_wrench_and_flies_it_on_its_act
     p_arr = np.array(positions)
     assert np.all(p_arr >= lo - 1e-3) and np.all(p_arr <= hi + 1e-3)  # float32 on the wire
     assert np.abs(p_arr[-1]).max() > 0  # the vehicle's own allocation moved them
+
+
+def test_the_sitl_ignores_and_counts_bad_actuator_setpoints(tmp_path):
+    from airship_fc.mavlink.link import mavlink
+    from tests.mavlink_peer import LOOPBACK, Peer, finish, start_sitl
+
+    text = WIND.read_text().replace('waypoints_file = "stratosphere_wind_waypoints.csv"',
+                                    f'waypoints_file = "{DATA / "stratosphere_wind_waypoints.csv"}"')
+    scenario = tmp_path / "wind.toml"
+    scenario.write_text(text)
+    port = free_port()
+    sitl = start_sitl(port, "--scenario", str(scenario), "--speedup", "5", "--duration", "60",
+                      "--controller-sysid", "200")
+    gcs = Peer(system_id=255, target=(LOOPBACK, port))
+    ctl = Peer(system_id=200, target=(LOOPBACK, port))
+
+    def setpoint(values, count=12):
+        v = list(values) + [0.0] * (16 - len(values))
+        return mavlink.MAVLink_airship_actuator_setpoint_message(0, 0, 1, 1, count, v, 0)
+
+    full = [2000.0] * 12
+    try:
+        gcs.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
+        for _ in range(10):
+            gcs.send(setpoint(full))  # wrong sender
+            ctl.send(setpoint([float("nan")] + full[1:]))  # right sender, NaN
+            ctl.send(setpoint(full[:5], count=5))  # right sender, not this vehicle's 12 actuators
+            gcs.receive(0.05)
+        status = [m for m in gcs.receive(0.3) if m.get_type() == "ACTUATOR_OUTPUT_STATUS"]
+    finally:
+        sitl.terminate()
+        _, _, err = finish(sitl)
+        gcs.close()
+        ctl.close()
+    assert status and all(not any(m.actuator[:12]) for m in status)  # nothing moved
+    assert "'wrong_sender': 10" in err and "'non_finite': 10" in err and "'wrong_actuator_count': 10" in err
