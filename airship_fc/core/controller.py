@@ -186,9 +186,9 @@ class Controller:
             probe.set_failed(name, {i: float(self.actuation.predicted.positions[i]) for i in idx})
         return check_wrenches(probe, times, taus, speeds, margin)
 
-    def step(self, k: int, y: np.ndarray, x: np.ndarray, air_frd=None) -> np.ndarray:
-        """One period at step ``k`` from the state (y, x). ``air_frd``: the air-relative velocity
-        in body axes (m/s, 3 floats: air data through a wind estimate, or the truth), which the
+    def step(self, k: int, y: np.ndarray, x: np.ndarray, air_velocity_frd_m_s=None) -> np.ndarray:
+        """One period at step ``k`` from the state (y, x). ``air_velocity_frd_m_s``: the
+        air-relative velocity in body axes (3 floats: air data through a wind estimate, or the truth), which the
         nominal model's added-mass and aerodynamic terms and the fins' effectiveness use; None:
         still air (v_r = v), as in the paper."""
         if y.shape != (6,) or x.shape != (6,):
@@ -230,6 +230,7 @@ class Controller:
         ctx.violation = ne >= MAX_NORMALIZED_ERROR
         ctx.RMinv = RMinv = fr.R @ self._M_inv
         ctx.MRinv = self._M @ fr.R_inv
+        air_frd = air_velocity_frd_m_s
         if air_frd is None:
             ctx.F = RMinv @ self.model.net_forces_trig(*fr.trig, xl) + fr.rdot_x - ref[2]  # eq. (24)
         else:
