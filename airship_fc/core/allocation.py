@@ -114,7 +114,6 @@ class Allocator:
         self.tilt_every = int(tilt_every)
         self._since_tilt = 0
         self._tilt_commands = None
-        self.failed: dict[str, float] = {}
         self.calls = 0
         self.unmet_calls = 0
         # stage 2 (thrust along the tilts as they are): per propeller its virtual and command
@@ -143,7 +142,6 @@ class Allocator:
         vidx = self._virtual_index(name)
         for j in vidx:
             self.lo[j] = self.hi[j] = v[j]
-        self.failed[name] = float(fixed[idx[0]])
         for n, lay in enumerate(self._layout):
             if lay[0] == name:
                 self._thrust_lo[n] = self._thrust_hi[n] = fixed[idx[0]]
