@@ -192,7 +192,7 @@ class _ActuatorRecord:
                 "faults": [[round(t, 6), text] for t, text in veh.fault_log],
                 "events": [[t, text] for t, text in self.events],
                 "failed": dict(act.failed),
-                "allocation_calls": act.allocator.calls,
+                "allocation_calls": act.periods,
                 "bound_time_held_s": 0.0 if gov is None else gov.held_s,
                 "rearms": 0 if gov is None else gov.rearms}
         return {"demand": self.demand, "commands": self.commands, "positions": self.positions,

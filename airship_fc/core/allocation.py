@@ -114,8 +114,6 @@ class Allocator:
         self.tilt_every = int(tilt_every)
         self._since_tilt = 0
         self._tilt_commands = None
-        self.calls = 0
-        self.unmet_calls = 0
         # stage 2 (thrust along the tilts as they are): per propeller its virtual and command
         # indices and thrust range, then the fins
         self._layout = []
@@ -204,9 +202,6 @@ class Allocator:
             achieved = B @ self.actuators.virtual_from_commands(commands)
         miss = np.abs(achieved - tau) > self.tolerance * np.maximum(auth, 1e-9)
         unmet = tuple(a for a, m in zip(AXES, miss) if m)
-        self.calls += 1
-        if unmet:
-            self.unmet_calls += 1
         return Allocation(commands, u, achieved, unmet, it)
 
     def _thrust_stage(self, B, tau, w, commands, positions):

@@ -104,7 +104,6 @@ class ControlService:
         self._stepped = False  # the law ran in this period
         self._stop = asyncio.Event()
         self._first_outputs = asyncio.Event()  # with sensors: a GNSS and an AHRS output arrived
-        self.actuator_events: list[Event] = []
 
     # -- what the vehicle link reports -------------------------------------------------------
     def _on_state(self, state: VehicleState) -> None:
@@ -159,7 +158,6 @@ class ControlService:
                 log.warning("bound schedule not achievable after the failure: %s", check.describe())
             else:
                 self.link.send_statustext("airship_fc: bounds still achievable")
-            self.actuator_events.extend(events)
             self._publish_events(events)
 
     def _on_state_rejected(self) -> None:
