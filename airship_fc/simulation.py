@@ -275,7 +275,7 @@ def _fly_sensed(scenario, ctrl, plant, n, sub, dt, dist, out, violation, progres
             out["delta_hat"][k] = ctrl.delta_hat
             violation[k] = ctx.violation
         out["wrench"][k] = tau
-        estimator.applied(k, tau, None if est is None else ctrl.delta_hat)
+        estimator.applied(k, tau, None if est is None else ctrl.delta_hat, wind.wind_ned)
         if rec is None:
             plant.advance(tau, sub)
         else:

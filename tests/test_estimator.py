@@ -210,3 +210,46 @@ def test_an_unknown_estimator_key_in_a_scenario_is_named():
     with pytest.raises(ScenarioError) as exc:
         scenario_from_dict(doc)
     assert exc.value.key == "estimator.gain"
+
+
+
+def _drift_in_wind(wind_known: bool, seconds: float = 120.0):
+    """An unpowered airship carried by a steady 8 m/s easterly at 19 km (at rest in the air,
+    8 m/s over the ground); white GNSS and AHRS errors only. Returns the EKF's largest position
+    error (m, per axis) after the first 10 s, the wind given to it or not."""
+    from airship_fc.core.kinematics import ned_to_frd
+    from airship_fc.scenario import load_scenario
+    from airship_fc.sim.wind import MeanWind, WindSpec
+
+    wind_ned = (0.0, -8.0, 0.0)
+    sc = load_scenario("airship_fc/data/stratosphere_wind.toml")
+    y0 = np.array([4.0, -3.0, -18998.0, 0.0, 0.0, 0.0])  # nose north: the wind from the side
+    sc = sc.with_overrides(wind=WindSpec(mean=MeanWind(velocity_ned_m_s=wind_ned, reference_altitude_m=19000.0)),
+                           y0=y0, bound=sc.bound.containing(np.array([0, 0, 0, 0, 0, 1.6])), x0=np.array([*ned_to_frd(0.0, 0.0, 0.0, wind_ned), 0.0, 0.0, 0.0]))
+    sensors = SensorSpec(seed=2, gnss=GnssSpec(position_bias_std_m=(0, 0, 0)),
+                         ahrs=AhrsSpec(attitude_bias_std_rad=(0, 0, 0), rate_bias_std_rad_s=(0, 0, 0)))
+    dt = sc.control_dt
+    plant = build_plant(sc)
+    ekf = ModelEkf(EstimatorSpec().with_sensor_noise(sensors), AirshipModel(sc.nominal_params), dt)
+    suite = sensors.suite(dt)
+    worst = np.zeros(3)
+    for k in range(int(round(seconds / dt))):
+        q = plant.q
+        for m in suite.sample(k, q):
+            ekf.add(m)
+        e = ekf.estimate(k)
+        ekf.applied(k, np.zeros(6), None, wind_ned if wind_known else None)
+        if e is not None and k * dt >= 10.0:
+            worst = np.maximum(worst, np.abs(e[0][:3] - q[:3]))
+        plant.advance(np.zeros(6), sc.substeps)
+    return worst
+
+
+def test_the_model_flies_in_the_estimated_wind():
+    """Carried by the wind, the airship is at rest in the air. Told the wind, the EKF's model
+    agrees (no drag) and the position stays within the GNSS's own white error; in still air the
+    model would see 8 m/s of ground speed as airspeed, brake it with the drag of 8 m/s, and the
+    filter — sure of its position to decimetres — followed the model metres away from the GNSS
+    (issue 11: 11 m on stratosphere_wind.toml's survey leg, where the airship crabs)."""
+    told = _drift_in_wind(True)
+    assert told.max() < 0.6, told  # m (GNSS white 0.3 / 0.3 / 0.5 m, 1-σ); in still air 1.4 m east

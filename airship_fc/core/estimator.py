@@ -9,6 +9,8 @@
   process noise is the unmodelled acceleration (wind, model mismatch): ``accel_std``;
 - **covariance** propagated with ``F = I + A·dt``, ``A = ∂f/∂q`` by forward differences of the
   same model, re-linearized every ``relinearize_steps`` periods (the airship changes slowly);
+- **the air mass**: with a wind estimate (the controller's, from air data) the model is
+  evaluated in that air, as the controller's own model is (docs/estimation.md "The air");
 - **updates**: AHRS ``z = [η; ω]`` (linear; yaw innovation wrapped), GNSS
   ``z = [p; R_ζ(η) ν]`` (eq. 11; the velocity row's Jacobian in η by central differences);
 - **latency compensation**: each measurement is fused at the control step it *measured*
@@ -57,7 +59,7 @@ class Measurement(NamedTuple):
 
 ESTIMATORS = ("ekf", "raw")
 _AHRS_IDX = np.array([3, 4, 5, 9, 10, 11])
-_ZERO = [0.0] * 6
+_NO_INPUT = ([0.0] * 6, None)  # no wrench recorded for a step: nothing applied, still air
 
 
 @dataclass(frozen=True)
@@ -125,7 +127,7 @@ class RawEstimator:
         else:
             self._ahrs = m[2]
 
-    def applied(self, k: int, wrench, delta_hat=None) -> None:
+    def applied(self, k: int, wrench, delta_hat=None, wind_ned=None) -> None:
         pass
 
     @property
@@ -163,7 +165,8 @@ class ModelEkf:
         self._F_age = 0
         # history by step: step -> [q_prior, P_prior, measurements fused there]
         self._hist: dict[int, list] = {}
-        self._wrench: dict[int, list] = {}  # step -> wrench applied over [step, step+1)
+        # step -> (wrench applied over [step, step+1), the air mass then: (wind, 0) NED or None)
+        self._input: dict[int, tuple] = {}
         self._new: list = []  # (step, measurement) arrived since the last estimate
         self._first = {GNSS: None, AHRS: None}
         self._replay_from = None
@@ -184,36 +187,38 @@ class ModelEkf:
             self._first[m[0]] = (step, m)
         self._new.append((step, m))
 
-    def applied(self, k: int, wrench, delta_hat=None) -> None:
-        """The wrench (6,) applied over [k, k+1), and the observer's disturbance estimate of that
-        step (None: the controller did not run); the prediction adds δ̂ when the spec says so
+    def applied(self, k: int, wrench, delta_hat=None, wind_ned=None) -> None:
+        """The wrench (6,) applied over [k, k+1), the observer's disturbance estimate of that
+        step (None: the controller did not run) and the wind estimate then (NED m/s; None: no
+        air data, the model flies in still air). The prediction adds δ̂ when the spec says so
         (``use_disturbance_estimate``, docs/decisions.md §16)."""
         if delta_hat is not None and self.spec.use_disturbance_estimate:
             wrench = np.asarray(wrench) + delta_hat
-        self._wrench[k] = list(wrench)
+        air = None if wind_ned is None else (tuple(wind_ned), (0.0, 0.0, 0.0))
+        self._input[k] = (list(wrench), air)
 
     # -- the model ---------------------------------------------------------------------
-    def _predict(self, q: np.ndarray, wrench) -> np.ndarray:
+    def _predict(self, q: np.ndarray, wrench, air) -> np.ndarray:
         f = self.model.derivative_list
         ql = q.tolist()
         h = self.dt
-        k1 = f(ql, wrench)
-        k2 = f([ql[i] + h * k1[i] for i in range(12)], wrench)
+        k1 = f(ql, wrench, air)
+        k2 = f([ql[i] + h * k1[i] for i in range(12)], wrench, air)
         out = np.array([ql[i] + 0.5 * h * (k1[i] + k2[i]) for i in range(12)])
         out[5] = wrap_angle(out[5])
         return out
 
-    def _transition(self, q: np.ndarray, wrench) -> np.ndarray:
+    def _transition(self, q: np.ndarray, wrench, air) -> np.ndarray:
         if self._F is None or self._F_age >= self.spec.relinearize_steps:
             f = self.model.derivative_list
             ql = q.tolist()
-            f0 = np.array(f(ql, wrench))
+            f0 = np.array(f(ql, wrench, air))
             A = np.empty((12, 12))
             for j in range(12):
                 eps = 1e-6 * max(1.0, abs(ql[j]))
                 qj = list(ql)
                 qj[j] += eps
-                A[:, j] = (np.array(f(qj, wrench)) - f0) / eps
+                A[:, j] = (np.array(f(qj, wrench, air)) - f0) / eps
             self._F = np.eye(12) + A * self.dt
             self._F_age = 0
         self._F_age += 1
@@ -304,15 +309,15 @@ class ModelEkf:
         self.q, self.P, self.k = q, P, k
         for s in [s for s in hist if s < oldest]:
             del hist[s]
-        for s in [s for s in self._wrench if s < oldest]:
-            del self._wrench[s]
+        for s in [s for s in self._input if s < oldest]:
+            del self._input[s]
         return q[:6].copy(), q[6:].copy()
 
     def _propagate(self, q: np.ndarray, P: np.ndarray, j: int) -> tuple[np.ndarray, np.ndarray]:
         """Posterior at step j -> prior at j + 1, under the wrench applied over [j, j+1)."""
-        w = self._wrench.get(j, _ZERO)
-        F = self._transition(q, w)
-        return self._predict(q, w), F @ P @ F.T + self.Q
+        w, air = self._input.get(j, _NO_INPUT)
+        F = self._transition(q, w, air)
+        return self._predict(q, w, air), F @ P @ F.T + self.Q
 
 
 class WindEstimator:

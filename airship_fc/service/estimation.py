@@ -103,8 +103,8 @@ class EstimatedState:
         return VehicleState(y=out[0], x=out[1], source=ESTIMATOR_SOURCE, time_s=step * self.dt,
                             received_s=min(due), step=step)
 
-    def applied(self, step: int, wrench, delta_hat=None) -> None:
-        self.estimator.applied(step, wrench, delta_hat)
+    def applied(self, step: int, wrench, delta_hat=None, wind_ned=None) -> None:
+        self.estimator.applied(step, wrench, delta_hat, wind_ned)
 
     def summary(self) -> dict:
         est = self.estimator

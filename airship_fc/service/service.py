@@ -189,7 +189,8 @@ class ControlService:
             self.send_setpoint(k_ref, tau, mask)
             if self.estimation is not None and state is not None:
                 # what the vehicle applies from the state's step on (and δ̂ if the law ran)
-                self.estimation.applied(state.step, tau, self.controller.delta_hat if self._stepped else None)
+                self.estimation.applied(state.step, tau, self.controller.delta_hat if self._stepped else None,
+                                        self.wind.wind_ned)
             self.compute.add(time.perf_counter() - c0)
             if state is not None and self.estimation is None:  # with sensors the state is made per period
                 self.latency.add(time.monotonic() - state.received_s)
