@@ -196,7 +196,8 @@ def test_the_sitl_ignores_and_counts_bad_actuator_setpoints(tmp_path):
     scenario = tmp_path / "wind.toml"
     scenario.write_text(text)
     port = free_port()
-    sitl = start_sitl(port, "--scenario", str(scenario), "--speedup", "5", "--duration", "60",
+    # a long flight (the test ends it): a loaded machine may take many seconds to get here
+    sitl = start_sitl(port, "--scenario", str(scenario), "--speedup", "5", "--duration", "3600",
                       "--controller-sysid", "200")
     gcs = Peer(system_id=255, target=(LOOPBACK, port))
     ctl = Peer(system_id=200, target=(LOOPBACK, port))
@@ -213,7 +214,18 @@ def test_the_sitl_ignores_and_counts_bad_actuator_setpoints(tmp_path):
             ctl.send(setpoint([float("nan")] + full[1:]))  # right sender, NaN
             ctl.send(setpoint(full[:5], count=5))  # right sender, not this vehicle's 12 actuators
             gcs.receive(0.05)
-        status = [m for m in gcs.receive(0.3) if m.get_type() == "ACTUATOR_OUTPUT_STATUS"]
+        # The vehicle routes a frame not addressed to it to its other links, in the order it reads
+        # them: each peer's heartbeat reaching the other proves that peer's setpoints were handled.
+        ctl.send(mavlink.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3))
+        gcs.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
+        def heartbeat_from(sysid):
+            return lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == sysid
+
+        got = gcs.receive(30.0, until=heartbeat_from(200))
+        assert any(map(heartbeat_from(200), got))
+        assert any(map(heartbeat_from(255), ctl.receive(30.0, heartbeat_from(255))))
+        got += gcs.receive(30.0, until=lambda m: m.get_type() == "ACTUATOR_OUTPUT_STATUS")
+        status = [m for m in got if m.get_type() == "ACTUATOR_OUTPUT_STATUS"]
     finally:
         sitl.terminate()
         _, _, err = finish(sitl)

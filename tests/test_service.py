@@ -111,6 +111,7 @@ def test_failsafe_when_telemetry_stops_and_recovery_when_it_resumes(tmp_path):
     fc = start_service(vehicle.port, "--failsafe-periods", "10", "--rate", "100")
     vehicle.target = None
     log = {}
+    sent = []  # when each state of the first stream left
 
     def script(t, k):
         if t < 1.0 or t >= 1.5:  # stream, fall silent for 0.5 s, stream again
@@ -118,6 +119,7 @@ def test_failsafe_when_telemetry_stops_and_recovery_when_it_resumes(tmp_path):
             log.setdefault("resume" if t >= 1.5 else "last", time.monotonic())
             if t < 1.0:
                 log["last"] = time.monotonic()
+                sent.append(log["last"])
         if k % 100 == 0:
             vehicle.send(_heartbeat())
 
@@ -136,9 +138,16 @@ def test_failsafe_when_telemetry_stops_and_recovery_when_it_resumes(tmp_path):
     recovery = back - log["resume"]
     assert 0.09 <= entry <= 0.25, f"failsafe entered {entry:.3f} s after the last state (10 periods = 0.1 s)"
     assert recovery <= 0.1, f"recovered {recovery:.3f} s after state resumed"
-    modes = [m.mode for m in msgs if m.get_type() == "AIRSHIP_CONTROL_STATUS"]
-    assert 2 in modes and modes[-1] == 1
-    assert not any(zero(m) for m in sp if m._t_rx < log["last"])  # no failsafe while state flowed
+    status = [m for m in msgs if m.get_type() == "AIRSHIP_CONTROL_STATUS"]
+    assert 2 in [m.mode for m in status] and 1 in [m.mode for m in status if m._t_rx > back]  # failsafe, then tracking
+    # No failsafe while state flowed. On a loaded machine this test's loop, or the service, may
+    # not run for a failsafe time (seen beside a CPU hog): the service is then right to fall back,
+    # but only around such a stall: from 10 periods after it began until shortly after it ended.
+    # A stall shows as a gap in the states sent or in the setpoints received.
+    rx = [m._t_rx for m in sp if m._t_rx < log["last"]]
+    gaps = [(a, b) for times in (sent, rx) for a, b in zip(times, times[1:]) if b - a >= 0.09]
+    early = [m._t_rx for m in sp if m._t_rx < log["last"] and zero(m)]
+    assert all(any(a + 0.09 <= t <= b + 0.3 for a, b in gaps) for t in early), (early, gaps)
 
 
 def test_wrong_sender_malformed_and_non_finite_frames_are_ignored_and_counted():
