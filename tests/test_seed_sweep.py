@@ -32,3 +32,28 @@ def test_a_tiny_sweep_writes_its_rows_summary_and_figure(tmp_path):
     assert s["runs"] == 2 and s["failed"] == 0 and 0.0 <= s["zero_violation_fraction"] <= 1.0
     assert len(s["increment_ratio_median"]) == 6
     assert (tmp_path / "sweep.png").stat().st_size > 10_000 and "Seed sweep" in (tmp_path / "sweep.md").read_text()
+
+
+def test_an_interrupted_sweep_resumes_where_it_stopped(tmp_path):
+    """Every run is in rows.jsonl as soon as it ends; --resume flies only what is missing (a
+    torn last line, as a crash leaves it, is dropped), an existing sweep is never overwritten,
+    and one with other settings is refused."""
+    args = ["--scenario", SCENARIO, "--laws", "ftss", "--duration", "2", "--jobs", "1", "--out", str(tmp_path),
+            "--quiet"]
+    assert main(args + ["--seeds", "1"]) == 0
+    lines = (tmp_path / "rows.jsonl").read_text().splitlines()
+    assert json.loads(lines[0])["seeds"] == 1 and len(lines) == 3  # settings, noise-free, seed 1
+    assert main(args + ["--seeds", "1"]) != 0  # not overwritten without --resume
+    assert (tmp_path / "rows.jsonl").read_text().splitlines() == lines
+    assert main(args + ["--seeds", "2", "--resume"]) != 0  # other settings: refused
+    # a sweep of 2 seeds that crashed while writing its seed-2 row
+    head = json.loads(lines[0])
+    head["seeds"] = 2
+    seed1 = next(r for r in map(json.loads, lines[1:]) if r["seed"] == 1)
+    (tmp_path / "rows.jsonl").write_text("\n".join([json.dumps(head), lines[1], lines[2], lines[2][:40]]))
+    assert main(args + ["--seeds", "2", "--resume"]) == 0
+    rows = [json.loads(x) for x in (tmp_path / "rows.jsonl").read_text().splitlines()[1:]]
+    assert sorted((r["seed"] is None, r["seed"]) for r in rows) == [(False, 1), (False, 2), (True, None)]
+    assert next(r for r in rows if r["seed"] == 1) == seed1  # kept, not flown again
+    doc = json.loads((tmp_path / "sweep.json").read_text())
+    assert doc["summary"]["ftss"]["runs"] == 2

@@ -10,6 +10,11 @@ once more with exact state (no sensors, seed 0): the noise-free reference its
 ``sweep.md`` (per law: the fraction of runs without a truth-bound violation, the distribution
 of the max normalized truth error, the increments against the noise-free run) and
 ``sweep.png``. Runs in a process pool (``--jobs``). A precursor of the campaigns of issue 13.
+
+A sweep takes hours: each run is appended to ``rows.jsonl`` the moment it ends (one JSON line,
+flushed and fsynced; the first line names the sweep's settings). ``--resume`` continues an
+interrupted sweep in the same ``--out``, flying only the runs not in it (a torn last line is
+dropped and counted); without it an existing ``rows.jsonl`` is refused rather than overwritten.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -74,6 +80,49 @@ def _fly(path: str, law: str, seed: int | None, offset_m: float, offset_deg: flo
     except AirshipFcError as exc:  # the vehicle left the model's domain: a failed run, kept as such
         row = {"failed": str(exc)}
     return {"law": law, "seed": seed, "wall_s": time.perf_counter() - t0, **row}
+
+
+ROWS = "rows.jsonl"
+
+
+def _settings(args) -> dict:
+    return {"sweep": "tools.seed_sweep", "scenario": str(Path(args.scenario).resolve()), "seeds": args.seeds,
+            "offset_m": args.offset_m, "offset_deg": args.offset_deg, "duration": args.duration}
+
+
+def read_rows(path: Path, settings: dict) -> tuple[list[dict], int]:
+    """The runs already in ``path`` (a sweep's ``rows.jsonl``) and the number of lines dropped
+    (a line torn by a crash). Refused when its settings are not ``settings``."""
+    lines = path.read_text().splitlines()
+    if not lines:
+        return [], 0
+    try:
+        head = json.loads(lines[0])
+    except json.JSONDecodeError:
+        head = None
+    if head != settings:
+        raise AirshipFcError(f"{path} is a sweep with other settings ({head}); use another --out")
+    rows, torn = [], 0
+    for line in lines[1:]:
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            torn += 1
+    return rows, torn
+
+
+def _drop_torn_tail(path: Path) -> None:
+    """Cut a last line that a crash left without its newline, so that appending starts clean."""
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        with open(path, "r+b") as fh:
+            fh.truncate(data.rfind(b"\n") + 1)
+
+
+def _append(fh, doc) -> None:
+    fh.write(json.dumps(json_safe(doc)) + "\n")
+    fh.flush()
+    os.fsync(fh.fileno())
 
 
 def _median_scalar(rows, key):
@@ -167,6 +216,7 @@ def main(argv=None) -> int:
     p.add_argument("--duration", type=float, default=None)
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--resume", action="store_true", help="continue the sweep in --out (its rows.jsonl)")
     add_verbosity_arguments(p)
     args = p.parse_args(argv)
     setup_logging("seed_sweep", args.verbose, args.quiet)
@@ -177,13 +227,30 @@ def main(argv=None) -> int:
             scenario.with_overrides(law=law)  # a bad name fails here, before any run
         jobs = [(law, None) for law in laws] + [(law, s) for s in range(1, args.seeds + 1) for law in laws]
         args.out.mkdir(parents=True, exist_ok=True)
+        rows_path = args.out / ROWS
+        settings = _settings(args)
         rows = []
-        bar = Progress("seed sweep", len(jobs), disable=args.quiet)
-        with ProcessPoolExecutor(max_workers=args.jobs, mp_context=get_context("spawn")) as pool:
+        if rows_path.exists() and rows_path.stat().st_size > 0:
+            if not args.resume:
+                raise AirshipFcError(f"{rows_path} exists: --resume continues that sweep, or choose another --out")
+            rows, torn = read_rows(rows_path, settings)
+            _drop_torn_tail(rows_path)
+            done = {(r["law"], r["seed"]) for r in rows}
+            wanted = set(jobs)
+            rows = [r for r in rows if (r["law"], r["seed"]) in wanted]  # other laws stay in the file
+            jobs = [j for j in jobs if j not in done]
+            print(f"seed_sweep: resuming: {len(rows)} runs in {rows_path}, {len(jobs)} to fly"
+                  + (f", {torn} torn line(s) dropped" if torn else ""), file=sys.stderr)
+        bar = Progress("seed sweep", len(rows) + len(jobs), disable=args.quiet)
+        with open(rows_path, "a") as fh, ProcessPoolExecutor(max_workers=args.jobs,
+                                                              mp_context=get_context("spawn")) as pool:
+            if fh.tell() == 0:
+                _append(fh, settings)
             futures = [pool.submit(_fly, args.scenario, law, seed, args.offset_m, args.offset_deg, args.duration)
                        for law, seed in jobs]
             for f in as_completed(futures):
                 rows.append(f.result())
+                _append(fh, rows[-1])
                 bar(len(rows))
         bar.close()
         rows.sort(key=lambda r: (r["law"], -1 if r["seed"] is None else r["seed"]))
