@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import json
 import math
 import os
@@ -86,7 +87,11 @@ ROWS = "rows.jsonl"
 
 
 def _settings(args) -> dict:
-    return {"sweep": "tools.seed_sweep", "scenario": str(Path(args.scenario).resolve()), "seeds": args.seeds,
+    """What makes two sweeps the same one: the scenario (its file's name and content), the seeds,
+    the offsets and the duration (the laws may grow: --resume with more laws flies only theirs)."""
+    path = Path(args.scenario)
+    return {"sweep": "tools.seed_sweep", "scenario": path.name,
+            "scenario_sha256": hashlib.sha256(path.read_bytes()).hexdigest(), "seeds": args.seeds,
             "offset_m": args.offset_m, "offset_deg": args.offset_deg, "duration": args.duration}
 
 
