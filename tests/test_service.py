@@ -318,3 +318,21 @@ def test_bad_config_file_is_named(tmp_path, text, message):
     cfg.write_text(text)
     rc, _, err = finish(start(["airship_fc.cli", "run", "--no-telemetry", "--config", str(cfg)]))
     assert rc == 2 and message in err and "fc.toml" in err and "Traceback" not in err
+
+
+def test_before_any_state_the_status_says_the_state_age_is_unknown():
+    """Issue 12: AIRSHIP_CONTROL_STATUS said the state was 1e9 s old before any state; NaN
+    (unknown) is what it is, and what a ground station can tell from a number."""
+    vehicle = Peer(system_id=1, component_id=1)
+    fc = start_service(vehicle.port, "--rate", "100")
+    vehicle.target = None
+    try:
+        vehicle.receive(30.0, until=lambda m: m.get_type() == "HEARTBEAT")
+        vehicle.send(_heartbeat())
+        got = vehicle.receive(30.0, until=lambda m: m.get_type() == "AIRSHIP_CONTROL_STATUS")
+    finally:
+        fc.terminate()
+        finish(fc)
+        vehicle.close()
+    status = [m for m in got if m.get_type() == "AIRSHIP_CONTROL_STATUS"]
+    assert status and math.isnan(status[-1].state_age), status

@@ -63,7 +63,7 @@
       <field type="float[6]" name="disturbance_estimate" units="N">Observer estimate of the disturbance wrench, body FRD (N, N, N, N.m, N.m, N.m).</field>
       <field type="uint32_t" name="overruns">Control periods whose deadline was missed since start.</field>
       <field type="uint32_t" name="frames_rejected">Received frames rejected (wrong sender, malformed, non-finite) since start.</field>
-      <field type="float" name="state_age" units="s">Age of the newest valid state.</field>
+      <field type="float" name="state_age" units="s">Age of the newest valid state; NaN before any state.</field>
       <extensions/>
       <field type="uint8_t" name="allocation_unmet" display="bitmask">Bit i set: the control allocation could not meet wrench component i (force x, y, z, torque x, y, z) this period.</field>
       <field type="uint16_t" name="actuators_failed" display="bitmask">Bit j set: actuator j of the vehicle's actuator set (docs/model.md, in its order) is declared failed (lost or stuck).</field>

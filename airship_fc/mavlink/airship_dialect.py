@@ -17613,7 +17613,7 @@ class MAVLink(object):
         disturbance_estimate        : Observer estimate of the disturbance wrench, body FRD (N, N, N, N.m, N.m, N.m). [N] (type:float)
         overruns                  : Control periods whose deadline was missed since start. (type:uint32_t)
         frames_rejected           : Received frames rejected (wrong sender, malformed, non-finite) since start. (type:uint32_t)
-        state_age                 : Age of the newest valid state. [s] (type:float)
+        state_age                 : Age of the newest valid state; NaN before any state. [s] (type:float)
         allocation_unmet          : Bit i set: the control allocation could not meet wrench component i (force x, y, z, torque x, y, z) this period. (type:uint8_t)
         actuators_failed          : Bit j set: actuator j of the vehicle's actuator set (docs/model.md, in its order) is declared failed (lost or stuck). (type:uint16_t)
 
@@ -17636,7 +17636,7 @@ class MAVLink(object):
         disturbance_estimate        : Observer estimate of the disturbance wrench, body FRD (N, N, N, N.m, N.m, N.m). [N] (type:float)
         overruns                  : Control periods whose deadline was missed since start. (type:uint32_t)
         frames_rejected           : Received frames rejected (wrong sender, malformed, non-finite) since start. (type:uint32_t)
-        state_age                 : Age of the newest valid state. [s] (type:float)
+        state_age                 : Age of the newest valid state; NaN before any state. [s] (type:float)
         allocation_unmet          : Bit i set: the control allocation could not meet wrench component i (force x, y, z, torque x, y, z) this period. (type:uint8_t)
         actuators_failed          : Bit j set: actuator j of the vehicle's actuator set (docs/model.md, in its order) is declared failed (lost or stuck). (type:uint16_t)
 

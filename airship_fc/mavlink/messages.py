@@ -68,11 +68,12 @@ def control_status(step: int, dt_s: float, mode: Mode, flags: FailsafeFlag, law:
                    state_age_s: float, allocation_unmet: int = 0, actuators_failed: int = 0):
     """AIRSHIP_CONTROL_STATUS: ``error`` = e1 and ``bound`` = ϖ (m ×3, rad ×3),
     ``disturbance_estimate`` = δ̂ (N ×3, N·m ×3, body FRD); ``allocation_unmet`` the axes
-    the allocation missed (bit i), ``actuators_failed`` the failed actuators (bit j)."""
+    the allocation missed (bit i), ``actuators_failed`` the failed actuators (bit j);
+    ``state_age_s`` None before any state (sent as NaN: unknown, not a number of seconds)."""
     return mavlink.MAVLink_airship_control_status_message(
         time_usec(step, dt_s), step & 0xFFFFFFFF, int(mode), int(flags), int(law), _floats(error), _floats(bound),
         float(normalized_error_max), _floats(disturbance_estimate), overruns & 0xFFFFFFFF, frames_rejected & 0xFFFFFFFF,
-        min(state_age_s, 1e9), allocation_unmet & 0xFF, actuators_failed & 0xFFFF)
+        math.nan if state_age_s is None else float(state_age_s), allocation_unmet & 0xFF, actuators_failed & 0xFFFF)
 
 
 AXIS_BITS = {"fx": 1, "fy": 2, "fz": 4, "mx": 8, "my": 16, "mz": 32}

@@ -273,7 +273,7 @@ class ControlService:
     def _send_status(self, step: int) -> None:
         ctx, ctrl = self.controller.ctx, self.controller
         have = self.modes.mode == Mode.TRACKING and getattr(ctx, "e1", None) is not None
-        age = time.monotonic() - self.state.received_s if self.state is not None else float("inf")
+        age = time.monotonic() - self.state.received_s if self.state is not None else None
         self.link.send_status(step, self.dt, self.modes.mode, self.modes.flags, Law.of(self.law),
                               ctx.e1 if have else _ZERO, ctx.varpi if have else _ZERO,
                               ctx.normalized_error if have else 0.0, ctrl.delta_hat if have else _ZERO,
