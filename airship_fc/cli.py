@@ -93,11 +93,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "run":
             return run_main(args)
         if args.command == "plot":
-            figures, notes = plot_flight(args.log, args.out)
+            figures, notes, damage = plot_flight(args.log, args.out)
             for n in notes:
                 print(f"note: {n}")
             print(f"wrote {len(figures)} figures to {args.out}")
-            return 0
+            return 1 if damage else 0  # as airship-replay: done, but only up to the damage
         if args.command == "check-bounds":
             from airship_fc.feasibility import main_check  # here: it flies simulations, the others need not
 

@@ -283,6 +283,33 @@ def test_the_ardupilot_log_is_replayed_onto_zenoh_and_mavlink_and_plotted(tmp_pa
     assert "not an airship" in (tmp_path / "p" / "notes.txt").read_text()
 
 
+def test_a_damaged_or_empty_log_gets_the_same_answer_from_every_command(tmp_path):
+    """Issue 12: a damaged log exited 0 from `airship-fc plot` and 2 from `airship-replay
+    --mavlink`, and an empty one 0 from the latter. Now each command reads a damaged log up to
+    the damage, names it and exits 1; a log with nothing in it is an error (exit 2) for all."""
+    damaged = tmp_path / "damaged.tlog"
+    damaged.write_bytes(ARDUPILOT_LOG.read_bytes()[:3000] + b"\xfd\x09garbage")
+    empty = tmp_path / "empty.tlog"
+    empty.write_bytes(b"")
+    gcs = Peer(system_id=255)
+    try:
+        for log, status in ((damaged, 1), (empty, 2)):
+            answers = {
+                "plot": finish(start(["airship_fc.cli", "plot", str(log), "--out", str(tmp_path / log.stem)])),
+                "replay --mavlink": finish(start(["tools.replay", str(log), "--mavlink", f"udpout:{LOOPBACK}:{gcs.port}",
+                                                  "--speed", "50"])),
+                "replay onto Zenoh": _replay(log, "--speed", "50", "--wait", "0")[:2] + ("",),
+            }
+            for command, (rc, out, err) in answers.items():
+                assert rc == status, (command, rc, out, err)
+                text = out + err
+                assert ("byte offset 3002" in text) if status == 1 else ("nothing" in text or "no MAVLink" in text), \
+                    (command, text)
+                assert "Traceback" not in text, (command, text)
+    finally:
+        gcs.close()
+
+
 def test_plot_from_our_logs_draws_the_reproduction_figures(tmp_path):
     _flight(tmp_path, 2.0, zenoh_endpoint())
     for log in ("t.jsonl", "f.tlog"):

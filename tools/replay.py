@@ -9,7 +9,8 @@
   (``udpin:HOST:PORT`` to wait for a controller, ``udpout:HOST:PORT`` towards a GCS).
 - ``airship-replay LOG.tlog --rerun``: feed the recorded states through the controller offline
   and compare the recomputed setpoints with the recorded ones (bit-exact for lockstep flights).
-A damaged log is replayed up to the damage, and the error names the byte offset.
+A damaged log is replayed up to the damage, a warning names the byte offset, and the exit
+status is 1 (as ``airship-fc plot`` of it); a log with nothing to replay is an error (exit 2).
 """
 
 from __future__ import annotations
@@ -106,12 +107,17 @@ def replay_zenoh(samples, speed: float, start: float, end: float | None, listen,
     return len(chosen)
 
 
-def replay_mavlink(path: Path, url: str, speed: float, start: float, end: float | None, quiet: bool) -> int:
+def replay_mavlink(path: Path, url: str, speed: float, start: float, end: float | None, quiet: bool):
+    """Play the tlog's vehicle frames onto ``url``; returns (frames played, the damage the log
+    was read up to or None). A log with no frame of a vehicle is an error."""
     flight = TlogFlight.read(path)
     vehicle = flight.vehicle_system
     t0 = flight.messages[0][0] if flight.messages else 0.0
     chosen = [(t - t0, bytes(m.get_msgbuf())) for t, m in flight.of_vehicle()
               if t - t0 >= start and (end is None or t - t0 <= end)]
+    if not chosen:
+        raise LogError(f"{path}: nothing to replay" + (" in --start/--end" if flight.messages else "")
+                       + (f" ({flight.damage})" if flight.damage else ""))
 
     async def play():
         ep = MavlinkEndpoint(url, 255, 0)
@@ -132,9 +138,7 @@ def replay_mavlink(path: Path, url: str, speed: float, start: float, end: float 
     asyncio.run(play())
     if not quiet:
         log.info("%d frames of system %s replayed onto %s at %gx", len(chosen), vehicle, url, speed)
-    if flight.damage is not None:
-        raise flight.damage
-    return len(chosen)
+    return len(chosen), flight.damage
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -165,7 +169,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.rerun:
             return _rerun(args)
         if args.mavlink:
-            replay_mavlink(args.log, args.mavlink, args.speed, args.start, args.end, args.quiet)
+            n, damage = replay_mavlink(args.log, args.mavlink, args.speed, args.start, args.end, args.quiet)
+            if damage is not None:
+                log.warning("%s; replayed the %d frames before it", damage, n)
+                return 1
             return 0
         if args.log.suffix.lower() == ".tlog":
             samples, damage = tlog_samples(args.log, args.vehicle_id)

@@ -98,12 +98,15 @@ def _load_telemetry(path):
             row["wrench"] = p["force_frd_n"] + p["torque_frd_n_m"]
         elif topic == "status":
             meta.update(law=p.get("law"), observer=p.get("observer"), control_rate_hz=p.get("control_rate_hz"))
-    if read_telemetry_log.error is not None:
-        notes.append(f"log damaged, read up to the damage: {read_telemetry_log.error}")
+    damage = read_telemetry_log.error
+    if damage is not None:
+        notes.append(f"log damaged, read up to the damage: {damage}")
     steps = sorted(s for s, r in by_step.items() if "y" in r and "e1" in r)
     if not steps:
-        raise LogError(f"{path}: no step with both state and errors")
-    return _rows_to_result(by_step, steps, meta), notes + ["the true disturbance is not in a telemetry log"]
+        raise LogError(f"{path}: no step with both state and errors" + (f" ({damage})" if damage else ""))
+    result = _rows_to_result(by_step, steps, meta)
+    result.meta["damage"] = None if damage is None else str(damage)
+    return result, notes + ["the true disturbance is not in a telemetry log"]
 
 
 def _rows_to_result(by_step, steps, meta):
@@ -121,6 +124,12 @@ def _load_tlog(path):
         notes.append(f"log damaged, read up to the damage: {flight.damage}")
     if not flight.messages:
         raise LogError(f"{path}: no MAVLink frame could be read")
+    result, notes = _tlog_result(path, flight, notes)
+    result.meta["damage"] = None if flight.damage is None else str(flight.damage)
+    return result, notes
+
+
+def _tlog_result(path, flight, notes):
     if flight.is_airship is False:
         notes.append(f"the vehicle is not an airship (MAV_TYPE {flight.vehicle_type}); its state is shown as recorded, "
                      "there is no reference, bound or airship controller in this log")
@@ -204,10 +213,12 @@ def rerun_tlog(path, scenario=None, law: str | None = None, observer: str | None
     return result, report
 
 
-def plot_flight(path, out_dir, rerun: bool = True) -> tuple[list, list[str]]:
+def plot_flight(path, out_dir, rerun: bool = True) -> tuple[list, list[str], str | None]:
     """Figures of any recorded flight: the reproduction figures where the log allows them,
-    a state overview otherwise. Returns (figure paths, notes)."""
+    a state overview otherwise. Returns (figure paths, notes, the damage the log was read up
+    to or None)."""
     result, notes = load_flight(path)
+    damage = result.meta.get("damage")
     if Path(path).suffix.lower() == ".tlog" and np.isnan(result.e1).all() and rerun:
         try:
             result, rep = rerun_tlog(path)
@@ -223,4 +234,4 @@ def plot_flight(path, out_dir, rerun: bool = True) -> tuple[list, list[str]]:
     else:
         figures = write_figures({result.meta.get("law") or "ftss": result}, out_dir)
     (out_dir / "notes.txt").write_text("\n".join(notes) + "\n")
-    return figures, notes
+    return figures, notes, damage
