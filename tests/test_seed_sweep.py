@@ -6,7 +6,7 @@ import math
 import numpy as np
 
 from airship_fc.scenario import load_scenario
-from tools.seed_sweep import main, seeded
+from tools.seed_sweep import flight_code_sha256, main, seeded
 
 SCENARIO = "airship_fc/data/stratosphere_wind.toml"
 
@@ -46,6 +46,11 @@ def test_an_interrupted_sweep_resumes_where_it_stopped(tmp_path):
     assert main(args + ["--seeds", "1"]) != 0  # not overwritten without --resume
     assert (tmp_path / "rows.jsonl").read_text().splitlines() == lines
     assert main(args + ["--seeds", "2", "--resume"]) != 0  # other settings: refused
+    head = json.loads(lines[0])
+    assert head["code_sha256"] == flight_code_sha256()
+    (tmp_path / "rows.jsonl").write_text("\n".join([json.dumps({**head, "code_sha256": "0" * 64}), *lines[1:]]) + "\n")
+    assert main(args + ["--seeds", "1", "--resume"]) != 0  # flown by other flight code: refused
+    (tmp_path / "rows.jsonl").write_text("\n".join(lines) + "\n")
     # a sweep of 2 seeds that crashed while writing its seed-2 row
     head = json.loads(lines[0])
     head["seeds"] = 2

@@ -14,7 +14,9 @@ of the max normalized truth error, the increments against the noise-free run) an
 A sweep takes hours: each run is appended to ``rows.jsonl`` the moment it ends (one JSON line,
 flushed and fsynced; the first line names the sweep's settings). ``--resume`` continues an
 interrupted sweep in the same ``--out``, flying only the runs not in it (a torn last line is
-dropped and counted); without it an existing ``rows.jsonl`` is refused rather than overwritten.
+dropped and counted); it refuses a sweep begun with another scenario file, other settings or
+other flight code (:data:`FLIGHT_SOURCES`, hashed). Without it an existing ``rows.jsonl`` is
+refused rather than overwritten.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+import airship_fc
 from airship_fc.analysis.metrics import compute_metrics, json_safe
 from airship_fc.analysis.plots import write_sweep_figure
 from airship_fc.console import add_verbosity_arguments, fail, setup_logging
@@ -86,13 +89,31 @@ def _fly(path: str, law: str, seed: int | None, offset_m: float, offset_deg: flo
 ROWS = "rows.jsonl"
 
 
+#: the sources a flight's numbers depend on: a sweep resumes only if they are what it began with
+FLIGHT_SOURCES = ("core", "sim", "data", "simulation.py", "scenario.py", "validate.py", "params.py",
+                  "analysis/metrics.py")
+
+
+def flight_code_sha256() -> str:
+    """One hash over :data:`FLIGHT_SOURCES` (file names and bytes, in a fixed order)."""
+    root = Path(airship_fc.__file__).parent
+    h = hashlib.sha256()
+    for entry in FLIGHT_SOURCES:
+        p = root / entry
+        for f in sorted(p.rglob("*")) if p.is_dir() else [p]:
+            if f.is_file() and f.suffix in (".py", ".toml", ".csv"):
+                h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()
+
+
 def _settings(args) -> dict:
-    """What makes two sweeps the same one: the scenario (its file's name and content), the seeds,
-    the offsets and the duration (the laws may grow: --resume with more laws flies only theirs)."""
+    """What makes two sweeps the same one: the scenario (its file's name and content), the
+    flight code, the seeds, the offsets and the duration (the laws may grow: --resume with more
+    laws flies only theirs)."""
     path = Path(args.scenario)
     return {"sweep": "tools.seed_sweep", "scenario": path.name,
-            "scenario_sha256": hashlib.sha256(path.read_bytes()).hexdigest(), "seeds": args.seeds,
-            "offset_m": args.offset_m, "offset_deg": args.offset_deg, "duration": args.duration}
+            "scenario_sha256": hashlib.sha256(path.read_bytes()).hexdigest(), "code_sha256": flight_code_sha256(),
+            "seeds": args.seeds, "offset_m": args.offset_m, "offset_deg": args.offset_deg, "duration": args.duration}
 
 
 def read_rows(path: Path, settings: dict) -> tuple[list[dict], int]:
@@ -106,7 +127,7 @@ def read_rows(path: Path, settings: dict) -> tuple[list[dict], int]:
     except json.JSONDecodeError:
         head = None
     if head != settings:
-        raise AirshipFcError(f"{path} is a sweep with other settings ({head}); use another --out")
+        raise AirshipFcError(f"{path} is a sweep with other settings or flight code ({head}); use another --out")
     rows, torn = [], 0
     for line in lines[1:]:
         try:
