@@ -156,7 +156,9 @@ def test_sensor_noise_has_the_configured_spread(calm_scenario):
 
 def test_a_real_time_sitl_keeps_the_wall_clock_through_a_stall():
     """The process is stopped for 0.3 s (SIGSTOP: a real stall): its simulated time makes the
-    missed periods up instead of falling 30 periods behind the controller's mission clock."""
+    missed periods up instead of falling 30 periods behind the controller's mission clock.
+    Judged by the vehicle's clock offset, receive time − step · dt, at its least-delayed
+    delivery before and after the stall (a late receive by this test only adds delay)."""
     import os
     import signal
     import time
@@ -164,20 +166,21 @@ def test_a_real_time_sitl_keeps_the_wall_clock_through_a_stall():
     gcs = Peer()
     sitl = start_sitl(free_port(), "--out", f"udp:{LOOPBACK}:{gcs.port}", "--duration", "60")
 
-    def newest_state(seconds):
-        states = [m for m in gcs.receive(seconds) if m.get_type() == "AIRSHIP_STATE"]
+    def offset(seconds, after=None):
+        states = [m for m in gcs.receive(seconds) if m.get_type() == "AIRSHIP_STATE"
+                  and (after is None or m._t_rx >= after)]
         assert states, "no AIRSHIP_STATE on the vehicle's output"
-        return states[-1]
+        return min(m._t_rx - m.step * 0.01 for m in states)  # 100 Hz
 
     try:
-        first = newest_state(0.5)
+        before = offset(0.5)
         os.kill(sitl.pid, signal.SIGSTOP)
         time.sleep(0.3)  # the stall
         os.kill(sitl.pid, signal.SIGCONT)
-        last = newest_state(0.5)
+        resumed = time.monotonic()
+        after = offset(0.8, after=resumed + 0.2)  # once it has made the periods up
     finally:
         sitl.terminate()
         finish(sitl)
         gcs.close()
-    expected_periods = (last._t_rx - first._t_rx) / 0.01  # 100 Hz
-    assert abs((last.step - first.step) - expected_periods) <= 5, (last.step - first.step, expected_periods)
+    assert abs(after - before) <= 0.05, (before, after)  # within 5 periods; 30 if it did not catch up
