@@ -118,8 +118,13 @@ def _settings(args) -> dict:
 
 def read_rows(path: Path, settings: dict) -> tuple[list[dict], int]:
     """The runs already in ``path`` (a sweep's ``rows.jsonl``) and the number of lines dropped
-    (a line torn by a crash). Refused when its settings are not ``settings``."""
-    lines = path.read_text().splitlines()
+    (a line torn by a crash). Refused when its settings are not ``settings``. A last line a crash
+    left without its newline is cut from the file, so that appending starts clean."""
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        with open(path, "r+b") as fh:
+            fh.truncate(data.rfind(b"\n") + 1)
+    lines = data.decode().splitlines()
     if not lines:
         return [], 0
     try:
@@ -135,14 +140,6 @@ def read_rows(path: Path, settings: dict) -> tuple[list[dict], int]:
         except json.JSONDecodeError:
             torn += 1
     return rows, torn
-
-
-def _drop_torn_tail(path: Path) -> None:
-    """Cut a last line that a crash left without its newline, so that appending starts clean."""
-    data = path.read_bytes()
-    if data and not data.endswith(b"\n"):
-        with open(path, "r+b") as fh:
-            fh.truncate(data.rfind(b"\n") + 1)
 
 
 def _append(fh, doc) -> None:
@@ -260,7 +257,6 @@ def main(argv=None) -> int:
             if not args.resume:
                 raise AirshipFcError(f"{rows_path} exists: --resume continues that sweep, or choose another --out")
             rows, torn = read_rows(rows_path, settings)
-            _drop_torn_tail(rows_path)
             done = {(r["law"], r["seed"]) for r in rows}
             wanted = set(jobs)
             rows = [r for r in rows if (r["law"], r["seed"]) in wanted]  # other laws stay in the file
