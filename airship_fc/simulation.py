@@ -116,10 +116,12 @@ def simulate(scenario: Scenario, law: str | None = None, observer: str | None = 
     wall0 = time.perf_counter()
     rec = None if vehicle is None else _ActuatorRecord(n, ctrl, vehicle)
     if scenario.sensors is None:
+        schedule = _schedule(ctrl.bound, 0.0)
         _fly_exact(ctrl, plant, n, sub, dt, dist, out, violation, progress, every, rec)
         estimated = {}
     else:
         estimated = _fly_sensed(scenario, ctrl, plant, n, sub, dt, dist, out, violation, progress, every, rec)
+        schedule = estimated.pop("schedule")
     wall = time.perf_counter() - wall0
     if progress is not None:
         progress(n, n)
@@ -132,6 +134,7 @@ def simulate(scenario: Scenario, law: str | None = None, observer: str | None = 
         "physics_rate_hz": scenario.physics_rate_hz,
         "duration_s": n * dt,
         "wall_time_s": wall,
+        "schedule": schedule,
     }
     if estimated:
         meta["estimator"] = estimated.pop("estimator")
@@ -139,6 +142,16 @@ def simulate(scenario: Scenario, law: str | None = None, observer: str | None = 
     if rec is not None:
         extra, meta["actuators"] = rec.finish(out)
     return SimulationResult(t=np.arange(n) * dt, violation=violation, meta=meta, **out, **estimated, **extra)
+
+
+def _schedule(bound, start_s: float | None) -> dict | None:
+    """The bound schedule a flight is judged against (docs/metrics.md): the bound the
+    controller starts tracking with, from ``start_s`` on, as if it were never restarted or held
+    (None: tracking never started)."""
+    if start_s is None:
+        return None
+    return {"start_s": start_s, "initial": list(bound.initial), "final": list(bound.final),
+            "decay_rate_per_s": list(bound.decay_rate_per_s)}
 
 
 class _ActuatorRecord:
@@ -242,6 +255,7 @@ def _fly_sensed(scenario, ctrl, plant, n, sub, dt, dist, out, violation, progres
     y_est, x_est = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
     zero = np.zeros(6)
     tracking = False
+    schedule = None
     for k in range(n):
         q = plant.q
         for m in suite.sample(k, q):
@@ -265,6 +279,7 @@ def _fly_sensed(scenario, ctrl, plant, n, sub, dt, dist, out, violation, progres
             if not tracking:  # the controller takes over with its first state (as the service does)
                 ctrl.start_tracking(k, est[0])
                 tracking = True
+                schedule = _schedule(ctrl.bound, k * dt)
             if pending_air is not None:  # an air-data output arrived: used now (as the service does)
                 wind.add(pending_air[0], est[0], est[1], pending_air[1])
                 pending_air = None
@@ -284,4 +299,4 @@ def _fly_sensed(scenario, ctrl, plant, n, sub, dt, dist, out, violation, progres
             progress(k, n)
     info = {"kind": scenario.estimator.kind, "late_measurements": estimator.late,
             "produced": dict(suite.produced)}
-    return {"y_est": y_est, "x_est": x_est, "estimator": info}
+    return {"y_est": y_est, "x_est": x_est, "estimator": info, "schedule": schedule}

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from airship_fc.analysis.metrics import compute_metrics, schedule_varpi
 from airship_fc.core.bounds import PrescribedBound
 from airship_fc.core.controller import BoundGovernor
 from airship_fc.core.reference import SplineTrajectory
@@ -37,6 +38,15 @@ def test_every_command_and_position_stays_inside_its_limits_in_the_realistic_fli
     assert r.commands.shape == (12000, 12) and np.isfinite(r.commands).all() and np.isfinite(r.wrench).all()
     assert _inside(r, sc.truth_actuators)
     assert np.max(np.abs(r.e1_true) / r.varpi) < 1.0  # the truth inside its bound
+    # the schedule starts with the first estimate, the scenario's bound (the error is inside it)
+    sched = r.meta["schedule"]
+    k0 = int(np.argmax(np.isfinite(r.y_est).all(axis=1)))
+    assert sched["start_s"] == pytest.approx(r.t[k0]) and k0 > 0
+    assert sched["initial"] == list(sc.bound.initial) and sched["final"] == list(sc.bound.final)
+    # the governor only ever widens it (holds its clock or restarts it wider): never narrower
+    assert np.all(schedule_varpi(r.t, sched)[k0:] <= r.varpi[k0:] * (1 + 1e-12))
+    flown = np.max(np.abs(r.e1_true[k0:]) / r.varpi[k0:])
+    assert compute_metrics(r)["schedule_max_normalized_error"] >= flown - 1e-12
     # what the truth was pushed with is what the actuators produce (not the law's demand)
     assert np.max(np.abs(r.wrench[:, :3])) <= np.sum(sc.truth_actuators.authority(20.0)[:3])
 

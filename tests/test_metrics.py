@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from airship_fc.analysis.metrics import body_velocity_error, compute_metrics, convergence_times
+from airship_fc.analysis.metrics import body_velocity_error, compute_metrics, convergence_times, schedule_varpi
 from airship_fc.core.kinematics import rot_gamma, rot_zeta
 from airship_fc.simulation import SimulationResult
 
@@ -58,6 +58,25 @@ def test_bound_violations_count_samples():
     m = compute_metrics(r)
     assert m["bound_violations"] == 10
     assert m["max_normalized_error"] == pytest.approx(1.25)
+
+
+def test_the_schedule_judges_against_the_prescribed_bound_not_the_one_flown():
+    """A governor that held or restarted the bound leaves ``varpi`` wide; the schedule metric
+    judges the same error against eq. (32) from the start of tracking."""
+    r = _result()  # varpi 2 in north: never violated as flown
+    r.e1[:, 0] = 0.6
+    r.e1[:500, 0] = 50.0  # before tracking starts (t < 5 s): not judged
+    r.meta["schedule"] = {"start_s": 5.0, "initial": [3.0] + [10.0] * 5, "final": [0.5] + [10.0] * 5,
+                          "decay_rate_per_s": [1.0] * 6}
+    m = compute_metrics(r)
+    assert m["bound_violations"] == 500  # the flown bound sees the 50 m before the start
+    # 0.5 + 2.5 e^-(t-5) < 0.6 once t > 5 + ln 25
+    t_first = 5.0 + math.log(25.0)
+    assert m["schedule_first_violation_s"] == pytest.approx(math.ceil(t_first * 100) / 100)
+    assert m["schedule_violations"] == 2000 - math.ceil(t_first * 100)
+    assert m["schedule_max_normalized_error"] == pytest.approx(0.6 / (0.5 + 2.5 * math.exp(-14.99)))
+    w = schedule_varpi(r.t, r.meta["schedule"])
+    assert np.isnan(w[:500]).all() and w[500, 0] == pytest.approx(3.0)
 
 
 def test_body_velocity_error_is_zero_on_the_reference(rng):

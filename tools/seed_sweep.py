@@ -44,7 +44,8 @@ from airship_fc.progress import Progress
 from airship_fc.scenario import load_scenario
 from airship_fc.simulation import simulate
 
-KEEP = ("max_normalized_error", "bound_violations", "control_rms", "control_increment_rms", "estimator_error_rms",
+KEEP = ("max_normalized_error", "bound_violations", "schedule_max_normalized_error", "schedule_violations",
+        "schedule_first_violation_s", "control_rms", "control_increment_rms", "estimator_error_rms",
         "error_rms", "settle_spread", "convergence_spread", "saturation_fraction", "electric_energy_j",
         "control_abs_integral")
 

@@ -91,6 +91,31 @@ def _settled(t: np.ndarray, norm: np.ndarray) -> list[float | None]:
     return out
 
 
+def schedule_varpi(t: np.ndarray, schedule: dict) -> np.ndarray:
+    """The schedule's ``ϖ(t)`` (n, 6), eq. (32) from ``schedule["start_s"]`` on (NaN before):
+    the bound as the scenario prescribes it, never restarted or held (the bound the controller
+    flew with, ``varpi``, may be either: docs/metrics.md)."""
+    w0, wt = np.array(schedule["initial"], float), np.array(schedule["final"], float)
+    lam = np.array(schedule["decay_rate_per_s"], float)
+    age = (t - float(schedule["start_s"]))[:, None]
+    w = wt + (w0 - wt) * np.exp(-lam * np.maximum(age, 0.0))
+    w[age[:, 0] < -1e-9] = np.nan
+    return w
+
+
+def schedule_metrics(t: np.ndarray, e1: np.ndarray, schedule: dict) -> dict:
+    """The error ``e1`` (n, 6) against the schedule (:func:`schedule_varpi`), from its start:
+    the largest |e_i|/ϖ_i, the samples at or past 1, the first time one is."""
+    w = schedule_varpi(t, schedule)
+    on = np.isfinite(w).all(axis=1)
+    norm = np.abs(e1[on]) / w[on]
+    if norm.shape[0] == 0:
+        return {"schedule_max_normalized_error": None, "schedule_violations": None, "schedule_first_violation_s": None}
+    bad = (norm >= 1.0).any(axis=1)
+    return {"schedule_max_normalized_error": float(norm.max()), "schedule_violations": int(np.count_nonzero(bad)),
+            "schedule_first_violation_s": float(t[on][bad][0]) if bad.any() else None}
+
+
 def estimator_errors(r) -> np.ndarray:
     """``[y_est − y, x_est − x]`` (n, 12), angles wrapped; rows before the first estimate NaN."""
     e = np.concatenate([r.y_est - r.y, r.x_est - r.x], axis=1)
@@ -116,6 +141,7 @@ def compute_metrics(r) -> dict:
         "duration_s": duration,
         "judged_against": "truth",
         **truth,
+        **({} if r.meta.get("schedule") is None else schedule_metrics(r.t, r.e1_true, r.meta["schedule"])),
         "law_reported_violations": int(np.count_nonzero(r.violation)),
         "estimation_error_rms": est_rms,
         "estimation_error_relative": [
