@@ -6,7 +6,7 @@ import math
 import numpy as np
 
 from airship_fc.scenario import load_scenario
-from tools.seed_sweep import flight_code_sha256, main, seeded
+from tools.seed_sweep import flight_code_sha256, main, seeded, summarize
 
 SCENARIO = "airship_fc/data/stratosphere_wind.toml"
 
@@ -31,6 +31,9 @@ def test_a_tiny_sweep_writes_its_rows_summary_and_figure(tmp_path):
     s = doc["summary"]["ftss"]
     assert s["runs"] == 2 and s["failed"] == 0 and 0.0 <= s["zero_violation_fraction"] <= 1.0
     assert len(s["increment_ratio_median"]) == 6
+    runs = [r for r in doc["runs"] if r["seed"] is not None]
+    assert all(r["schedule_violations"] is not None and r["schedule_max_normalized_error"] > 0 for r in runs)
+    assert s["schedule_held_fraction"] == sum(r["schedule_violations"] == 0 for r in runs) / 2
     assert (tmp_path / "sweep.png").stat().st_size > 10_000 and "Seed sweep" in (tmp_path / "sweep.md").read_text()
 
 
@@ -62,3 +65,21 @@ def test_an_interrupted_sweep_resumes_where_it_stopped(tmp_path):
     assert next(r for r in rows if r["seed"] == 1) == seed1  # kept, not flown again
     doc = json.loads((tmp_path / "sweep.json").read_text())
     assert doc["summary"]["ftss"]["runs"] == 2
+
+
+def test_the_summary_counts_runs_that_held_the_schedule_not_the_bound_as_flown():
+    """A run that lost the funnel and had its bound restarted is clean as flown, not against
+    the schedule; the summary's held fraction is the schedule's."""
+    base = {"law": "ft", "control_increment_rms": [1.0] * 6, "control_rms": [1.0] * 6}
+    rows = [{**base, "seed": None, "max_normalized_error": 0.9, "bound_violations": 0,
+             "schedule_max_normalized_error": 40.0, "schedule_violations": 900},
+            {**base, "seed": 1, "max_normalized_error": 0.96, "bound_violations": 0,
+             "schedule_max_normalized_error": 12.0, "schedule_violations": 800, "schedule_first_violation_s": 40.0},
+            {**base, "seed": 2, "max_normalized_error": 0.5, "bound_violations": 0,
+             "schedule_max_normalized_error": 0.5, "schedule_violations": 0, "schedule_first_violation_s": None},
+            {"law": "ft", "seed": 3, "failed": "left the model's domain"}]
+    s = summarize(rows, ["ft"])["ft"]
+    assert s["runs"] == 3 and s["failed"] == 1
+    assert s["zero_violation_fraction"] == 2 / 3 and s["schedule_held_fraction"] == 1 / 3
+    assert s["schedule_max_normalized_error"]["max"] == 12.0 and s["schedule_max_normalized_error"]["min"] == 0.5
+    assert s["noise_free_schedule_max_normalized_error"] == 40.0 and s["schedule_first_violation_s_median"] == 40.0

@@ -7,8 +7,9 @@ initial state (position uniform in ±``--offset-m`` per axis, roll and pitch ±0
 ±``--offset-deg``, drawn from ``numpy.random.default_rng(s)``). Every law flies every seed, and
 once more with exact state (no sensors, seed 0): the noise-free reference its
 ``control_increment_rms`` is compared with. Writes ``sweep.json`` (one row per run),
-``sweep.md`` (per law: the fraction of runs without a truth-bound violation, the distribution
-of the max normalized truth error, the increments against the noise-free run) and
+``sweep.md`` (per law: the fraction of runs that held the bound schedule against the truth,
+the distribution of the max normalized truth error against the schedule and against the bound
+as flown, the increments against the noise-free run) and
 ``sweep.png``. Runs in a process pool (``--jobs``). A precursor of the campaigns of issue 13.
 
 A sweep takes hours: each run is appended to ``rows.jsonl`` the moment it ends (one JSON line,
@@ -159,6 +160,12 @@ def _median_of(rows, key):
     return np.median(np.array(v), axis=0).tolist() if v else None
 
 
+def _percentiles(rows, key):
+    v = [r[key] for r in rows if r.get(key) is not None]
+    return {q: (float(np.percentile(v, p)) if v else None) for q, p in
+            (("min", 0), ("median", 50), ("p90", 90), ("max", 100))}
+
+
 def summarize(rows: list[dict], laws: list[str]) -> dict:
     out = {}
     for law in laws:
@@ -170,6 +177,11 @@ def summarize(rows: list[dict], laws: list[str]) -> dict:
         out[law] = {
             "runs": len(runs), "failed": len(runs) - len(ok),
             "zero_violation_fraction": sum(r["bound_violations"] == 0 for r in ok) / max(1, len(runs)),
+            "schedule_held_fraction": sum(r.get("schedule_violations") == 0 for r in ok) / max(1, len(runs)),
+            "schedule_max_normalized_error": _percentiles(ok, "schedule_max_normalized_error"),
+            "schedule_first_violation_s_median": _median_scalar(ok, "schedule_first_violation_s"),
+            "noise_free_schedule_max_normalized_error": None if ref is None else
+            ref.get("schedule_max_normalized_error"),
             "max_normalized_error": {q: float(np.percentile(norm, p)) for q, p in
                                      (("min", 0), ("median", 50), ("p90", 90), ("max", 100))},
             "control_increment_rms_median": np.median(inc, axis=0).tolist(),
@@ -187,6 +199,7 @@ def summarize(rows: list[dict], laws: list[str]) -> dict:
                                           else _median_scalar(ok, "electric_energy_j") / 1e6),
             "control_abs_integral_median": _median_of(ok, "control_abs_integral"),
             "bound_rearms_median": _median_scalar(ok, "bound_rearms"),
+            "bound_time_held_s_median": _median_scalar(ok, "bound_time_held_s"),
         }
     return out
 
@@ -203,13 +216,22 @@ def write_report(summary: dict, rows: list[dict], out: Path, scenario_name: str,
         lines.append(f"| {name} | " + " | ".join(fn(s) for s in summary.values()) + " |")
 
     row("runs (failed)", lambda s: f"{s['runs']} ({s['failed']})")
-    row("runs with zero truth-bound violations", lambda s: f"{100 * s['zero_violation_fraction']:.0f} %")
-    for q in ("min", "median", "p90", "max"):
-        row(f"max normalized truth error, {q}", lambda s, q=q: f"{s['max_normalized_error'][q]:.3f}")
-    row("noise-free run: max normalized error",
-        lambda s: "—" if s["noise_free_max_normalized_error"] is None else f"{s['noise_free_max_normalized_error']:.3f}")
     def fmt(v, f=".3g"):
         return "—" if v is None else format(v, f)
+
+    row("runs that held the schedule (no truth sample past it)", lambda s: f"{100 * s['schedule_held_fraction']:.0f} %")
+    for q in ("min", "median", "p90", "max"):
+        row(f"max normalized truth error against the schedule, {q}",
+            lambda s, q=q: fmt(s["schedule_max_normalized_error"][q], ".3f"))
+    row("noise-free run: the same", lambda s: fmt(s.get("noise_free_schedule_max_normalized_error"), ".3f"))
+    row("first sample past the schedule, median s", lambda s: fmt(s.get("schedule_first_violation_s_median"), ".0f"))
+    row("runs with zero violations of the bound as flown (held/restarted)",
+        lambda s: f"{100 * s['zero_violation_fraction']:.0f} %")
+    for q in ("min", "median", "p90", "max"):
+        row(f"max normalized truth error against the bound as flown, {q}",
+            lambda s, q=q: f"{s['max_normalized_error'][q]:.3f}")
+    row("noise-free run: the same",
+        lambda s: "—" if s["noise_free_max_normalized_error"] is None else f"{s['noise_free_max_normalized_error']:.3f}")
 
     row("bound-violating samples, median", lambda s: fmt(s.get("violation_samples_median"), ".0f"))
     row("truth RMS error n/e/d m, median", lambda s: "—" if s.get("error_rms_median") is None else
@@ -223,6 +245,7 @@ def write_report(summary: dict, rows: list[dict], out: Path, scenario_name: str,
         f"{sum(s['control_abs_integral_median'][:3]) / 1e3:.0f}")
     row("saturation fraction (allocation short), median", lambda s: fmt(s.get("saturation_fraction_median"), ".3f"))
     row("bound restarts, median", lambda s: fmt(s.get("bound_rearms_median"), ".0f"))
+    row("bound clock held, median s", lambda s: fmt(s.get("bound_time_held_s_median"), ".0f"))
     for i, a in enumerate(axes):
         row(f"Δ{a} RMS median (noise-free)", lambda s, i=i: f"{s['control_increment_rms_median'][i]:.3g} "
             f"({'—' if s['control_increment_rms_noise_free'] is None else format(s['control_increment_rms_noise_free'][i], '.3g')})")

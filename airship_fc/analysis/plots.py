@@ -425,21 +425,30 @@ def _finish_panels(axes) -> None:
 
 def write_sweep_figure(summary: dict, rows: list[dict], path: Path) -> Path:
     """A seed sweep (tools/seed_sweep.py): per law, the max normalized truth error of every run
-    and the median control increments against the noise-free run."""
+    against the schedule (against the bound as flown for rows without one) and the median
+    control increments against the noise-free run."""
     plt = _plt()
 
     laws = list(summary)
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
-    data = [[r["max_normalized_error"] for r in rows if r["law"] == law and r["seed"] is not None and "failed" not in r]
+
+    def norm(r):
+        v = r.get("schedule_max_normalized_error")
+        return r["max_normalized_error"] if v is None else v
+
+    data = [[norm(r) for r in rows if r["law"] == law and r["seed"] is not None and "failed" not in r]
             for law in laws]
     axes[0].boxplot(data, tick_labels=[law.upper() for law in laws], whis=(0, 100))
     for i, d in enumerate(data):
         axes[0].scatter(np.full(len(d), i + 1) + np.random.default_rng(i).uniform(-0.15, 0.15, len(d)), d, s=8,
                         alpha=0.6)
     axes[0].axhline(1.0, color="k", ls="--", lw=1, label="bound")
-    axes[0].set_ylim(bottom=0.0)
-    axes[0].set_ylabel("max_i,t |e_i| / ϖ_i (truth)")
-    axes[0].set_title("max normalized truth error per run")
+    if max((max(d) for d in data if d), default=1.0) > 3.0:
+        axes[0].set_yscale("log")
+    else:
+        axes[0].set_ylim(bottom=0.0)
+    axes[0].set_ylabel("max_i,t |e_i| / ϖ_i(t) (truth, schedule)")
+    axes[0].set_title("max normalized truth error per run, against the schedule")
     axes[0].legend()
     width = 0.8 / len(laws)
     for n, law in enumerate(laws):
