@@ -19,6 +19,7 @@ from airship_fc.mavlink.state import (
 )
 from airship_fc.mavlink.tlog import read_tlog
 from tests.conftest import random_attitude
+from tests.foreign_logs import HOME, no_fix_then_fix
 from tests.mavlink_peer import mavlink
 
 ARDUPILOT_LOG = Path(__file__).resolve().parent / "data" / "arducopter-sitl-44s.tlog"
@@ -135,6 +136,20 @@ def test_real_ardupilot_log_with_a_fix_substituted_gives_states():
             np.testing.assert_allclose(np.linalg.norm(s.x[:3]), np.linalg.norm(v_ned), atol=1e-9)
             np.testing.assert_allclose(s.y[3:], att, atol=1e-6)
     assert n > 150
+
+
+def test_a_fix_that_comes_late_becomes_home_and_the_frames_before_it_are_counted(tmp_path):
+    """Issue 12: an ArduCopter log with no fix for its first seconds made lat = lon = 0 home,
+    so every real fix after it was ~1.6e7 m away and dropped as out of range, counted nowhere."""
+    path = tmp_path / "late_fix.tlog"
+    fixed, unfixed = no_fix_then_fix(path)
+    a = StateAssembler()
+    states = [s for t, m in read_tlog(path) if (s := a.feed(m, t)) is not None]
+    assert a.home == Home(*HOME)
+    assert dict(a.rejected) == {"no_fix:GLOBAL_POSITION_INT": len(unfixed)}
+    assert len(states) == len(fixed) and all(s.source == "GLOBAL_POSITION_INT+ATTITUDE" for s in states)
+    # 2 m/s north from the first fix
+    np.testing.assert_allclose([s.y[0] for s in states], [2.0 * (t - 10.002) for t in fixed], atol=0.02)
 
 
 def _airship_state(t, north=0.0, u=5.0, p=0.0):

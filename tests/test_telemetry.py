@@ -14,6 +14,7 @@ from airship_fc.errors import LinkError
 from airship_fc.mavlink.tlog import read_tlog
 from airship_fc.telemetry.jsonl import TelemetryLogError, read_telemetry_log
 from airship_fc.telemetry.zenoh_bus import open_session, subscribe
+from tests.foreign_logs import no_fix_then_fix
 from tests.mavlink_peer import (
     LOOPBACK,
     Peer,
@@ -263,7 +264,9 @@ def test_the_ardupilot_log_is_replayed_onto_zenoh_and_mavlink_and_plotted(tmp_pa
     assert rc == 0, err
     states = [p for _, p, _ in samples if p["topic"] == "state"]
     status = [p for _, p, _ in samples if p["topic"] == "status"]
-    assert len(states) == 176 and states[0]["source"] == "GLOBAL_POSITION_INT+ATTITUDE"
+    # no fix in this log: gaps (position null), attitude as recorded
+    assert len(states) == 176 and states[0]["source"] == "no position fix"
+    assert states[0]["position_ned_m"] == [None] * 3 and None not in states[0]["attitude_rad"]
     assert status and "not an airship" in status[0]["note"]
     # onto MAVLink, as a vehicle, towards a listening ground station
     gcs = Peer(system_id=255)
@@ -278,9 +281,30 @@ def test_the_ardupilot_log_is_replayed_onto_zenoh_and_mavlink_and_plotted(tmp_pa
     # plotted from its GLOBAL_POSITION_INT + ATTITUDE, with the note
     rc, out, err = finish(start(["airship_fc.cli", "plot", str(ARDUPILOT_LOG), "--out", str(tmp_path / "p")]))
     assert rc == 0, err
-    assert "not an airship" in out and "lat = lon = 0" in out
+    assert "not an airship" in out and "lat = lon = 0" in out and "in all 176 frames" in out
     assert (tmp_path / "p" / "overview_state.png").stat().st_size > 10_000
     assert "not an airship" in (tmp_path / "p" / "notes.txt").read_text()
+
+
+def test_a_log_whose_fix_comes_late_is_shown_with_its_gaps(tmp_path):
+    """Issue 12: the frames before a late fix made lat = lon = 0 home and every real fix was
+    dropped; the plot drew straight lines across gaps and its note said "no fix" for the whole
+    flight. Now the span without a fix and a dropout are gaps (NaN rows), positions after the
+    fix are about it, and the note names the span."""
+    path = tmp_path / "late_fix.tlog"
+    fixed, unfixed = no_fix_then_fix(path, fix_at_s=10.0, dropout=(20.0, 25.0))
+    r, notes = load_flight(path)
+    north = r.y[:, 0]
+    with_fix = np.isfinite(north)
+    assert np.count_nonzero(with_fix) == len(fixed)  # every fix kept
+    np.testing.assert_allclose(north[with_fix], [2.0 * (t - 10.002) for t in fixed], atol=0.02)
+    assert np.isnan(north[r.t < 10.0]).all() and np.isfinite(r.y[r.t < 10.0, 3:]).all()  # attitude kept
+    assert np.isnan(north[(r.t > 20.0) & (r.t < 25.0)]).sum() == 1  # the dropout: one break, no line across
+    note = next(n for n in notes if "no position fix" in n)
+    assert f"{len(unfixed)} GLOBAL_POSITION_INT frames, 0.0-9.8 s" in note and "47.397742" in note
+    assert not any("shown as 0" in n for n in notes)
+    rc, out, err = finish(start(["airship_fc.cli", "plot", str(path), "--out", str(tmp_path / "p")]))
+    assert rc == 0 and "0.0-9.8 s" in out, err
 
 
 def test_a_damaged_or_empty_log_gets_the_same_answer_from_every_command(tmp_path):

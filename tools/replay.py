@@ -62,7 +62,7 @@ def telemetry_samples(path: Path):
 def tlog_samples(path: Path, vehicle_id: str):
     """Telemetry samples made from a tlog's vehicle state and heartbeats (any MAVLink vehicle)."""
     flight = TlogFlight.read(path)
-    asm = StateAssembler(accept_null_fix=True)
+    asm = StateAssembler()
     out, seq = [], {"state": 0, "status": 0}
     t0 = flight.messages[0][0] if flight.messages else 0.0
     note = None if flight.is_airship in (None, True) else f"not an airship: MAV_TYPE {flight.vehicle_type}"

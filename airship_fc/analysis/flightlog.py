@@ -17,7 +17,7 @@ from airship_fc.analysis.plots import write_figures, write_overview
 from airship_fc.core.observers import FLIGHT_DEFAULT_OBSERVER
 from airship_fc.errors import AirshipFcError
 from airship_fc.mavlink.state import StateAssembler
-from airship_fc.mavlink.tlog import TlogFlight
+from airship_fc.mavlink.tlog import NO_FIX, TlogFlight
 from airship_fc.scenario import build_controller, paper_scenario
 from airship_fc.simulation import SimulationResult
 from airship_fc.telemetry.jsonl import read_telemetry_log
@@ -138,23 +138,65 @@ def _tlog_result(path, flight, notes):
         return _our_tlog(own, notes)
     rows = {"t": [], "y": [], "x": []}
     t0 = flight.messages[0][0]
-    null_fix = False
-    asm = StateAssembler(accept_null_fix=True)
+    asm = StateAssembler()
+    no_fix = []  # per state: a gap, the vehicle had no position fix
     for t, m, s in flight.vehicle_states(asm):
-        if m.get_type() == "GLOBAL_POSITION_INT" and m.lat == 0 and m.lon == 0:
-            null_fix = True
         if s is not None:
             rows["t"].append(t - t0)
             rows["y"].append(s.y)
             rows["x"].append(s.x)
+            no_fix.append(s.source == NO_FIX)
     if not rows["t"]:
         raise LogError(f"{path}: no vehicle state could be decoded (no ODOMETRY, LOCAL_POSITION_NED or "
                        "GLOBAL_POSITION_INT with ATTITUDE)")
-    if null_fix:
-        notes.append("GLOBAL_POSITION_INT reports lat = lon = 0 (no position fix): horizontal position is "
-                     "shown as 0, altitude relative to the first sample")
+    notes += _no_fix_notes(rows["t"], no_fix, asm)
+    refused = {k: v for k, v in asm.rejected.items() if not k.startswith("no_fix")}
+    if refused:
+        notes.append("frames refused by the state decoder (not shown): "
+                     + ", ".join(f"{k} {v}" for k, v in sorted(refused.items())))
+    _break_gaps(rows)
     sources = {asm.best_source(t) for t, _ in flight.messages[-5:]}
     return _result(rows, {"law": None, "source": sorted(s for s in sources if s)}), notes
+
+
+def _no_fix_notes(t: list, no_fix: list, asm) -> list[str]:
+    """Where the vehicle had no position fix (``no_fix[i]``: state ``i`` at ``t[i]`` was a gap),
+    in spans: a span ends with the next state that has a position."""
+    n = sum(no_fix)
+    if n == 0:
+        return []
+    if n == len(no_fix):
+        return [f"GLOBAL_POSITION_INT reports lat = lon = 0 (no position fix) in all {n} frames: "
+                "position and velocity are not shown, attitude and rates are"]
+    spans, start, last = [], None, None
+    for ti, gap in zip(t, no_fix):
+        if gap and start is None:
+            start = ti
+        elif not gap and start is not None:
+            spans.append((start, last))
+            start = None
+        last = ti
+    if start is not None:
+        spans.append((start, last))
+    home = asm.home
+    where = f" ({home.lat_deg:.6f}°, {home.lon_deg:.6f}°)" if home else ""
+    return [f"no position fix (lat = lon = 0) in {n} GLOBAL_POSITION_INT frames, "
+            + ", ".join(f"{a:.1f}-{b:.1f} s" for a, b in spans)
+            + f": drawn as gaps; positions are NED about the first fix{where}"]
+
+
+def _break_gaps(rows: dict, min_gap_s: float = 1.0, factor: float = 5.0) -> None:
+    """Put a NaN row into every gap between states longer than ``factor`` times the median
+    period (and ``min_gap_s``), so that plots draw it as a gap, not a straight line across."""
+    t = np.asarray(rows["t"])
+    if t.size < 3:
+        return
+    dt = np.diff(t)
+    limit = max(min_gap_s, factor * float(np.median(dt)))
+    for i in reversed(np.nonzero(dt > limit)[0].tolist()):
+        rows["t"].insert(i + 1, 0.5 * (t[i] + t[i + 1]))
+        rows["y"].insert(i + 1, np.full(6, np.nan))
+        rows["x"].insert(i + 1, np.full(6, np.nan))
 
 
 def _our_tlog(own, notes):

@@ -365,13 +365,16 @@ def write_overview(r, out_dir, notes=()) -> list[Path]:
     note = "\n".join(notes)
     fig = plt.figure(figsize=(12, 5.5))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
+    fixed = np.isfinite(r.y[:, :3]).all(axis=1)  # NaN rows: no fix, or a gap in the log
     ax.plot(r.y[:, 0], r.y[:, 1], -r.y[:, 2], color="tab:red")
+    if not fixed.any():
+        ax.text2D(0.5, 0.5, "no position fix in this log", transform=ax.transAxes, ha="center")
     ax.set_xlabel("north (m)")
     ax.set_ylabel("east (m)")
     ax.set_zlabel("altitude (m)")
     ax.set_title("trajectory (local NED about the first fix)")
     ax2 = fig.add_subplot(1, 2, 2)
-    ax2.plot(r.t, -r.y[:, 2] + r.y[0, 2], label="altitude change (m)")
+    ax2.plot(r.t, -r.y[:, 2] + (r.y[np.argmax(fixed), 2] if fixed.any() else np.nan), label="altitude change (m)")
     ax2.set_xlabel("time (s)")
     ax2.set_ylabel("m")
     ax2.grid(alpha=0.3)

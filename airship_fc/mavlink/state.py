@@ -24,7 +24,7 @@ from airship_fc.mavlink.enums import BODY_VELOCITY_FRAMES
 
 EARTH_RADIUS_M = 6378137.0  # WGS-84 equatorial radius (local tangent-plane approximation)
 __all__ = ["Home", "VehicleState", "StateAssembler", "SOURCES", "airship_state_vectors", "global_to_ned",
-           "ned_to_global", "euler_to_quaternion", "quaternion_to_euler", "sensor_output"]
+           "ned_to_global", "is_null_fix", "euler_to_quaternion", "quaternion_to_euler", "sensor_output"]
 SOURCES = ("AIRSHIP_STATE", "ODOMETRY", "LOCAL_POSITION_NED+ATTITUDE", "GLOBAL_POSITION_INT+ATTITUDE")
 #: the source of a state the service's estimator made from sensor outputs
 ESTIMATOR_SOURCE = "estimator"
@@ -95,6 +95,12 @@ def sensor_output(msg) -> Measurement | None:
     return Measurement(kind, int(msg.time_boot_ms), tuple(values))
 
 
+def is_null_fix(msg) -> bool:
+    """A GLOBAL_POSITION_INT at lat = lon = 0: no position estimate (what ArduPilot sends
+    before its EKF has an origin), not a place in the Gulf of Guinea."""
+    return msg.lat == 0 and msg.lon == 0
+
+
 def global_to_ned(lat_deg: float, lon_deg: float, alt_m: float, home: Home) -> tuple[float, float, float]:
     """Local tangent-plane NED about ``home`` (equirectangular; error < 1e-6 relative over the
     few km of a mission)."""
@@ -117,15 +123,13 @@ class StateAssembler:
     ``feed(msg, now_s)`` returns a new state when the message completes one from the best
     source available, else None. ``rejected`` counts messages that decoded to a non-finite
     or out-of-range state, by reason. ``home`` may be None: then the first
-    GLOBAL_POSITION_INT fix becomes home (and ``home`` is set).
+    GLOBAL_POSITION_INT fix becomes home (and ``home`` is set). lat = lon = 0 is what ArduPilot
+    sends before its EKF has an origin: it is no fix, refused (``no_fix``) and never made home —
+    a home at (0, 0) put every later real fix ~1.6e7 m away, refused as out of range.
     """
 
-    def __init__(self, home: Home | None = None, source_timeout_s: float = 1.0, pair_window_s: float = 0.25,
-                 accept_null_fix: bool = False):
+    def __init__(self, home: Home | None = None, source_timeout_s: float = 1.0, pair_window_s: float = 0.25):
         self.home = home
-        #: lat = lon = 0 is what ArduPilot sends without a position estimate; the controller
-        #: refuses it, log viewers may accept it (positions then relative to that "fix").
-        self.accept_null_fix = accept_null_fix
         self.source_timeout_s = source_timeout_s
         self.pair_window_s = pair_window_s
         self.rejected: Counter = Counter()
@@ -221,7 +225,7 @@ class StateAssembler:
             return self._pair(now_s)
         if name == "GLOBAL_POSITION_INT":
             lat, lon, alt = msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3
-            if not (-90 <= lat <= 90 and -180 <= lon <= 180) or (lat == 0 and lon == 0 and not self.accept_null_fix):
+            if not (-90 <= lat <= 90 and -180 <= lon <= 180) or is_null_fix(msg):
                 self._reject("no_fix:GLOBAL_POSITION_INT")
                 return None
             if self.home is None:

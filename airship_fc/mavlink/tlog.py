@@ -12,18 +12,23 @@ readers (``airship-fc plot``, ``airship-replay``, ``--rerun``) all go through it
 
 from __future__ import annotations
 
+import math
 import re
 import struct
 import time
 from dataclasses import dataclass, field
 from typing import Iterator
 
+import numpy as np
+
 from airship_fc.errors import LinkError
 from airship_fc.mavlink import airship_dialect as mavlink
 from airship_fc.mavlink.enums import COMP_ID_ONBOARD_COMPUTER, MAV_TYPE_AIRSHIP, NON_VEHICLE_TYPES, Law
-from airship_fc.mavlink.state import StateAssembler, VehicleState, airship_state_vectors
+from airship_fc.mavlink.state import StateAssembler, VehicleState, airship_state_vectors, is_null_fix
 from airship_fc.runtime.logfile import FlushingFile
 
+#: the source of a gap state: the vehicle said it had no position fix (docs/telemetry.md)
+NO_FIX = "no position fix"
 _BANNER = re.compile(r"airship_fc: law \S+, observer (\S+)$")  # messages.controller_banner
 
 
@@ -134,13 +139,29 @@ class TlogFlight:
 
     def vehicle_states(self, assembler: StateAssembler | None = None) -> Iterator[tuple[float, object, VehicleState | None]]:
         """``(t, message, state or None)`` for every message of the vehicle's system, fed in
-        order through ``assembler`` (default: one that accepts a lat = lon = 0 "fix", as log
-        viewers may) — the decoding the service does live."""
-        asm = assembler or StateAssembler(accept_null_fix=True)
+        order through ``assembler`` — the decoding the service does live.
+
+        A GLOBAL_POSITION_INT without a fix (lat = lon = 0), which the assembler refuses and
+        counts, yields a *gap* instead: a state of source :data:`NO_FIX` with NaN position and
+        velocity and the last ATTITUDE's attitude and rates, so that a viewer shows the span
+        as a gap (and still the attitude) rather than dropping it or inventing a position."""
+        asm = assembler or StateAssembler()
+        attitude = None
         for t, m in self.messages:
             if self.vehicle_system is not None and m.get_srcSystem() != self.vehicle_system:
                 continue
-            yield t, m, asm.feed(m, t)
+            state = asm.feed(m, t)
+            name = m.get_type()
+            if name == "ATTITUDE":
+                attitude = m
+            elif state is None and name == "GLOBAL_POSITION_INT" and is_null_fix(m) and attitude is not None:
+                a = (attitude.roll, attitude.pitch, attitude.yaw, attitude.rollspeed, attitude.pitchspeed,
+                     attitude.yawspeed)
+                if all(map(math.isfinite, a)):
+                    nan = float("nan")
+                    state = VehicleState(y=np.array([nan, nan, nan, *a[:3]]), x=np.array([nan, nan, nan, *a[3:]]),
+                                         source=NO_FIX, time_s=attitude.time_boot_ms * 1e-3, received_s=t)
+            yield t, m, state
 
     def own_records(self) -> OwnRecords:
         rec = OwnRecords()

@@ -31,8 +31,9 @@ def envelope(topic: str, vehicle_id: str, seq: int, step: int | None, t_s: float
 
 
 def state(y, x, source: str) -> dict:
-    """``y`` = [NED m; roll, pitch, yaw rad], ``x`` = [body FRD m/s; rad/s] (6 each)."""
-    y, x = _floats(y), _floats(x)
+    """``y`` = [NED m; roll, pitch, yaw rad], ``x`` = [body FRD m/s; rad/s] (6 each); NaN (a
+    replayed log's span without a position fix) becomes null."""
+    y, x = finite(_floats(y)), finite(_floats(x))
     return {"position_ned_m": y[:3], "attitude_rad": y[3:], "velocity_frd_m_s": x[:3], "rates_frd_rad_s": x[3:],
             "source": source}
 
