@@ -345,6 +345,26 @@ def test_plot_from_our_logs_draws_the_reproduction_figures(tmp_path):
     assert r.e1.shape[1] == 6 and not np.isnan(r.e1).any()
 
 
+def test_an_event_before_the_first_period_has_no_step_rather_than_step_0(tmp_path):
+    """Issue 12: events before the service had served a period carried step 0 / t 0, which is
+    a real period's stamp; now they carry null (and their wall time), later ones their period."""
+    from airship_fc.service.modes import Event
+    from airship_fc.service.telemetry_out import TelemetryOut
+    from airship_fc.telemetry.zenoh_bus import TelemetryConfig, TelemetryPublisher
+
+    log = tmp_path / "t.jsonl"
+    pub = TelemetryPublisher(TelemetryConfig(listen=(zenoh_endpoint(),), log=str(log)), threaded=False)
+    out = TelemetryOut(pub, {"status": 0}, 0.02, "accel-free")
+    out.events(None, [Event("failsafe_enter", "invalid state")])
+    out.events(355, [Event("bound_violation", "x")])
+    pub.pump()
+    pub.close()
+    got = [p for _, p in read_telemetry_log(log)]
+    assert [(p["event"], p["step"], p["t_s"]) for p in got] == [("failsafe_enter", None, None),
+                                                             ("bound_violation", 355, pytest.approx(7.1))]
+    assert all(p["wall_time_unix_s"] > 1e9 for p in got)
+
+
 def test_an_unthreaded_publisher_sends_only_when_pumped_and_in_order(tmp_path):
     from airship_fc.telemetry.zenoh_bus import TelemetryConfig, TelemetryPublisher
 

@@ -108,7 +108,8 @@ def render(vehicles: dict, endpoint: str, started: float) -> str:
             lines.append(f"  position NED {p[0]:.1f} {p[1]:.1f} {p[2]:.1f} m   attitude "
                          f"{a[0]:+.4f} {a[1]:+.4f} {a[2]:+.4f} rad")
         for ev in v.events:
-            lines.append(f"  event t = {ev['t_s']:.2f} s: {ev['event']} — {ev['detail']}")
+            when = "before the first period" if ev["t_s"] is None else f"t = {ev['t_s']:.2f} s"
+            lines.append(f"  event {when}: {ev['event']} — {ev['detail']}")
         lines.append("")
     return "\n".join(lines)
 

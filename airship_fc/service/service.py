@@ -99,7 +99,9 @@ class ControlService:
         self.steps_done = 0
         self.scheduling = None
         self.gc = GcMonitor()
-        self._step = 0  # the reference step of the period being served (telemetry stamps)
+        #: the reference step of the period being served, the stamp of events (None before the
+        #: first period: an event then, e.g. the first state refused, has no step or t_s)
+        self._step: int | None = None
         self.last_setpoint = None  # (step, wrench, valid_mask)
         self._stepped = False  # the law ran in this period
         self._stop = asyncio.Event()

@@ -44,6 +44,9 @@ class TelemetryOut:
         if self._due("status", n):
             offer("status", step, t, status())
 
-    def events(self, step: int, events) -> None:
+    def events(self, step: int | None, events) -> None:
+        """Events of the period ``step`` (None: before the first period, no step and no t_s;
+        ``wall_time_unix_s`` still says when)."""
+        t = None if step is None else step * self.dt
         for e in events:
-            self.publisher.offer("events", step, step * self.dt, payloads.event(e.name, e.detail))
+            self.publisher.offer("events", step, t, payloads.event(e.name, e.detail))
