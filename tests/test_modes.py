@@ -175,3 +175,16 @@ def test_failsafe_cannot_be_requested():
         ModeMachine(FS)
     with pytest.raises(ValueError, match="standby or tracking"):
         _start("tracking").command(FS)
+
+
+@pytest.mark.parametrize("start", ["tracking", "failsafe"])
+def test_a_refused_vehicle_stays_in_standby_whatever_is_asked(start):
+    m = _start(start)
+    assert m.mode == (T if start == "tracking" else FS)
+    events = m.refuse_vehicle("MAV_TYPE 2, not an airship")
+    assert [e.name for e in events] == ["vehicle_refused"] and m.mode == S and m.requested == S and not m.flags
+    assert m.refuse_vehicle("again") == []  # said once
+    with pytest.raises(PermissionError, match="not an airship"):
+        m.command(T)
+    assert m.mode == S and m.command(S) == []
+    assert m.period(False) == [] and m.period(True) == [] and m.mode == S  # no failsafe, no tracking

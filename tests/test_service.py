@@ -8,9 +8,11 @@ import pytest
 
 from airship_fc.analysis.metrics import compute_metrics
 from airship_fc.demo import run_demo
+from airship_fc.mavlink.enums import Mode
 from airship_fc.mavlink.tlog import read_tlog
 from airship_fc.scenario import paper_scenario
 from airship_fc.simulation import SimulationResult, simulate
+from tests.foreign_logs import no_fix_then_fix
 from tests.mavlink_peer import (
     LOOPBACK,
     Peer,
@@ -219,19 +221,58 @@ def test_operator_switches_modes_with_command_long():
     assert max(np.diff(times)) > 0.35
 
 
+def _stream(vehicle, frames, got, speed=20.0):
+    """Send a log's ``frames`` [(t, raw)] at ``speed``x, collecting what comes back."""
+    t_log0, t0 = frames[0][0], time.monotonic()
+    for t, raw in frames:
+        while time.monotonic() - t0 < (t - t_log0) / speed:
+            got += vehicle.receive(0.005)
+        vehicle.send_raw(raw)
+
+
+def test_a_vehicle_that_is_not_an_airship_is_never_controlled(tmp_path):
+    """Issue 12: connected to a quadrotor, the service tracked the paper's absolute rose and
+    commanded ~9e9 N. Now a vehicle whose HEARTBEAT type is not an airship gets no setpoint,
+    a STATUSTEXT and an event say why, and a ground station's TRACKING is DENIED."""
+    path = tmp_path / "copter.tlog"
+    no_fix_then_fix(path, fix_at_s=2.0, dropout=None, duration_s=12.0)  # a fix: states are valid
+    frames = [(t, bytes(m.get_msgbuf())) for t, m in read_tlog(path)]
+    vehicle = Peer(system_id=1, component_id=1)
+    gcs = Peer(system_id=255)
+    fc = start_service(vehicle.port, "--rate", "50", "--out", f"udpout:{LOOPBACK}:{gcs.port}")
+    got = vehicle.receive(10.0, until=lambda m: m.get_type() == "HEARTBEAT")
+    _stream(vehicle, frames, got, speed=4.0)
+    assert gcs.receive(10.0, until=lambda m: m.get_type() == "HEARTBEAT")  # learns where the service is
+    gcs.send(mavlink.MAVLink_command_long_message(1, 191, mavlink.MAV_CMD_DO_SET_MODE, 0,
+                                                  mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, Mode.TRACKING,
+                                                  0, 0, 0, 0, 0))
+    acks = gcs.receive(10.0, until=lambda m: m.get_type() == "COMMAND_ACK")
+    got += vehicle.receive(0.2)
+    fc.terminate()
+    rc, out, err = finish(fc)
+    vehicle.close()
+    gcs.close()
+    s = summary(out)
+    assert "MAV_TYPE 2 (MAV_TYPE_QUADROTOR)" in s["vehicle_refused"] and s["mode"] == "standby"
+    assert s["steps"] > 0 and not _setpoints(got)  # periods ran, not one setpoint
+    assert not [m for m in got if m.get_type() == "AIRSHIP_ACTUATOR_SETPOINT"]
+    texts = [m.text for m in got if m.get_type() == "STATUSTEXT"]
+    assert any("not an airship (type 2)" in t for t in texts), texts
+    ack = [m for m in acks if m.get_type() == "COMMAND_ACK"][-1]
+    assert ack.command == mavlink.MAV_CMD_DO_SET_MODE and ack.result == mavlink.MAV_RESULT_DENIED
+    assert "vehicle refused" in err
+
+
 def test_ardupilot_log_streamed_to_the_service(tmp_path):
-    """A real ArduCopter log (no ODOMETRY, no GPS fix) replayed as a vehicle: the service names
-    the missing fix, stays in failsafe, sends only zero wrench, never NaN, and does not crash."""
+    """A real ArduCopter log (no ODOMETRY, no GPS fix) replayed as a vehicle the service is
+    allowed to fly: the service names the missing fix, stays in failsafe, sends only zero
+    wrench, never NaN, and does not crash."""
     frames = [(t, bytes(m.get_msgbuf())) for t, m in read_tlog(ARDUPILOT_LOG)
               if m.get_srcSystem() == 1 and m.get_srcComponent() == 1]
     vehicle = Peer(system_id=1, component_id=1)
-    fc = start_service(vehicle.port, "--rate", "50")
+    fc = start_service(vehicle.port, "--rate", "50", "--allow-non-airship")
     got = vehicle.receive(10.0, until=lambda m: m.get_type() == "HEARTBEAT")
-    t_log0, t0 = frames[0][0], time.monotonic()
-    for t, raw in frames:  # 20x speed
-        while time.monotonic() - t0 < (t - t_log0) / 20:
-            got += vehicle.receive(0.005)
-        vehicle.send_raw(raw)
+    _stream(vehicle, frames, got)
     got += vehicle.receive(0.3)
     fc.terminate()
     rc, out, err = finish(fc)

@@ -67,6 +67,12 @@ MAV_FRAME_LOCAL_NED = mavlink.MAV_FRAME_LOCAL_NED
 #: ODOMETRY.child_frame_id values whose velocity is in body axes (the rest: NED).
 BODY_VELOCITY_FRAMES = frozenset({mavlink.MAV_FRAME_BODY_FRD, mavlink.MAV_FRAME_LOCAL_FRD, mavlink.MAV_FRAME_BODY_NED})
 MAV_TYPE_AIRSHIP = mavlink.MAV_TYPE_AIRSHIP
+
+
+def mav_type_name(mav_type: int) -> str:
+    """``MAV_TYPE_QUADROTOR`` for 2: the name the MAVLink spec gives a HEARTBEAT type."""
+    entry = mavlink.enums["MAV_TYPE"].get(mav_type)
+    return entry.name if entry is not None else f"unknown type {mav_type}"
 #: The control service's component: a companion computer beside the autopilot.
 COMP_ID_ONBOARD_COMPUTER = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 #: The vehicle's own component (the SITL is an autopilot).

@@ -76,6 +76,9 @@ class ServiceConfig:
     system_id: int = check(1, _ID)
     component_id: int = check(COMP_ID_ONBOARD_COMPUTER, _ID)
     vehicle_system_id: int | None = check(None, Integer(ge=1, le=255, optional=True))  # default: first heard
+    #: control a vehicle whose HEARTBEAT type is not MAV_TYPE_AIRSHIP (a multicopter SITL, a
+    #: test rig); off: such a vehicle is refused, never sent a setpoint
+    allow_non_airship: bool = check(False, Flag())
     home: tuple[float, float, float] | None = check(None, Numbers(3, optional=True, expected="[lat_deg, lon_deg, alt_m]"))
     status_rate_hz: float = check(10.0, Number(gt=0))
     duration_s: float | None = check(None, _SECONDS)

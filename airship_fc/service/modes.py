@@ -73,13 +73,30 @@ class ModeMachine:
         self.saturated = False
         self.rearms = 0
         self.history: list[str] = []  # "enter: <why>" / "exit", for the summary
+        #: why the vehicle is not controlled at all (not an airship), or None
+        self.refused: str | None = None
+
+    # -- the vehicle -----------------------------------------------------------------------
+    def refuse_vehicle(self, why: str) -> list[Event]:
+        """The vehicle is not one this service may control: STANDBY (no setpoints) for good,
+        whatever was requested; :meth:`command` refuses TRACKING from now on."""
+        if self.refused is not None:
+            return []
+        self.refused = why
+        self.requested = self.mode = Mode.STANDBY
+        self.flags = FailsafeFlag(0)
+        self.history.append(f"vehicle refused: {why}")
+        return [Event("vehicle_refused", why)]
 
     # -- the operator ----------------------------------------------------------------------
     def command(self, mode: Mode) -> list[Event]:
         """MAV_CMD_DO_SET_MODE to STANDBY or TRACKING. In failsafe it only changes where the
-        service returns to; leaving standby for tracking restarts observer and law."""
+        service returns to; leaving standby for tracking restarts observer and law. TRACKING
+        of a refused vehicle raises :class:`PermissionError` naming why."""
         if mode not in (Mode.STANDBY, Mode.TRACKING):
             raise ValueError(f"the operator requests standby or tracking, not {mode!r}")
+        if mode == Mode.TRACKING and self.refused is not None:
+            raise PermissionError(self.refused)
         events = []
         if mode != self.requested:
             events.append(Event("mode_change", f"{self.requested.label} -> {mode.label} (command)"))

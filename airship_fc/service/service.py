@@ -24,7 +24,7 @@ from airship_fc.core.estimator import AHRS, GNSS, WindEstimator
 from airship_fc.core.observers import FLIGHT_DEFAULT_OBSERVER
 from airship_fc.errors import InvalidStateError, LinkError
 from airship_fc.mavlink import messages
-from airship_fc.mavlink.enums import ALL_AXES_VALID, Law, Mode
+from airship_fc.mavlink.enums import ALL_AXES_VALID, MAV_TYPE_AIRSHIP, Law, Mode, mav_type_name
 from airship_fc.mavlink.link import parse_url
 from airship_fc.mavlink.messages import axes_mask
 from airship_fc.mavlink.signing import signing_counters
@@ -88,7 +88,8 @@ class ControlService:
                                 on_output=None if self.estimation is None else self._on_output,
                                 on_sim_step=None if self.estimation is None else self._on_sim_step,
                                 on_air_data=None if self.actuation is None else self._on_air_data,
-                                on_actuator_status=None if self.actuation is None else self._on_actuator_status)
+                                on_actuator_status=None if self.actuation is None else self._on_actuator_status,
+                                on_vehicle_type=self._on_vehicle_type)
         self.clock = LockstepClock(self) if config.lockstep else RealtimeClock(self, self.dt)
         self.state: VehicleState | None = None
         self.jitter, self.latency, self.compute = DurationStats(), DurationStats(), DurationStats()
@@ -161,6 +162,17 @@ class ControlService:
             else:
                 self.link.send_statustext("airship_fc: bounds still achievable")
             self._publish_events(events)
+
+    def _on_vehicle_type(self, mav_type: int) -> None:
+        """The vehicle's first HEARTBEAT: one that is not an airship is not controlled (no
+        setpoint, TRACKING refused) unless ``allow_non_airship``."""
+        if mav_type == MAV_TYPE_AIRSHIP or self.config.allow_non_airship:
+            return
+        why = (f"system {self.link.vehicle_system_id} is MAV_TYPE {mav_type} ({mav_type_name(mav_type)}), "
+               "not an airship: not controlled (allow_non_airship to fly it)")
+        log.error("vehicle refused: %s", why)
+        self.link.send_statustext(f"airship_fc: not an airship (type {mav_type}): no control")
+        self._publish_events(self.modes.refuse_vehicle(why))
 
     def _on_state_rejected(self) -> None:
         self._publish_events(self.modes.state_rejected())
@@ -302,6 +314,7 @@ class ControlService:
             frames_received=sum(self.link.endpoint.received.values()), frames_rejected=self.link.frames_rejected,
             frames_rejected_by_reason=self.link.rejected_by_reason(), saturated_periods=self.saturated_periods,
             telemetry_published=tel.published, telemetry_dropped=tel.dropped,
+            **({} if self.modes.refused is None else {"note": self.modes.refused}),
             **({} if self.actuation is None else {"actuators_failed": dict(self.actuation.failed),
                                                   "allocation_unmet_periods": self.actuation.unmet_periods}))
 
@@ -319,7 +332,8 @@ class ControlService:
             "gc": self.gc.summary(), "steps": self.steps_done,
             "overruns": self.clock.overruns,
             "overrun_times_s": [round(k * self.dt, 3) for k in self.clock.overrun_ticks],
-            "mode": self.modes.mode.label, "frames_rejected": self.link.frames_rejected,
+            "mode": self.modes.mode.label, "vehicle_refused": self.modes.refused,
+            "frames_rejected": self.link.frames_rejected,
             "rejected_by_reason": self.link.rejected_by_reason(),
             "unknown_messages": sum(ep.unknown.values()),  # well-formed, of ids this dialect lacks
             "signing": signing_counters(ep.mav),

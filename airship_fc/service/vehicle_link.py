@@ -37,7 +37,7 @@ class VehicleLink:
 
     def __init__(self, config: ServiceConfig, on_state: Callable[[VehicleState], None],
                  on_state_rejected: Callable[[], None], on_set_mode: Callable[[Mode], None],
-                 on_output=None, on_sim_step=None, on_air_data=None, on_actuator_status=None):
+                 on_output=None, on_sim_step=None, on_air_data=None, on_actuator_status=None, on_vehicle_type=None):
         self.config = config
         self.on_state = on_state
         self.on_state_rejected = on_state_rejected
@@ -48,6 +48,9 @@ class VehicleLink:
         #: ``on_actuator_status(positions)`` (ACTUATOR_OUTPUT_STATUS, SI units, the set's order)
         self.on_air_data = on_air_data
         self.on_actuator_status = on_actuator_status
+        #: ``on_vehicle_type(mav_type)`` once, at the vehicle's first HEARTBEAT
+        self.on_vehicle_type = on_vehicle_type
+        self.vehicle_type: int | None = None
         self.not_used: Counter = Counter()  # vehicle state messages while estimating from outputs
         self.assembler = StateAssembler(home=Home(*config.home) if config.home else None)
         key = load_key(config.signing_key_file) if config.signing_key_file else None
@@ -70,6 +73,10 @@ class VehicleLink:
                 self.vehicle_system_id = src
                 self.vehicle_component_id = msg.get_srcComponent()
             if src == self.vehicle_system_id:
+                if self.vehicle_type is None and msg.type not in NON_VEHICLE_TYPES:
+                    self.vehicle_type = msg.type
+                    if self.on_vehicle_type is not None:
+                        self.on_vehicle_type(msg.type)
                 self.heard.set()
             return
         if name == "COMMAND_LONG":
@@ -151,7 +158,11 @@ class VehicleLink:
         mode = int(round(p2))
         if mode not in (Mode.STANDBY, Mode.TRACKING):
             return mavlink.MAV_RESULT_DENIED
-        self.on_set_mode(Mode(mode))
+        try:
+            self.on_set_mode(Mode(mode))
+        except PermissionError as exc:  # a vehicle the service does not control
+            self.send_statustext(f"airship_fc: refused: {exc}"[:50])
+            return mavlink.MAV_RESULT_DENIED
         return mavlink.MAV_RESULT_ACCEPTED
 
     # -- sending ---------------------------------------------------------------------------

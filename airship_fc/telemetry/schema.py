@@ -72,13 +72,15 @@ FIELDS: dict[str, dict[str, str]] = {
     },
     "events": {
         "event": "bound_violation | bound_recovered | failsafe_enter | failsafe_exit | mode_change | "
-                 "saturation_start | saturation_end | bound_rearmed | actuator_failed | bounds_infeasible",
+                 "saturation_start | saturation_end | bound_rearmed | actuator_failed | bounds_infeasible | "
+                 "vehicle_refused",
         "detail": "text",
     },
 }
 #: Fields a payload may carry beyond its topic's (a replayed foreign log's status says so).
 OPTIONAL: dict[str, dict[str, str]] = {
-    "status": {"replayed_from": "the log a replayed sample came from", "note": "what the replay wants a viewer to know",
+    "status": {"replayed_from": "the log a replayed sample came from", "note": "what the replay (or the service: why it does not "
+               "control the vehicle) wants a viewer to know",
                "actuators_failed": "{actuator: lost | stuck} declared failed (flights with actuators)",
                "allocation_unmet_periods": "periods the allocation could not meet the law's wrench"},
     "wrench": {"demand_frd": "the law's wrench before allocation, [N ×3, N·m ×3] body FRD (with actuators)",
