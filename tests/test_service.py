@@ -221,6 +221,24 @@ def test_operator_switches_modes_with_command_long():
     assert max(np.diff(times)) > 0.35
 
 
+def test_the_stale_state_failsafe_follows_the_rate_the_vehicle_streams(tmp_path):
+    """Issue 12: a vehicle streaming its state at a few Hz (ArduPilot's default position
+    stream) tripped the 0.5 s stale-state failsafe between every two states. Now a state is
+    stale after three of the vehicle's own intervals (2 Hz: 1.5 s): no failsafe while the
+    vehicle streams, the failsafe once it stops."""
+    port = free_port()
+    sitl = start_sitl(port, "--streams", "attitude,local_position,sys_status", "--telemetry-rate", "2",
+                      "--duration", "5")
+    fc = start_service(port, "--duration", "9")
+    rc, out, err = finish(fc)
+    finish(sitl)
+    assert rc == 0, err
+    s = summary(out)
+    assert s["state_interval_ms"] == pytest.approx(500.0, rel=0.05) and s["stale_after_s"] == pytest.approx(1.5, rel=0.05)
+    assert s["failsafe_events"] == ["enter: state stale"], s["failsafe_events"]  # only when the stream ended
+    assert s["mode"] == "failsafe"
+
+
 def _stream(vehicle, frames, got, speed=20.0):
     """Send a log's ``frames`` [(t, raw)] at ``speed``x, collecting what comes back."""
     t_log0, t0 = frames[0][0], time.monotonic()

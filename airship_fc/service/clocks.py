@@ -123,7 +123,7 @@ class RealtimeClock:
     def _tick(self, tick: int) -> None:
         svc = self.service
         st = svc.period_state(time.monotonic())
-        fresh = st is not None and time.monotonic() - st.received_s <= svc.config.failsafe_periods * self.periods.dt
+        fresh = st is not None and time.monotonic() - st.received_s <= svc.stale_after_s
         events = svc.modes.period(fresh)
         if svc.modes.restart and fresh and st.step is not None:
             # mission time is the vehicle's clock when it sends one (AIRSHIP_STATE.step): a

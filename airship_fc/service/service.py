@@ -17,6 +17,7 @@ import math
 import signal
 import sys
 import time
+from collections import deque
 
 import numpy as np
 
@@ -44,6 +45,10 @@ from airship_fc.telemetry import payloads
 from airship_fc.telemetry.zenoh_bus import TelemetryPublisher
 
 log = logging.getLogger(__name__)
+#: a state is stale after this many of the vehicle's own state intervals (when that is longer
+#: than failsafe_periods), but never later than MAX_STALE_S (a slower stream cannot be flown)
+STALE_INTERVALS = 3.0
+MAX_STALE_S = 2.0
 _ZERO = (0.0,) * 6
 
 
@@ -103,6 +108,7 @@ class ControlService:
         #: the reference step of the period being served, the stamp of events (None before the
         #: first period: an event then, e.g. the first state refused, has no step or t_s)
         self._step: int | None = None
+        self._state_intervals: deque = deque(maxlen=32)  # s between valid states received
         self.last_setpoint = None  # (step, wrench, valid_mask)
         self._stepped = False  # the law ran in this period
         self._stop = asyncio.Event()
@@ -111,8 +117,32 @@ class ControlService:
     # -- what the vehicle link reports -------------------------------------------------------
     def _on_state(self, state: VehicleState) -> None:
         self.modes.state_accepted()
+        if self.state is not None:
+            self._state_intervals.append(state.received_s - self.state.received_s)
         self.state = state
         self.clock.on_state(state)
+
+    @property
+    def state_interval_s(self) -> float | None:
+        """The vehicle's own state interval: the median of the last ones received (robust to a
+        lost frame or a burst), None before two states."""
+        iv = self._state_intervals
+        if not iv:
+            return None
+        ordered = sorted(iv)  # 32 floats: cheaper than numpy's median, called every period
+        n = len(ordered)
+        return ordered[n // 2] if n % 2 else 0.5 * (ordered[n // 2 - 1] + ordered[n // 2])
+
+    @property
+    def stale_after_s(self) -> float:
+        """How old the newest state may be and still count as fresh (real time, direct state):
+        ``failsafe_periods`` periods, or :data:`STALE_INTERVALS` of the vehicle's own interval
+        when it streams slower than that (ArduPilot's 4 Hz: 0.75 s), at most :data:`MAX_STALE_S`."""
+        base = self.config.failsafe_periods * self.dt
+        iv = self.state_interval_s
+        if iv is None:
+            return base
+        return max(base, min(STALE_INTERVALS * iv, MAX_STALE_S))
 
     def _on_output(self, m, now_s: float) -> None:
         self.modes.state_accepted()
@@ -346,6 +376,8 @@ class ControlService:
                 "published": self.telemetry.publisher.published, "dropped": self.telemetry.publisher.dropped,
                 "errors": self.telemetry.publisher.errors, "log": self.config.telemetry.log},
             "state_source": self.state.source if self.state else None,
+            "state_interval_ms": None if self.state_interval_s is None else round(1e3 * self.state_interval_s, 3),
+            "stale_after_s": self.stale_after_s,
             "estimator": None if self.estimation is None else self.estimation.summary(),
             "vehicle_state_messages_not_used": dict(self.link.not_used),
             "actuators": None if self.actuation is None else {
