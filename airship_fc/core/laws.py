@@ -38,6 +38,11 @@ class ControlLaw(Protocol):
     def reset(self) -> None:
         ...
 
+    def retune(self, gains) -> None:
+        """New gains (validated, of this law's gains class) from the next step on; the law's
+        state is kept (a ground station's PARAM_SET in flight)."""
+        ...
+
 
 def gains_from_dict(cls, values: dict | None, section: str):
     """Build a gains dataclass from its defaults overridden by ``values``; unknown keys and
@@ -101,6 +106,9 @@ class FTSSLaw:
         self.xi2 = [0.0] * 6
         self.chi = [0.0] * 6
         self._t = None
+
+    def retune(self, gains) -> None:
+        self.gains = gains
 
     def reset(self) -> None:
         self.xi1 = [0.0] * 6
@@ -220,8 +228,11 @@ class FTLaw:
     name = "ft"
 
     def __init__(self, gains: FTGains | None = None):
-        self.gains = gains or FTGains()
-        self._c = self.gains.c
+        self.retune(gains or FTGains())
+
+    def retune(self, gains: FTGains) -> None:
+        self.gains = gains
+        self._c = gains.c
 
     def reset(self) -> None:
         pass
@@ -255,6 +266,9 @@ class SMLaw:
 
     def __init__(self, gains: SMGains | None = None):
         self.gains = gains or SMGains()
+
+    def retune(self, gains) -> None:
+        self.gains = gains
 
     def reset(self) -> None:
         pass
@@ -310,6 +324,9 @@ class PIDLaw:
     def __init__(self, gains: PIDGains | None = None):
         self.gains = gains or PIDGains()
         self.reset()
+
+    def retune(self, gains) -> None:
+        self.gains = gains
 
     def reset(self) -> None:
         self.integral = [0.0] * 6

@@ -40,6 +40,10 @@ class DisturbanceObserver(Protocol):
     def reset(self) -> None:
         ...
 
+    def retune(self, gains) -> None:
+        """New gains (validated) from the next step on; the estimate's state is kept."""
+        ...
+
 
 @dataclass(frozen=True)
 class PaperFTSDOGains:
@@ -79,11 +83,15 @@ class PaperFTSDO:
     name = "paper"
 
     def __init__(self, dt: float, gains: PaperFTSDOGains | None = None):
-        self.gains = gains or PaperFTSDOGains()
         self.dt = float(dt)
-        self._decay = math.exp(-self.gains.k1 * self.dt)
-        self._gain = (1.0 - self._decay) / self.gains.k1
+        self.retune(gains or PaperFTSDOGains())
         self.reset()
+
+    def retune(self, gains: PaperFTSDOGains) -> None:
+        """New gains from the next step on, the estimate's state kept."""
+        self.gains = gains
+        self._decay = math.exp(-gains.k1 * self.dt)
+        self._gain = (1.0 - self._decay) / gains.k1
 
     def reset(self) -> None:
         self.e2_hat = [0.0] * 6
@@ -159,6 +167,10 @@ class AccelFreeFTSDO:
         self.gains = gains or AccelFreeGains()
         self.dt = float(dt)
         self.reset()
+
+    def retune(self, gains: AccelFreeGains) -> None:
+        """New gains from the next step on, the estimate's state kept."""
+        self.gains = gains
 
     def reset(self) -> None:
         self.z1 = None

@@ -119,6 +119,14 @@ def controller_banner(law: str, observer: str) -> str:
     return f"airship_fc: law {law}, observer {observer}"
 
 
+def param_value(name: str, value: float, integer: bool, count: int, index: int):
+    """PARAM_VALUE: ``name`` (≤ 16 characters), ``value`` (an integer parameter as its float
+    value, MAV_PARAM_TYPE_INT32 with C-cast encoding, as ArduPilot does), ``count``, ``index``."""
+    return mavlink.MAVLink_param_value_message(name.encode(), float(value),
+                                               mavlink.MAV_PARAM_TYPE_INT32 if integer else mavlink.MAV_PARAM_TYPE_REAL32,
+                                               count, index)
+
+
 def command_ack(command: int, result: int, target_system: int, target_component: int):
     return mavlink.MAVLink_command_ack_message(command, result, 0, 0, target_system, target_component)
 

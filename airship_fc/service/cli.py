@@ -15,7 +15,8 @@ _DIRECT = {"connect": "connection", "scenario": "scenario", "law": "law", "obser
            "mode": "mode", "lockstep": "lockstep", "failsafe_periods": "failsafe_periods", "duration": "duration_s",
            "tlog": "tlog", "record": "record", "connect_timeout": "connect_timeout_s",
            "vehicle_sysid": "vehicle_system_id", "realtime_priority": "realtime_priority",
-           "signing_key": "signing_key_file", "setpoint": "setpoint", "allow_non_airship": "allow_non_airship"}
+           "signing_key": "signing_key_file", "setpoint": "setpoint", "allow_non_airship": "allow_non_airship",
+           "params": "params_file"}
 _TELEMETRY = {"zenoh_listen": "listen", "zenoh_connect": "connect", "vehicle_id": "vehicle_id",
               "telemetry_log": "log"}
 
@@ -42,6 +43,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--home", default=None, help="lat,lon,alt of the local NED origin for GLOBAL_POSITION_INT")
     p.add_argument("--connect-timeout", type=float, default=None, help="give up if no vehicle is heard (s, 10)")
     p.add_argument("--vehicle-sysid", type=int, default=None, help="the vehicle's system id (default: first heard)")
+    p.add_argument("--params", default=None, metavar="FILE",
+                   help="parameters set over MAVLink persist here (NAME VALUE lines), loaded at start")
     p.add_argument("--allow-non-airship", action="store_true", default=None,
                    help="control a vehicle whose HEARTBEAT type is not an airship (refused by default)")
     p.add_argument("--realtime-priority", type=int, default=None, metavar="N",

@@ -84,6 +84,8 @@ class ServiceConfig:
     duration_s: float | None = check(None, _SECONDS)
     connect_timeout_s: float = check(10.0, Number(gt=0))
     tlog: str | None = check(None, Text(optional=True))
+    #: the parameters set over MAVLink, persisted (NAME VALUE lines) and loaded at start
+    params_file: str | None = check(None, Text(optional=True))
     record: str | None = check(None, Text(optional=True))
     #: SCHED_FIFO priority of the control thread (1-99); None: normal scheduling
     realtime_priority: int | None = check(None, Custom(lambda v, key, error: check_priority(v, key)))

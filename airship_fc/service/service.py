@@ -22,8 +22,9 @@ from collections import deque
 import numpy as np
 
 from airship_fc.core.estimator import AHRS, GNSS, WindEstimator
-from airship_fc.core.observers import FLIGHT_DEFAULT_OBSERVER
-from airship_fc.errors import InvalidStateError, LinkError
+from airship_fc.core.laws import LAWS, gains_from_dict
+from airship_fc.core.observers import FLIGHT_DEFAULT_OBSERVER, OBSERVERS
+from airship_fc.errors import ConfigError, InvalidStateError, LinkError
 from airship_fc.mavlink import messages
 from airship_fc.mavlink.enums import ALL_AXES_VALID, MAV_TYPE_AIRSHIP, Law, Mode, mav_type_name
 from airship_fc.mavlink.link import parse_url
@@ -38,6 +39,19 @@ from airship_fc.service.clocks import LockstepClock, RealtimeClock
 from airship_fc.service.config import ServiceConfig
 from airship_fc.service.estimation import EstimatedState
 from airship_fc.service.modes import Event, ModeMachine, StepOutcome
+from airship_fc.service.parameters import (
+    BOUND_FIELDS,
+    LAW_PREFIXES,
+    OBSERVER_PREFIXES,
+    SERVICE_FIELDS,
+    Group,
+    ParameterTable,
+    ParamRefused,
+    gains_fields,
+    load_parm,
+    save_parm,
+    vector_fields,
+)
 from airship_fc.service.record import FlightRecord
 from airship_fc.service.telemetry_out import TelemetryOut
 from airship_fc.service.vehicle_link import VehicleLink
@@ -96,6 +110,10 @@ class ControlService:
                                 on_actuator_status=None if self.actuation is None else self._on_actuator_status,
                                 on_vehicle_type=self._on_vehicle_type)
         self.clock = LockstepClock(self) if config.lockstep else RealtimeClock(self, self.dt)
+        self._param_values: dict[str, float] = {}  # what was set over MAVLink (persisted)
+        self.parameters = self._parameter_table()
+        self.link.parameters, self.link.on_param_set = self.parameters, self._on_param_set
+        self._load_parameters()
         self.state: VehicleState | None = None
         self.jitter, self.latency, self.compute = DurationStats(), DurationStats(), DurationStats()
         self.record = FlightRecord() if config.record else None
@@ -108,6 +126,7 @@ class ControlService:
         #: the reference step of the period being served, the stamp of events (None before the
         #: first period: an event then, e.g. the first state refused, has no step or t_s)
         self._step: int | None = None
+        self.param_refused = 0  # PARAM_SETs refused (the summary counts them)
         self._state_intervals: deque = deque(maxlen=32)  # s between valid states received
         self.last_setpoint = None  # (step, wrench, valid_mask)
         self._stepped = False  # the law ran in this period
@@ -203,6 +222,84 @@ class ControlService:
         log.error("vehicle refused: %s", why)
         self.link.send_statustext(f"airship_fc: not an airship (type {mav_type}): no control")
         self._publish_events(self.modes.refuse_vehicle(why))
+
+    # -- parameters (docs/parameters.md) ----------------------------------------------------
+    def _parameter_table(self) -> ParameterTable:
+        """The gains of every law and observer (the flying ones retuned live), the bound
+        schedule (not while tracking), the failsafe settings."""
+        ctrl, gains, groups = self.controller, {}, []
+        for name, (_, gains_cls) in LAWS.items():
+            gains[name] = ctrl.law.gains if name == self.law else gains_from_dict(
+                gains_cls, self.scenario.gains.get(name), f"gains.{name}")
+        for name, (_, gains_cls) in OBSERVERS.items():
+            # [gains.observer] is the flying observer's; another one starts from its defaults
+            gains["observer:" + name] = ctrl.observer.gains if name == self.observer else gains_cls()
+
+        def setter(key, live):
+            def apply(new):
+                gains[key] = new
+                if live is not None:
+                    live.retune(new)
+            return apply
+
+        for key, prefix in LAW_PREFIXES.items():
+            live = ctrl.law if key == self.law else None
+            groups.append(Group(f"gains.{key}", prefix, lambda k=key: gains[k], setter(key, live),
+                                gains_fields(gains[key]), vector=vector_fields(gains[key])))
+        for key, prefix in OBSERVER_PREFIXES.items():
+            live = ctrl.observer if key == self.observer else None
+            k = "observer:" + key
+            groups.append(Group(f"gains.observer.{key}", prefix, lambda k=k: gains[k], setter(k, live),
+                                gains_fields(gains[k])))
+
+        def set_bound(new):
+            ctrl.base_bound = ctrl.bound = new
+
+        groups.append(Group("bounds", "BND", lambda: ctrl.base_bound, set_bound, BOUND_FIELDS, in_flight=False,
+                            vector=tuple(BOUND_FIELDS)))
+
+        def set_service(new):
+            self.config = new
+            self.modes.failsafe_periods = new.failsafe_periods
+            self.modes.bound_recovery_periods = new.bound_recovery_periods
+
+        groups.append(Group("service", "FS", lambda: self.config, set_service, SERVICE_FIELDS))
+        return ParameterTable(groups)
+
+    def _load_parameters(self) -> None:
+        """The values set over MAVLink in earlier runs (``params_file``), applied at start."""
+        path = self.config.params_file
+        if path is None:
+            return
+        values = load_parm(path)
+        for name, value in values.items():
+            try:
+                self.parameters.set(name, value)
+            except ParamRefused as exc:
+                raise ConfigError(f"{path}: {exc}", key="service.params_file") from None
+        self._param_values = dict(values)
+        if values:
+            log.info("%d parameters loaded from %s", len(values), path)
+
+    def _on_param_set(self, name: str, value: float) -> None:
+        """A ground station's PARAM_SET: applied at this period boundary, persisted, an event;
+        refused with the reason as STATUSTEXT and event (the link answers the value in force)."""
+        old = self.parameters.value(name)
+        try:
+            new = self.parameters.set(name, value, tracking=self.modes.mode == Mode.TRACKING)
+        except ParamRefused as exc:
+            log.warning("PARAM_SET refused: %s", exc)
+            self.param_refused += 1
+            self.link.send_statustext(f"{name} refused: {exc}"[:50])
+            self._publish_events([Event("param_refused", str(exc))])
+            return
+        if new != old:
+            self._param_values[name] = new
+            if self.config.params_file is not None:
+                save_parm(self.config.params_file, self._param_values)
+        log.info("parameter %s: %g -> %g", name, old, new)
+        self.link.send_statustext(f"{name} = {new:g}"[:50])
+        self._publish_events([Event("param_set", f"{name} {old:g} -> {new:g}")])
 
     def _on_state_rejected(self) -> None:
         self._publish_events(self.modes.state_rejected())
@@ -363,6 +460,8 @@ class ControlService:
             "overruns": self.clock.overruns,
             "overrun_times_s": [round(k * self.dt, 3) for k in self.clock.overrun_ticks],
             "mode": self.modes.mode.label, "vehicle_refused": self.modes.refused,
+            "parameters": {"count": len(self.parameters), "set": dict(self._param_values),
+                           "refused": self.param_refused, "file": self.config.params_file},
             "frames_rejected": self.link.frames_rejected,
             "rejected_by_reason": self.link.rejected_by_reason(),
             "unknown_messages": sum(ep.unknown.values()),  # well-formed, of ids this dialect lacks

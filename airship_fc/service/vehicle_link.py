@@ -25,6 +25,16 @@ from airship_fc.service.config import ServiceConfig
 STATE_MESSAGES = frozenset({"AIRSHIP_STATE", "ODOMETRY", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"})
 
 
+PARAM_MESSAGES = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"})
+
+
+def _param_id(raw) -> str:
+    """A param_id as text: 16 bytes, NUL-padded (not terminated when all 16 are used)."""
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return raw.split("\x00", 1)[0]
+
+
 class VehicleLink:
     """``on_state(state)`` is called for every valid decoded state of the vehicle,
     ``on_state_rejected()`` for every decoded state that failed validation,
@@ -48,6 +58,10 @@ class VehicleLink:
         #: ``on_actuator_status(positions)`` (ACTUATOR_OUTPUT_STATUS, SI units, the set's order)
         self.on_air_data = on_air_data
         self.on_actuator_status = on_actuator_status
+        #: the parameter table a ground station reads and sets, and ``on_param_set(name, value)``
+        #: which applies a PARAM_SET (the service sets both)
+        self.parameters = None
+        self.on_param_set = None
         #: ``on_vehicle_type(mav_type)`` once, at the vehicle's first HEARTBEAT
         self.on_vehicle_type = on_vehicle_type
         self.vehicle_type: int | None = None
@@ -81,6 +95,9 @@ class VehicleLink:
             return
         if name == "COMMAND_LONG":
             self._on_command(msg)
+            return
+        if name in PARAM_MESSAGES:
+            self._on_param(msg, name)
             return
         if name in ("AIRSHIP_AIR_DATA", "ACTUATOR_OUTPUT_STATUS"):
             self._on_actuator_message(msg, name, src)
@@ -138,14 +155,59 @@ class VehicleLink:
         self.heard.set()
         self.on_output(m, now)
 
-    def _on_command(self, msg) -> None:
+    def _for_us_from_allowed(self, msg) -> bool:
+        """Addressed to this component (or to all), from a listed command source (else counted)."""
         cfg = self.config
         if msg.target_system not in (0, cfg.system_id) or msg.target_component not in (0, cfg.component_id):
-            return  # for another system or component
+            return False  # for another system or component
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if not any(s == src[0] and c in (0, src[1]) for s, c in cfg.command_sources):
             self.rejected["command_from_unlisted_source"] += 1
-            return  # not answered: an unlisted sender learns nothing
+            return False  # not answered: an unlisted sender learns nothing
+        return True
+
+    def _on_param(self, msg, name: str) -> None:
+        """The parameter microservice (mavlink.io/en/services/parameter.html): the list is sent
+        whole, a read answered by name (or by index when param_index >= 0), a set answered
+        with the value in force — the new one, or on refusal the unchanged one plus a
+        STATUSTEXT saying why. A read of an unknown name is not answered (the spec's rule)."""
+        table = self.parameters
+        if table is None or not self._for_us_from_allowed(msg):
+            return
+        if name == "PARAM_REQUEST_LIST":
+            for i in range(len(table)):
+                self._send_param(i)
+            return
+        if name == "PARAM_REQUEST_READ":
+            if msg.param_index >= 0:
+                if msg.param_index < len(table):
+                    self._send_param(msg.param_index)
+                else:
+                    self.rejected["param_index_unknown"] += 1
+                return
+            pid = _param_id(msg.param_id)
+            if pid in table.by_name:
+                self._send_param(table.index(pid))
+            else:
+                self.rejected["param_unknown"] += 1
+            return
+        pid = _param_id(msg.param_id)  # PARAM_SET
+        if pid not in table.by_name:
+            self.rejected["param_unknown"] += 1
+            self.send_statustext(f"param {pid} unknown"[:50])
+            return
+        self.on_param_set(pid, float(msg.param_value))
+        self._send_param(table.index(pid))
+
+    def _send_param(self, index: int) -> None:
+        table = self.parameters
+        p = table.params[index]
+        self.endpoint.send(messages.param_value(p.name, table.value(p.name), p.integer, len(table), index))
+
+    def _on_command(self, msg) -> None:
+        if not self._for_us_from_allowed(msg):
+            return
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
         handler = self.commands.get(msg.command)
         result = mavlink.MAV_RESULT_UNSUPPORTED if handler is None else handler(msg)
         self.endpoint.send(messages.command_ack(msg.command, result, *src))
