@@ -47,7 +47,7 @@ def test_a_set_goes_through_the_scenarios_validation_and_a_refusal_changes_nothi
                              ("FS_PERIODS", 0, "integer >= 1"),
                              ("FS_PERIODS", 2.5, "must be an integer"),
                              ("FTSS_ALPHA1", math.nan, "not a finite number"),
-                             ("NO_SUCH_PARAM", 1.0, "no parameter")]:
+                             ("NO_SUCH_PARAM", 1.0, "no such parameter")]:
         with pytest.raises(ParamRefused, match=why):
             t.set(name, value)
     assert {p.name: t.value(p.name) for p in t.params} == before
@@ -76,7 +76,7 @@ def test_the_parameter_file_round_trips_and_names_a_bad_line(tmp_path):
     with pytest.raises(ParamRefused, match="bad.parm:2: expected NAME VALUE"):
         load_parm(tmp_path / "bad.parm")
     (tmp_path / "unknown.parm").write_text("FTSS_ALPHA9 0.2\n")
-    with pytest.raises(Exception, match="unknown.parm: no parameter 'FTSS_ALPHA9'"):
+    with pytest.raises(Exception, match="unknown.parm: 'FTSS_ALPHA9': no such parameter"):
         _table(params_file=str(tmp_path / "unknown.parm"))
 
 
@@ -177,7 +177,7 @@ def test_a_ground_station_lists_reads_and_sets_parameters_through_the_sitl(tmp_p
         got = gcs.receive(5.0, until=lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "FTSS_P1")
         assert _values(got)[-1].param_value == pytest.approx(0.65)
         got += gcs.receive(1.0, until=lambda m: m.get_type() == "STATUSTEXT" and "FTSS_P1" in m.text)
-        assert any(m.get_type() == "STATUSTEXT" and "FTSS_P1 refused" in m.text for m in got)
+        assert any(m.get_type() == "STATUSTEXT" and m.text.startswith("FTSS_P1: 1.5 refused: Lemma 3") for m in got)
         # the bound schedule while tracking: refused
         gcs.send(mavlink.MAVLink_param_set_message(1, 191, b"BND_W0_N", 60.0, mavlink.MAV_PARAM_TYPE_REAL32))
         got = gcs.receive(5.0, until=lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "BND_W0_N")

@@ -176,14 +176,14 @@ class ParameterTable:
         validation, not while tracking); then nothing changed."""
         p = self.by_name.get(name)
         if p is None:
-            raise ParamRefused(f"no parameter {name!r}")
+            raise ParamRefused("no such parameter", key=name)
         if not math.isfinite(value):
-            raise ParamRefused(f"{name}: {value} is not a finite number")
+            raise ParamRefused(f"{value} is not a finite number", key=name)
         if tracking and not p.in_flight:
-            raise ParamRefused(f"{name} cannot change while tracking: switch to standby first")
+            raise ParamRefused("cannot change while tracking: switch to standby first", key=name)
         if p.integer:
             if value != round(value):
-                raise ParamRefused(f"{name} must be an integer, got {value}")
+                raise ParamRefused(f"must be an integer, got {value}", key=name)
             value = int(round(value))
         g = self.groups[p.group]
         obj = g.get()
@@ -195,8 +195,8 @@ class ParameterTable:
             new_field = tuple(vec)
         try:
             new = dataclasses.replace(obj, **{p.field: new_field})
-        except ConfigError as exc:
-            raise ParamRefused(f"{name} = {value:g} refused: {exc}") from None
+        except ConfigError as exc:  # the key it names is the scenario's (gains.ftss.p1): said as well
+            raise ParamRefused(f"{value:g} refused: {exc.message} ({exc.key})", key=name) from None
         g.apply(new)
         return self.value(name)
 

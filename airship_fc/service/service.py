@@ -276,7 +276,7 @@ class ControlService:
             try:
                 self.parameters.set(name, value)
             except ParamRefused as exc:
-                raise ConfigError(f"{path}: {exc}", key="service.params_file") from None
+                raise ConfigError(f"{path}: {exc}", key="service.params_file") from None  # names the parameter
         self._param_values = dict(values)
         if values:
             log.info("%d parameters loaded from %s", len(values), path)
@@ -290,7 +290,7 @@ class ControlService:
         except ParamRefused as exc:
             log.warning("PARAM_SET refused: %s", exc)
             self.param_refused += 1
-            self.link.send_statustext(f"{name} refused: {exc}"[:50])
+            self.link.send_statustext(f"{name}: {exc.message}"[:50])
             self._publish_events([Event("param_refused", str(exc))])
             return
         if new != old:

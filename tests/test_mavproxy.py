@@ -1,0 +1,99 @@
+"""MAVProxy — the real ground station, installed by the README's test command — on the SITL's
+ground-station output, operating the service behind it (component 191): what an operator types."""
+
+import queue
+import re
+import subprocess
+import sys
+import sysconfig
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from airship_fc.service.parameters import load_parm
+from tests.mavlink_peer import LOOPBACK, finish, free_port, start_service, start_sitl, summary, zenoh_endpoint
+from tests.test_telemetry import Listener
+
+#: installed with this interpreter's scripts (pip install --no-deps MAVProxy, the README's test command)
+MAVPROXY = Path(sysconfig.get_path("scripts")) / "mavproxy.py"
+
+
+class MavProxy:
+    """mavproxy.py as a subprocess: commands on its stdin, its console lines read as they come."""
+
+    def __init__(self, port: int, state_dir: Path, modules: str = "param"):
+        self.proc = subprocess.Popen(
+            [sys.executable, str(MAVPROXY), f"--master=udpin:{LOOPBACK}:{port}", "--target-system=1",
+             "--target-component=191", "--nowait", f"--state-basedir={state_dir}", f"--default-modules={modules}"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1)
+        self.lines: queue.Queue = queue.Queue()
+        self.seen: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            self.lines.put(line.rstrip())
+
+    def send(self, command: str) -> None:
+        self.proc.stdin.write(command + "\n")
+        self.proc.stdin.flush()
+
+    def expect(self, pattern: str, timeout_s: float = 20.0) -> re.Match:
+        """The first console line from now on matching ``pattern``; fails naming what was seen."""
+        rx = re.compile(pattern)
+        end = time.monotonic() + timeout_s
+        while True:
+            try:
+                line = self.lines.get(timeout=max(0.0, end - time.monotonic()))
+            except queue.Empty:
+                pytest.fail(f"MAVProxy never printed /{pattern}/; last lines: {self.seen[-15:]}")
+            self.seen.append(line)
+            m = rx.search(line)
+            if m:
+                return m
+
+    def close(self):
+        self.proc.terminate()
+        try:
+            self.proc.wait(10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+
+
+def test_mavproxy_fetches_shows_and_sets_parameters(tmp_path):
+    endpoint = zenoh_endpoint()
+    listener = Listener(endpoint, listen=True)
+    mp_port, port = free_port(), free_port()
+    sitl = start_sitl(port, "--out", f"udpout:{LOOPBACK}:{mp_port}", "--duration", "120")
+    fc = start_service(port, "--duration", "100", "--params", str(tmp_path / "airship.parm"),
+                       "--zenoh-connect", endpoint, "--zenoh-listen", zenoh_endpoint())
+    mp = MavProxy(mp_port, tmp_path / "mavproxy")
+    try:
+        mp.expect(r"Detected vehicle 1:191")
+        mp.send("param fetch")
+        mp.expect(r"Received 84 parameters")
+        mp.send("param show FTSS_ALPHA1")
+        assert float(mp.expect(r"^(?:MAV> )*FTSS_ALPHA1\s+(\S+)").group(1)) == pytest.approx(0.3)
+        # a gain: set, answered, in force — the service's own event on Zenoh says so
+        mp.send("param set FTSS_ALPHA1 0.5")
+        mp.expect(r"AP: FTSS_ALPHA1 = 0\.5")
+        mp.send("param show FTSS_ALPHA1")
+        assert float(mp.expect(r"^(?:MAV> )*FTSS_ALPHA1\s+(\S+)").group(1)) == pytest.approx(0.5)
+        event = listener.wait_for(1, "param_set events", lambda p: p["topic"] == "events" and p["event"] == "param_set")
+        assert event[0]["detail"] == "FTSS_ALPHA1 0.3 -> 0.5"
+        # out of range: refused, and MAVProxy is told so
+        mp.send("param set FTSS_P1 1.5")
+        mp.expect(r"AP: FTSS_P1: 1\.5 refused: Lemma 3")
+        mp.expect(r"Failed to set FTSS_P1 to 1\.5")
+    finally:
+        mp.close()
+        listener.close()
+        fc.terminate()
+        rc, out, err = finish(fc)
+        sitl.terminate()
+        finish(sitl)
+    assert load_parm(tmp_path / "airship.parm") == {"FTSS_ALPHA1": pytest.approx(0.5)}
+    s = summary(out)
+    assert s["parameters"]["refused"] >= 1 and s["parameters"]["set"] == {"FTSS_ALPHA1": pytest.approx(0.5)}
