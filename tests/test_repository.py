@@ -12,7 +12,10 @@ def test_ci_runs_the_readme_test_command():
     assert len(blocks) >= 2
     test_command = blocks[1].strip()
     assert "pytest" in test_command
-    assert test_command in (ROOT / ".ci" / "run").read_text()
+    ci = (ROOT / ".ci" / "run").read_text()
+    # CI runs the README's block itself (extracted, then eval'ed), not a copy that could drift
+    assert 'blocks[1].strip()' in ci and 'eval "$command"' in ci
+    assert "MAVProxy==" in test_command  # the ground station of the end-to-end tests, installed by it
 
 
 def test_every_module_opens_with_a_docstring():
