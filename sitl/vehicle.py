@@ -55,7 +55,7 @@ from airship_fc.core.actuation import Actuation
 from airship_fc.core.kinematics import rot_zeta
 from airship_fc.errors import AirshipFcError
 from airship_fc.mavlink import messages
-from airship_fc.mavlink.enums import COMP_ID_AUTOPILOT, MAV_FRAME_BODY_FRD
+from airship_fc.mavlink.enums import COMP_ID_AUTOPILOT, COMP_ID_ONBOARD_COMPUTER, MAV_FRAME_BODY_FRD
 from airship_fc.mavlink.link import MavlinkEndpoint
 from airship_fc.mavlink.signing import load_key, signing_counters
 from airship_fc.mavlink.state import Home
@@ -96,6 +96,7 @@ class SimVehicle:
         self.speedup = float(speedup)
         self.system_id = system_id
         self.controller_system_id = controller_system_id
+        self.controller_mode: int | None = None  # the flight controller's, from its HEARTBEAT
         self.telemetry_every = max(1, round(1.0 / (telemetry_rate_hz * self.dt)))
         self.heartbeat_every = max(1, round(1.0 / self.dt))
         self.setpoint_timeout_steps = max(1, round(setpoint_timeout_s / self.dt))
@@ -140,6 +141,10 @@ class SimVehicle:
             # companion controller through the vehicle, and sees it, as with ArduPilot)
             self.endpoint.forward(bytes(msg.get_msgbuf()), exclude=addr)
         kind = msg.get_type()
+        if kind == "HEARTBEAT" and msg.get_srcComponent() == COMP_ID_ONBOARD_COMPUTER \
+                and msg.get_srcSystem() in (self.system_id, self.controller_system_id):
+            self.controller_mode = msg.custom_mode  # shown in this vehicle's own heartbeat
+            return
         if kind == "AIRSHIP_ACTUATOR_SETPOINT":
             self._on_actuator_setpoint(msg)
             return
@@ -251,7 +256,7 @@ class SimVehicle:
         """HEARTBEAT and SYS_STATUS, once a second."""
         if k % self.heartbeat_every != 0:
             return []
-        return [messages.vehicle_heartbeat()] + ([messages.vehicle_sys_status()] if "sys_status" in self.streams
+        return [messages.vehicle_heartbeat(self.controller_mode)] + ([messages.vehicle_sys_status()] if "sys_status" in self.streams
                                                   else [])
 
     def _send_outputs(self) -> None:

@@ -23,7 +23,7 @@ MAVPROXY = Path(sysconfig.get_path("scripts")) / "mavproxy.py"
 class MavProxy:
     """mavproxy.py as a subprocess: commands on its stdin, its console lines read as they come."""
 
-    def __init__(self, port: int, state_dir: Path, modules: str = "param"):
+    def __init__(self, port: int, state_dir: Path, modules: str = "link,param,mode"):
         self.proc = subprocess.Popen(
             [sys.executable, str(MAVPROXY), f"--master=udpin:{LOOPBACK}:{port}", "--target-system=1",
              "--target-component=191", "--nowait", f"--state-basedir={state_dir}", f"--default-modules={modules}"],
@@ -54,6 +54,21 @@ class MavProxy:
             if m:
                 return m
 
+    def expect_mode(self, name: str, timeout_s: float = 20.0) -> None:
+        """Until MAVProxy's prompt names mode ``name`` (it shows the vehicle heartbeat's mode):
+        asks for the mode list, whose output line starts with the prompt, until it does."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            self.send("mode")
+            try:
+                self.expect(r"Available modes", timeout_s=2.0)
+            except pytest.fail.Exception:
+                continue
+            if self.seen[-1].startswith(f"{name}> "):
+                return
+            time.sleep(0.2)  # the next heartbeat (1 Hz) brings the new mode
+        pytest.fail(f"MAVProxy never showed mode {name}; last lines: {self.seen[-10:]}")
+
     def close(self):
         self.proc.terminate()
         try:
@@ -62,7 +77,7 @@ class MavProxy:
             self.proc.kill()
 
 
-def test_mavproxy_fetches_shows_and_sets_parameters(tmp_path):
+def test_mavproxy_fetches_shows_and_sets_parameters_and_switches_modes_by_name(tmp_path):
     endpoint = zenoh_endpoint()
     listener = Listener(endpoint, listen=True)
     mp_port, port = free_port(), free_port()
@@ -75,18 +90,30 @@ def test_mavproxy_fetches_shows_and_sets_parameters(tmp_path):
         mp.send("param fetch")
         mp.expect(r"Received 84 parameters")
         mp.send("param show FTSS_ALPHA1")
-        assert float(mp.expect(r"^(?:MAV> )*FTSS_ALPHA1\s+(\S+)").group(1)) == pytest.approx(0.3)
+        assert float(mp.expect(r"^(?:\w+> )*FTSS_ALPHA1\s+(\S+)").group(1)) == pytest.approx(0.3)
         # a gain: set, answered, in force — the service's own event on Zenoh says so
         mp.send("param set FTSS_ALPHA1 0.5")
         mp.expect(r"AP: FTSS_ALPHA1 = 0\.5")
         mp.send("param show FTSS_ALPHA1")
-        assert float(mp.expect(r"^(?:MAV> )*FTSS_ALPHA1\s+(\S+)").group(1)) == pytest.approx(0.5)
+        assert float(mp.expect(r"^(?:\w+> )*FTSS_ALPHA1\s+(\S+)").group(1)) == pytest.approx(0.5)
         event = listener.wait_for(1, "param_set events", lambda p: p["topic"] == "events" and p["event"] == "param_set")
         assert event[0]["detail"] == "FTSS_ALPHA1 0.3 -> 0.5"
         # out of range: refused, and MAVProxy is told so
         mp.send("param set FTSS_P1 1.5")
         mp.expect(r"AP: FTSS_P1: 1\.5 refused: Lemma 3")
         mp.expect(r"Failed to set FTSS_P1 to 1\.5")
+        # modes by name: the service's AIRSHIP_MODE is numbered as ArduPilot Blimp's
+        mp.expect_mode("AUTO")  # tracking
+        mp.send("mode MANUAL")
+        mp.expect(r"DO_SET_MODE: ACCEPTED")
+        mp.expect_mode("MANUAL")  # standby
+        mp.send("mode AUTO")
+        mp.expect(r"DO_SET_MODE: ACCEPTED")
+        mp.expect_mode("AUTO")
+        mp.send("mode LOITER")  # not (yet) a mode of the service
+        mp.expect(r"DO_SET_MODE: DENIED")
+        modes = listener.wait_for(2, "mode_change events", lambda p: p["topic"] == "events" and p["event"] == "mode_change")
+        assert [m["detail"] for m in modes] == ["tracking -> standby (command)", "standby -> tracking (command)"]
     finally:
         mp.close()
         listener.close()

@@ -7,6 +7,7 @@ import re
 import pytest
 
 from airship_fc.errors import ConfigError
+from airship_fc.mavlink.enums import Mode
 from airship_fc.mavlink.signing import TELEMETRY_IDS, enable_signing, load_key
 from airship_fc.telemetry.zenoh_bus import open_session, subscribe
 from tests.mavlink_peer import (
@@ -97,14 +98,14 @@ def test_commands_need_a_good_signature_and_a_listed_source(tmp_path):
         acks = gcs.receive(wait_s, until=lambda m: m.get_type() == "COMMAND_ACK")
         return [m for m in acks if m.get_type() == "COMMAND_ACK"]
 
-    assert try_mode(gcs, 0) == []  # unsigned: refused, not answered
+    assert try_mode(gcs, Mode.STANDBY) == []  # unsigned: refused, not answered
     enable_signing(gcs.mav, b"\x01" * 32)
-    assert try_mode(gcs, 0) == []  # signed with another key: refused
+    assert try_mode(gcs, Mode.STANDBY) == []  # signed with another key: refused
     enable_signing(gcs.mav, load_key(key))
     stranger = Peer(system_id=42, component_id=190)
     enable_signing(stranger.mav, load_key(key))
-    assert try_mode(stranger, 0) == []  # good signature, but system 42 may not command
-    acks = try_mode(gcs, 0, wait_s=3.0)  # good signature from the listed source
+    assert try_mode(stranger, Mode.STANDBY) == []  # good signature, but system 42 may not command
+    acks = try_mode(gcs, Mode.STANDBY, wait_s=3.0)  # good signature from the listed source
     assert acks and acks[-1].result == mavlink.MAV_RESULT_ACCEPTED
     rc, out, err = finish(fc)
     sitl.terminate()

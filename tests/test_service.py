@@ -40,10 +40,12 @@ def test_lockstep_flight_over_mavlink_is_bit_identical_to_the_in_process_simulat
     for key in ("max_normalized_error", "bound_violations", "convergence_time_s", "convergence_spread",
                 "estimation_error_rms"):
         assert a[key] == b[key], key
-    # the tlog holds every setpoint that was sent
+    # the tlog holds every setpoint that was sent: one per step, and the same again when the
+    # vehicle re-sent a step whose setpoint it had not received in time (a loaded machine)
     setpoints = [m for _, m in read_tlog(tmp_path / "flight.tlog") if m.get_type() == "AIRSHIP_WRENCH_SETPOINT"]
-    assert len(setpoints) == 2000
-    np.testing.assert_array_equal([list(m.force) + list(m.torque) for m in setpoints], in_process.wrench)
+    assert sorted({m.step for m in setpoints}) == list(range(2000))
+    np.testing.assert_array_equal([list(m.force) + list(m.torque) for m in setpoints], in_process.wrench[
+        [m.step for m in setpoints]])
 
 
 def _truth_match(record, truth, tol_pos, tol_att, tol_vel):
@@ -141,7 +143,7 @@ def test_failsafe_when_telemetry_stops_and_recovery_when_it_resumes(tmp_path):
     assert 0.09 <= entry <= 0.25, f"failsafe entered {entry:.3f} s after the last state (10 periods = 0.1 s)"
     assert recovery <= 0.1, f"recovered {recovery:.3f} s after state resumed"
     status = [m for m in msgs if m.get_type() == "AIRSHIP_CONTROL_STATUS"]
-    assert 2 in [m.mode for m in status] and 1 in [m.mode for m in status if m._t_rx > back]  # failsafe, then tracking
+    assert Mode.FAILSAFE in [m.mode for m in status] and Mode.TRACKING in [m.mode for m in status if m._t_rx > back]  # failsafe, then tracking
     # No failsafe while state flowed. On a loaded machine this test's loop, or the service, may
     # not run for a failsafe time (seen beside a CPU hog): the service is then right to fall back,
     # but only around such a stall: from 10 periods after it began until shortly after it ended.
@@ -200,13 +202,13 @@ def test_operator_switches_modes_with_command_long():
     def script(t, k):
         vehicle.send(_state(k))
         if k == 30:
-            command(0, mav=vehicle.mav)  # from system 1: not a listed command source, ignored
+            command(Mode.STANDBY, mav=vehicle.mav)  # from system 1: not a listed command source, ignored
         if k == 50:
-            command(0)  # standby
+            command(Mode.STANDBY)
         if k == 100:
-            command(1)  # tracking
+            command(Mode.TRACKING)
         if k == 120:
-            command(0, cmd=mavlink.MAV_CMD_NAV_LAND)  # not ours
+            command(Mode.STANDBY, cmd=mavlink.MAV_CMD_NAV_LAND)  # not ours
 
     t0, msgs = _serve_fake_vehicle(vehicle, fc, script, 1.8)
     finish(fc)
@@ -215,7 +217,7 @@ def test_operator_switches_modes_with_command_long():
     assert acks[:2] == [(176, mavlink.MAV_RESULT_ACCEPTED)] * 2
     assert (mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_RESULT_UNSUPPORTED) in acks and len(acks) == 3
     modes = [m.mode for m in msgs if m.get_type() == "AIRSHIP_CONTROL_STATUS"]
-    assert 0 in modes and modes[-1] == 1
+    assert Mode.STANDBY in modes and modes[-1] == Mode.TRACKING
     # no setpoints while in standby: a gap of at least ~0.4 s between the two commands
     times = [m._t_rx for m in _setpoints(msgs)]
     assert max(np.diff(times)) > 0.35
@@ -301,7 +303,7 @@ def test_ardupilot_log_streamed_to_the_service(tmp_path):
     sp = _setpoints(got)
     assert sp and all(not any(m.force) and not any(m.torque) for m in sp)
     hb = [m for m in got if m.get_type() == "HEARTBEAT"]
-    assert hb[-1].custom_mode == 2 and hb[-1].type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER
+    assert hb[-1].custom_mode == Mode.FAILSAFE and hb[-1].type == mavlink.MAV_TYPE_AIRSHIP and hb[-1].get_srcComponent() == 191
 
 
 @pytest.mark.parametrize("url, message", [

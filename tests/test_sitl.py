@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from airship_fc.core.kinematics import rot_zeta
+from airship_fc.mavlink.enums import Mode
 from airship_fc.scenario import default_scenario_path
 from tests.mavlink_peer import LOOPBACK, Peer, finish, free_port, mavlink, start_sitl
 from tests.test_scenario import _to_toml
@@ -116,9 +117,9 @@ def test_a_ground_station_on_the_vehicle_output_sees_and_commands_the_service():
     try:
         got = gcs.receive(6.0, until=lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 191)
         hb = got[-1]
-        assert hb.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER and hb.custom_mode == 1
+        assert hb.type == mavlink.MAV_TYPE_AIRSHIP and hb.custom_mode == Mode.TRACKING
         gcs.target = (LOOPBACK, port)
-        gcs.send(mavlink.MAVLink_command_long_message(1, 191, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 0, 0, 0, 0, 0, 0))
+        gcs.send(mavlink.MAVLink_command_long_message(1, 191, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, Mode.STANDBY, 0, 0, 0, 0, 0))
         acks = [m for m in gcs.receive(2.0, until=lambda m: m.get_type() == "COMMAND_ACK")
                 if m.get_type() == "COMMAND_ACK"]
         status = [m for m in gcs.receive(0.5) if m.get_type() == "AIRSHIP_CONTROL_STATUS"]
@@ -129,7 +130,7 @@ def test_a_ground_station_on_the_vehicle_output_sees_and_commands_the_service():
         finish(sitl)
         gcs.close()
     assert len(acks) == 1 and acks[0].command == 176 and acks[0].result == mavlink.MAV_RESULT_ACCEPTED
-    assert status and status[-1].mode == 0
+    assert status and status[-1].mode == Mode.STANDBY
 
 
 def test_sensor_noise_has_the_configured_spread(calm_scenario):

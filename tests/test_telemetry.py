@@ -11,6 +11,7 @@ import pytest
 
 from airship_fc.analysis.flightlog import load_flight
 from airship_fc.errors import LinkError
+from airship_fc.mavlink.enums import Mode
 from airship_fc.mavlink.tlog import read_tlog
 from airship_fc.telemetry.jsonl import TelemetryLogError, read_telemetry_log
 from airship_fc.telemetry.zenoh_bus import open_session, subscribe
@@ -98,7 +99,7 @@ def _flight(tmp_path, seconds, endpoint, extra=(), listener_delay=None, gcs_comm
         # service before making events (the connection takes a few hundred ms to come up).
         if listener is not None:
             listener.wait_for(1, "samples of the service")
-        for mode in (0, 1):  # each command is answered before the next
+        for mode in (Mode.STANDBY, Mode.TRACKING):  # each command is answered before the next
             gcs.send(mavlink.MAVLink_command_long_message(1, 191, 176, 0, 1, mode, 0, 0, 0, 0, 0))
             acks = gcs.receive(3.0, until=lambda m: m.get_type() == "COMMAND_ACK" and m.command == 176)
             assert acks and acks[-1].get_type() == "COMMAND_ACK", f"mode {mode} not acknowledged"

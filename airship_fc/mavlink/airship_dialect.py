@@ -361,14 +361,14 @@ enums: Dict[str, Enum] = {}
 # AIRSHIP_MODE
 enums["AIRSHIP_MODE"] = Enum()
 enums["AIRSHIP_MODE"].bitmask = False
-AIRSHIP_MODE_STANDBY = 0
-enums["AIRSHIP_MODE"][0] = EnumEntry("AIRSHIP_MODE_STANDBY", """Running, sending no setpoints.""")
-AIRSHIP_MODE_TRACKING = 1
-enums["AIRSHIP_MODE"][1] = EnumEntry("AIRSHIP_MODE_TRACKING", """Observer and law running, setpoints sent every control period.""")
-AIRSHIP_MODE_FAILSAFE = 2
-enums["AIRSHIP_MODE"][2] = EnumEntry("AIRSHIP_MODE_FAILSAFE", """Stale or invalid state: the documented safe setpoint (zero wrench) is sent until valid state returns.""")
-AIRSHIP_MODE_ENUM_END = 3
-enums["AIRSHIP_MODE"][3] = EnumEntry("AIRSHIP_MODE_ENUM_END", """""")
+AIRSHIP_MODE_STANDBY = 1
+enums["AIRSHIP_MODE"][1] = EnumEntry("AIRSHIP_MODE_STANDBY", """Running, sending no setpoints: the airship is its autopilot's or pilot's (Blimp MANUAL).""")
+AIRSHIP_MODE_TRACKING = 5
+enums["AIRSHIP_MODE"][5] = EnumEntry("AIRSHIP_MODE_TRACKING", """Observer and law running, setpoints sent every control period: the reference or mission is flown (Blimp AUTO).""")
+AIRSHIP_MODE_FAILSAFE = 6
+enums["AIRSHIP_MODE"][6] = EnumEntry("AIRSHIP_MODE_FAILSAFE", """Stale or invalid state: the documented safe setpoint (zero wrench) is sent until valid state returns (Blimp HOLD: stop moving).""")
+AIRSHIP_MODE_ENUM_END = 7
+enums["AIRSHIP_MODE"][7] = EnumEntry("AIRSHIP_MODE_ENUM_END", """""")
 
 # AIRSHIP_FAILSAFE_FLAGS
 enums["AIRSHIP_FAILSAFE_FLAGS"] = Enum()

@@ -281,25 +281,25 @@ class ControlService:
         if values:
             log.info("%d parameters loaded from %s", len(values), path)
 
-    def _on_param_set(self, name: str, value: float) -> None:
+    def _on_param_set(self, name: str, value: float) -> str:
         """A ground station's PARAM_SET: applied at this period boundary, persisted, an event;
-        refused with the reason as STATUSTEXT and event (the link answers the value in force)."""
+        refused with the reason as event. Returns the STATUSTEXT the link sends after its
+        PARAM_VALUE answer (the value in force)."""
         old = self.parameters.value(name)
         try:
             new = self.parameters.set(name, value, tracking=self.modes.mode == Mode.TRACKING)
         except ParamRefused as exc:
             log.warning("PARAM_SET refused: %s", exc)
             self.param_refused += 1
-            self.link.send_statustext(f"{name}: {exc.message}"[:50])
             self._publish_events([Event("param_refused", str(exc))])
-            return
+            return f"{name}: {exc.message}"
         if new != old:
             self._param_values[name] = new
             if self.config.params_file is not None:
                 save_parm(self.config.params_file, self._param_values)
         log.info("parameter %s: %g -> %g", name, old, new)
-        self.link.send_statustext(f"{name} = {new:g}"[:50])
         self._publish_events([Event("param_set", f"{name} {old:g} -> {new:g}")])
+        return f"{name} = {new:g}"
 
     def _on_state_rejected(self) -> None:
         self._publish_events(self.modes.state_rejected())

@@ -196,8 +196,10 @@ class VehicleLink:
             self.rejected["param_unknown"] += 1
             self.send_statustext(f"param {pid} unknown"[:50])
             return
-        self.on_param_set(pid, float(msg.param_value))
-        self._send_param(table.index(pid))
+        text = self.on_param_set(pid, float(msg.param_value))
+        self._send_param(table.index(pid))  # the answer first, then what the operator reads
+        if text:
+            self.send_statustext(text[:50])
 
     def _send_param(self, index: int) -> None:
         table = self.parameters
