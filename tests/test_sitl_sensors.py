@@ -136,9 +136,11 @@ def test_a_real_time_service_flies_on_its_estimate(tmp_path):
     # it ends tracking; on a starved machine a late state may have sent it to the stale-state
     # failsafe, which is right then — never any other failsafe
     assert s["mode"] == "tracking" or all("stale" in e for e in s["failsafe_events"]), s
-    assert not any("stale" in e for e in s["failsafe_events"][:1])  # not at takeover
     assert s["estimator"]["outputs_ahrs"] > 200 and s["estimator"]["outputs_gnss"] > 20
     r = np.load(tmp_path / "rec.npz")
+    # not at takeover: the law ran in the first ten periods after the first estimate, one after
+    # the other (a failsafe later, on a starved machine, is allowed above; it needs 0.5 s stale)
+    assert r["step"].size >= 10 and np.all(np.diff(r["step"][:10]) == 1), r["step"][:10]
     assert (np.abs(r["e1"]) / r["varpi"]).max() < 1.0
 
 
