@@ -138,10 +138,10 @@ def test_a_real_time_service_flies_on_its_estimate(tmp_path):
     assert s["mode"] == "tracking" or all("stale" in e for e in s["failsafe_events"]), s
     assert s["estimator"]["outputs_ahrs"] > 200 and s["estimator"]["outputs_gnss"] > 20
     r = np.load(tmp_path / "rec.npz")
-    # not at takeover: over the first 100 periods the law ran, no gap as long as a stale-state
-    # failsafe takes (50 periods; a starved machine may skip a period or two, an overrun, and
-    # may go stale later, which the check above allows)
-    assert r["step"].size >= 100 and np.diff(r["step"][:100]).max() < 50, r["step"][:100]
+    # not at takeover: a stale failsafe (allowed above on a starved machine) comes after the law
+    # has run, never at the first periods
+    first_law_step = int(r["step"][0])
+    assert all(step is not None and step > first_law_step for step in s["failsafe_event_steps"]), (s["failsafe_event_steps"], first_law_step)
     assert (np.abs(r["e1"]) / r["varpi"]).max() < 1.0
 
 

@@ -124,6 +124,7 @@ class RealtimeClock:
         svc = self.service
         st = svc.period_state(time.monotonic())
         fresh = st is not None and time.monotonic() - st.received_s <= svc.stale_after_s
+        svc.modes.period_step = tick + self.offset  # the period's step, for what the machine logs now
         events = svc.modes.period(fresh)
         if svc.modes.restart and fresh and st.step is not None:
             # mission time is the vehicle's clock when it sends one (AIRSHIP_STATE.step): a

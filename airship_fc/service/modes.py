@@ -73,6 +73,10 @@ class ModeMachine:
         self.saturated = False
         self.rearms = 0
         self.history: list[str] = []  # "enter: <why>" / "exit", for the summary
+        #: the step of each history entry (``period_step``, which the service sets every period; None
+        #: before the first)
+        self.history_steps: list[int | None] = []
+        self.period_step: int | None = None
         #: why the vehicle is not controlled at all (not an airship), or None
         self.refused: str | None = None
 
@@ -85,7 +89,7 @@ class ModeMachine:
         self.refused = why
         self.requested = self.mode = Mode.STANDBY
         self.flags = FailsafeFlag(0)
-        self.history.append(f"vehicle refused: {why}")
+        self._log(f"vehicle refused: {why}")
         return [Event("vehicle_refused", why)]
 
     # -- the operator ----------------------------------------------------------------------
@@ -185,17 +189,21 @@ class ModeMachine:
         return []
 
     # -- transitions ------------------------------------------------------------------------
+    def _log(self, entry: str) -> None:
+        self.history.append(entry)
+        self.history_steps.append(self.period_step)
+
     def _enter(self, flag: FailsafeFlag, why: str) -> list[Event]:
         self.flags |= flag
         if self.mode == Mode.FAILSAFE:
             return []
         self.mode = Mode.FAILSAFE
-        self.history.append(f"enter: {why}")
+        self._log(f"enter: {why}")
         return [Event("failsafe_enter", why)]
 
     def _leave(self) -> list[Event]:
         self.flags = FailsafeFlag(0)
         self.mode = self.requested
         self.restart = True
-        self.history.append("exit")
+        self._log("exit")
         return [Event("failsafe_exit", f"valid state again; back to {self.mode.label}")]

@@ -322,7 +322,7 @@ class ControlService:
         """The control period of reference step ``k_ref`` (the clock decided it is due), with
         ``state`` (None: no fresh one) and the mode machine's ``events`` of this period; the
         current mode's setpoint is sent unless ``send`` is false (standby in real time)."""
-        self._step = k_ref
+        self._step = self.modes.period_step = k_ref
         self._publish_events(events)
         if send:
             c0 = time.perf_counter()
@@ -467,6 +467,7 @@ class ControlService:
             "unknown_messages": sum(ep.unknown.values()),  # well-formed, of ids this dialect lacks
             "signing": signing_counters(ep.mav),
             "failsafe_events": list(self.modes.history),
+            "failsafe_event_steps": list(self.modes.history_steps),
             "bound_rearms": self.modes.rearms,
             "saturated_periods": self.saturated_periods,
             "period_jitter": self.jitter.summary_ms(), "state_to_setpoint_latency": self.latency.summary_ms(),
