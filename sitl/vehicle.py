@@ -55,7 +55,12 @@ from airship_fc.core.actuation import Actuation
 from airship_fc.core.kinematics import rot_zeta
 from airship_fc.errors import AirshipFcError
 from airship_fc.mavlink import messages
-from airship_fc.mavlink.enums import COMP_ID_AUTOPILOT, COMP_ID_ONBOARD_COMPUTER, MAV_FRAME_BODY_FRD
+from airship_fc.mavlink.enums import (
+    COMP_ID_AUTOPILOT,
+    COMP_ID_ONBOARD_COMPUTER,
+    MAV_FRAME_BODY_FRD,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+)
 from airship_fc.mavlink.link import MavlinkEndpoint
 from airship_fc.mavlink.signing import load_key, signing_counters
 from airship_fc.mavlink.state import Home
@@ -97,6 +102,7 @@ class SimVehicle:
         self.system_id = system_id
         self.controller_system_id = controller_system_id
         self.controller_mode: int | None = None  # the flight controller's, from its HEARTBEAT
+        self.controller_armed = False
         self.telemetry_every = max(1, round(1.0 / (telemetry_rate_hz * self.dt)))
         self.heartbeat_every = max(1, round(1.0 / self.dt))
         self.setpoint_timeout_steps = max(1, round(setpoint_timeout_s / self.dt))
@@ -144,6 +150,7 @@ class SimVehicle:
         if kind == "HEARTBEAT" and msg.get_srcComponent() == COMP_ID_ONBOARD_COMPUTER \
                 and msg.get_srcSystem() in (self.system_id, self.controller_system_id):
             self.controller_mode = msg.custom_mode  # shown in this vehicle's own heartbeat
+            self.controller_armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
             return
         if kind == "AIRSHIP_ACTUATOR_SETPOINT":
             self._on_actuator_setpoint(msg)
@@ -256,7 +263,7 @@ class SimVehicle:
         """HEARTBEAT and SYS_STATUS, once a second."""
         if k % self.heartbeat_every != 0:
             return []
-        return [messages.vehicle_heartbeat(self.controller_mode)] + ([messages.vehicle_sys_status()] if "sys_status" in self.streams
+        return [messages.vehicle_heartbeat(self.controller_mode, self.controller_armed)] + ([messages.vehicle_sys_status()] if "sys_status" in self.streams
                                                   else [])
 
     def _send_outputs(self) -> None:

@@ -23,7 +23,7 @@ MAVPROXY = Path(sysconfig.get_path("scripts")) / "mavproxy.py"
 class MavProxy:
     """mavproxy.py as a subprocess: commands on its stdin, its console lines read as they come."""
 
-    def __init__(self, port: int, state_dir: Path, modules: str = "link,param,mode"):
+    def __init__(self, port: int, state_dir: Path, modules: str = "link,param,mode,arm"):
         self.proc = subprocess.Popen(
             [sys.executable, str(MAVPROXY), f"--master=udpin:{LOOPBACK}:{port}", "--target-system=1",
              "--target-component=191", "--nowait", f"--state-basedir={state_dir}", f"--default-modules={modules}"],
@@ -77,7 +77,7 @@ class MavProxy:
             self.proc.kill()
 
 
-def test_mavproxy_fetches_shows_and_sets_parameters_and_switches_modes_by_name(tmp_path):
+def test_mavproxy_sets_parameters_switches_modes_by_name_and_arms(tmp_path):
     endpoint = zenoh_endpoint()
     listener = Listener(endpoint, listen=True)
     mp_port, port = free_port(), free_port()
@@ -112,6 +112,11 @@ def test_mavproxy_fetches_shows_and_sets_parameters_and_switches_modes_by_name(t
         mp.expect_mode("AUTO")
         mp.send("mode LOITER")  # not (yet) a mode of the service
         mp.expect(r"DO_SET_MODE: DENIED")
+        # disarm and arm: MAVProxy reads ARMED / DISARMED from the heartbeat
+        mp.send("disarm")
+        mp.expect(r"DISARMED")
+        mp.send("arm throttle")
+        mp.expect(r"(?<!DIS)ARMED")
         modes = listener.wait_for(2, "mode_change events", lambda p: p["topic"] == "events" and p["event"] == "mode_change")
         assert [m["detail"] for m in modes] == ["tracking -> standby (command)", "standby -> tracking (command)"]
     finally:

@@ -67,6 +67,9 @@ MAV_FRAME_LOCAL_NED = mavlink.MAV_FRAME_LOCAL_NED
 #: ODOMETRY.child_frame_id values whose velocity is in body axes (the rest: NED).
 BODY_VELOCITY_FRAMES = frozenset({mavlink.MAV_FRAME_BODY_FRD, mavlink.MAV_FRAME_LOCAL_FRD, mavlink.MAV_FRAME_BODY_NED})
 MAV_TYPE_AIRSHIP = mavlink.MAV_TYPE_AIRSHIP
+MAV_MODE_FLAG_SAFETY_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+MAV_RESULT_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+MAV_RESULT_FAILED = mavlink.MAV_RESULT_FAILED
 
 
 def mav_type_name(mav_type: int) -> str:

@@ -45,14 +45,15 @@ def time_usec(step: int, dt_s: float) -> int:
 
 
 # -- the control service ---------------------------------------------------------------------
-def service_heartbeat(mode: Mode):
+def service_heartbeat(mode: Mode, armed: bool = True):
     """HEARTBEAT of the service, the airship's flight controller (component 191): MAV_TYPE_AIRSHIP,
     a generic autopilot, custom mode = AIRSHIP_MODE (numbered as ArduPilot Blimp's), so that a
     ground station addressing component 191 (MAVProxy ``--target-component 191``) takes it for
     the autopilot it commands and names its mode. It was MAV_TYPE_ONBOARD_CONTROLLER, which
     pymavlink and MAVProxy skip as "not a vehicle": no mode was ever shown."""
-    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-                                                        if mode == Mode.TRACKING else 0)
+    base = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            | (mavlink.MAV_MODE_FLAG_GUIDED_ENABLED if mode == Mode.TRACKING else 0)
+            | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0))
     return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_AIRSHIP, mavlink.MAV_AUTOPILOT_GENERIC,
                                              base, int(mode), _SYSTEM_STATUS[mode], 3)
 
@@ -136,15 +137,16 @@ def command_ack(command: int, result: int, target_system: int, target_component:
 
 
 # -- the vehicle (SITL) ------------------------------------------------------------------------
-def vehicle_heartbeat(controller_mode: int | None = None):
+def vehicle_heartbeat(controller_mode: int | None = None, armed: bool = False):
     """HEARTBEAT of the SITL: an airship, a generic autopilot, guided by its companion. Its
     custom mode is the flight controller's (the service's HEARTBEAT, AIRSHIP_MODE: numbered as
     ArduPilot Blimp's, so MAVProxy and QGroundControl name it), STANDBY (MANUAL) before one is
     heard — a ground station takes the mode it shows from the vehicle's heartbeat, not from a
     companion's."""
     mode = int(Mode.STANDBY if controller_mode is None else controller_mode)
-    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-                                                        if mode == Mode.TRACKING else 0)
+    base = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            | (mavlink.MAV_MODE_FLAG_GUIDED_ENABLED if mode == Mode.TRACKING else 0)
+            | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0))
     return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_AIRSHIP, mavlink.MAV_AUTOPILOT_GENERIC, base, mode,
                                              mavlink.MAV_STATE_ACTIVE, 3)
 

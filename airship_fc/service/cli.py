@@ -45,6 +45,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle-sysid", type=int, default=None, help="the vehicle's system id (default: first heard)")
     p.add_argument("--params", default=None, metavar="FILE",
                    help="parameters set over MAVLink persist here (NAME VALUE lines), loaded at start")
+    p.add_argument("--disarmed", action="store_true",
+                   help="start disarmed: a ground station arms it (MAV_CMD_COMPONENT_ARM_DISARM, after the checks)")
     p.add_argument("--allow-non-airship", action="store_true", default=None,
                    help="control a vehicle whose HEARTBEAT type is not an airship (refused by default)")
     p.add_argument("--realtime-priority", type=int, default=None, metavar="N",
@@ -77,6 +79,8 @@ def config_from_args(args) -> ServiceConfig:
     tel = {k: tuple(v) if isinstance(v, list) else v for k, v in tel.items()}
     if args.no_telemetry:
         tel["enabled"] = False
+    if args.disarmed:
+        changes["arm_at_start"] = False
     if tel:
         changes["telemetry"] = dataclasses.replace(cfg.telemetry, **tel)
     if args.home:

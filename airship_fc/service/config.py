@@ -79,6 +79,9 @@ class ServiceConfig:
     #: control a vehicle whose HEARTBEAT type is not MAV_TYPE_AIRSHIP (a multicopter SITL, a
     #: test rig); off: such a vehicle is refused, never sent a setpoint
     allow_non_airship: bool = check(False, Flag())
+    #: armed at start (the SITL demo flies at once); false: a ground station arms it
+    #: (MAV_CMD_COMPONENT_ARM_DISARM, after the arming checks)
+    arm_at_start: bool = check(True, Flag())
     home: tuple[float, float, float] | None = check(None, Numbers(3, optional=True, expected="[lat_deg, lon_deg, alt_m]"))
     status_rate_hz: float = check(10.0, Number(gt=0))
     duration_s: float | None = check(None, _SECONDS)

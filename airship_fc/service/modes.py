@@ -57,7 +57,7 @@ class ModeMachine:
     """
 
     def __init__(self, requested: Mode = Mode.TRACKING, *, lockstep: bool = False, failsafe_periods: int = 50,
-                 bound_recovery_periods: int = 100):
+                 bound_recovery_periods: int = 100, armed: bool = True):
         if requested not in (Mode.STANDBY, Mode.TRACKING):
             raise ValueError(f"the operator requests standby or tracking, not {requested!r}")
         self.lockstep = lockstep
@@ -77,20 +77,45 @@ class ModeMachine:
         #: before the first)
         self.history_steps: list[int | None] = []
         self.period_step: int | None = None
+        #: armed: setpoints may be sent; disarmed, none is, whatever the mode (MAV_CMD_COMPONENT_ARM_DISARM)
+        self.armed = armed
         #: why the vehicle is not controlled at all (not an airship), or None
         self.refused: str | None = None
 
     # -- the vehicle -----------------------------------------------------------------------
     def refuse_vehicle(self, why: str) -> list[Event]:
         """The vehicle is not one this service may control: STANDBY (no setpoints) for good,
-        whatever was requested; :meth:`command` refuses TRACKING from now on."""
+        whatever was requested, and disarmed; :meth:`command` refuses TRACKING from now on."""
         if self.refused is not None:
             return []
         self.refused = why
+        self.armed = False
         self.requested = self.mode = Mode.STANDBY
         self.flags = FailsafeFlag(0)
         self._log(f"vehicle refused: {why}")
         return [Event("vehicle_refused", why)]
+
+    # -- arming ----------------------------------------------------------------------------
+    @property
+    def sends(self) -> bool:
+        """Whether this period sends a setpoint: armed and not in standby."""
+        return self.armed and self.mode != Mode.STANDBY
+
+    def arm(self) -> list[Event]:
+        """Armed (the service checked it may be): tracking restarts observer and law."""
+        if self.armed:
+            return []
+        self.armed = True
+        self.restart = True
+        self._log("armed")
+        return [Event("armed", f"mode {self.mode.label}")]
+
+    def disarm(self) -> list[Event]:
+        if not self.armed:
+            return []
+        self.armed = False
+        self._log("disarmed")
+        return [Event("disarmed", f"mode {self.mode.label}")]
 
     # -- the operator ----------------------------------------------------------------------
     def command(self, mode: Mode) -> list[Event]:

@@ -27,6 +27,8 @@ from airship_fc.core.observers import FLIGHT_DEFAULT_OBSERVER, OBSERVERS
 from airship_fc.errors import ConfigError, InvalidStateError, LinkError
 from airship_fc.mavlink import messages
 from airship_fc.mavlink.enums import ALL_AXES_VALID, MAV_TYPE_AIRSHIP, Law, Mode, mav_type_name
+from airship_fc.mavlink.enums import MAV_RESULT_ACCEPTED as ACCEPTED
+from airship_fc.mavlink.enums import MAV_RESULT_FAILED as FAILED
 from airship_fc.mavlink.link import parse_url
 from airship_fc.mavlink.messages import axes_mask
 from airship_fc.mavlink.signing import signing_counters
@@ -87,7 +89,7 @@ class ControlService:
         self.dt = scenario.control_dt
         self.modes = ModeMachine(Mode.TRACKING if config.mode == "tracking" else Mode.STANDBY,
                                  lockstep=config.lockstep, failsafe_periods=config.failsafe_periods,
-                                 bound_recovery_periods=config.bound_recovery_periods)
+                                 bound_recovery_periods=config.bound_recovery_periods, armed=config.arm_at_start)
         # with [sensors] the vehicle streams sensor outputs and the service estimates its state
         self.estimation = None
         if scenario.sensors is not None:
@@ -113,6 +115,7 @@ class ControlService:
         self._param_values: dict[str, float] = {}  # what was set over MAVLink (persisted)
         self.parameters = self._parameter_table()
         self.link.parameters, self.link.on_param_set = self.parameters, self._on_param_set
+        self.link.on_arm = self._on_arm
         self._load_parameters()
         self.state: VehicleState | None = None
         self.jitter, self.latency, self.compute = DurationStats(), DurationStats(), DurationStats()
@@ -301,6 +304,42 @@ class ControlService:
         self._publish_events([Event("param_set", f"{name} {old:g} -> {new:g}")])
         return f"{name} = {new:g}"
 
+    # -- arming ----------------------------------------------------------------------------
+    def arming_checks(self) -> list[str]:
+        """Why the service may not arm now (empty: it may): what ArduPilot calls pre-arm checks."""
+        why = []
+        if self.modes.refused is not None:
+            why.append("not an airship")
+        if not self.link.heard.is_set():
+            why.append("no vehicle heard")
+        st = self.state
+        if st is None:
+            why.append("no valid state (position fix)")
+        elif time.monotonic() - st.received_s > self.stale_after_s:
+            why.append(f"state stale ({time.monotonic() - st.received_s:.1f} s old)")
+        else:  # the reference where the mission is now: tracking would start from there
+            e1 = st.y - self.controller.reference.evaluate((self._step or 0) * self.dt)[0]
+            w0 = np.asarray(self.controller.base_bound.initial)
+            far = np.abs(e1[:3]) > w0[:3]
+            if far.any():
+                why.append("vehicle outside the bound of the reference start "
+                           f"({', '.join(f'{abs(v):.0f} m' for v in e1[:3][far])})")
+        return why
+
+    def _on_arm(self, arm: bool, force: bool) -> tuple[int, str | None]:
+        """MAV_CMD_COMPONENT_ARM_DISARM: (MAV_RESULT, STATUSTEXT or None). Disarming always
+        succeeds; arming only when :meth:`arming_checks` pass, or forced (param2 = 21196, as
+        ArduPilot) — never for a refused vehicle."""
+        if not arm:
+            self._publish_events(self.modes.disarm())
+            return ACCEPTED, "airship_fc: disarmed"
+        failing = self.arming_checks()
+        if failing and (not force or self.modes.refused is not None):
+            log.warning("arming refused: %s", "; ".join(failing))
+            return FAILED, ("PreArm: " + failing[0])[:50]
+        self._publish_events(self.modes.arm())
+        return ACCEPTED, "airship_fc: armed" + (" (forced)" if failing else "")
+
     def _on_state_rejected(self) -> None:
         self._publish_events(self.modes.state_rejected())
 
@@ -340,6 +379,8 @@ class ControlService:
     def _output(self, k_ref: int, state: VehicleState | None) -> tuple[np.ndarray, int]:
         """What the current mode sends for reference step ``k_ref``: (wrench, valid mask)."""
         mode = self.modes.mode
+        if not self.modes.armed:
+            return np.zeros(6), 0  # disarmed: nothing commanded (in lockstep valid_mask 0 keeps the clock going)
         if mode == Mode.FAILSAFE:
             lim = self.controller.limiter  # down to zero, no faster than the actuators' slew rate
             return (np.zeros(6) if lim is None else np.array(lim.apply(_ZERO))), ALL_AXES_VALID
@@ -459,7 +500,7 @@ class ControlService:
             "gc": self.gc.summary(), "steps": self.steps_done,
             "overruns": self.clock.overruns,
             "overrun_times_s": [round(k * self.dt, 3) for k in self.clock.overrun_ticks],
-            "mode": self.modes.mode.label, "vehicle_refused": self.modes.refused,
+            "mode": self.modes.mode.label, "armed": self.modes.armed, "vehicle_refused": self.modes.refused,
             "parameters": {"count": len(self.parameters), "set": dict(self._param_values),
                            "refused": self.param_refused, "file": self.config.params_file},
             "frames_rejected": self.link.frames_rejected,
@@ -498,7 +539,7 @@ class ControlService:
 
     async def _heartbeat_loop(self) -> None:
         while not self._stop.is_set():
-            self.link.send_heartbeat(self.modes.mode)
+            self.link.send_heartbeat(self.modes.mode, self.modes.armed)
             try:
                 await asyncio.wait_for(self._stop.wait(), 1.0)
             except asyncio.TimeoutError:

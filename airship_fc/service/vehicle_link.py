@@ -76,7 +76,10 @@ class VehicleLink:
         self.rejected: Counter = Counter()  # what this side refused (wrong system, unlisted command source)
         self.heard = asyncio.Event()  # the vehicle's heartbeat or a valid state arrived
         #: command id -> handler(msg) -> MAV_RESULT; a command not here is answered UNSUPPORTED
-        self.commands = {mavlink.MAV_CMD_DO_SET_MODE: self._do_set_mode}
+        self.commands = {mavlink.MAV_CMD_DO_SET_MODE: self._do_set_mode,
+                         mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm}
+        #: ``on_arm(arm, force) -> (MAV_RESULT, STATUSTEXT or None)`` (the service sets it)
+        self.on_arm = None
 
     # -- receiving -------------------------------------------------------------------------
     def _on_message(self, msg, addr) -> None:
@@ -229,6 +232,18 @@ class VehicleLink:
             return mavlink.MAV_RESULT_DENIED
         return mavlink.MAV_RESULT_ACCEPTED
 
+    def _arm_disarm(self, msg) -> int:
+        """param1 = 1 arm, 0 disarm; param2 = 21196 forces arming past failed checks (ArduPilot's
+        magic number); a failed check is answered FAILED with a STATUSTEXT "PreArm: ...", as
+        ArduPilot does."""
+        p1, p2 = msg.param1, msg.param2
+        if self.on_arm is None or not math.isfinite(p1) or p1 not in (0.0, 1.0):
+            return mavlink.MAV_RESULT_DENIED
+        result, text = self.on_arm(p1 == 1.0, p2 == 21196.0)
+        if text:
+            self.send_statustext(text)
+        return result
+
     # -- sending ---------------------------------------------------------------------------
     def send_setpoint(self, step: int, dt_s: float, wrench_body, valid_mask: int = ALL_AXES_VALID) -> None:
         self.endpoint.send(messages.wrench_setpoint(step, dt_s, self.vehicle_system_id or 0,
@@ -241,8 +256,8 @@ class VehicleLink:
     def send_statustext(self, text: str) -> None:
         self.endpoint.send(messages.statustext(text))
 
-    def send_heartbeat(self, mode: Mode) -> None:
-        self.endpoint.send(messages.service_heartbeat(mode))
+    def send_heartbeat(self, mode: Mode, armed: bool = True) -> None:
+        self.endpoint.send(messages.service_heartbeat(mode, armed))
 
     def send_status(self, *args) -> None:
         """AIRSHIP_CONTROL_STATUS (arguments as :func:`airship_fc.mavlink.messages.control_status`)."""

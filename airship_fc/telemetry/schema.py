@@ -73,7 +73,7 @@ FIELDS: dict[str, dict[str, str]] = {
     "events": {
         "event": "bound_violation | bound_recovered | failsafe_enter | failsafe_exit | mode_change | "
                  "saturation_start | saturation_end | bound_rearmed | actuator_failed | bounds_infeasible | "
-                 "vehicle_refused | param_set | param_refused",
+                 "vehicle_refused | param_set | param_refused | armed | disarmed",
         "detail": "text",
     },
 }

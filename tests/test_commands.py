@@ -1,0 +1,120 @@
+"""Commands a ground station sends the service (through the SITL, as over a real autopilot):
+arming and disarming with ArduPilot's pre-arm semantics, over real UDP."""
+
+import pytest
+
+from airship_fc.mavlink.enums import Mode
+from airship_fc.service.modes import ModeMachine
+from tests.mavlink_peer import Peer, finish, mavlink, start_service, summary
+from tests.test_parameters import _gcs_via_sitl, _stop
+
+ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def test_a_disarmed_machine_sends_nothing_in_any_mode_and_arming_restarts_the_law():
+    m = ModeMachine(Mode.TRACKING, armed=False)
+    assert not m.sends and m.mode == Mode.TRACKING
+    m.tracking_started()
+    assert [e.name for e in m.arm()] == ["armed"] and m.sends and m.restart  # the law starts afresh
+    assert m.arm() == []
+    m.period(False)  # stale: failsafe sends (zero wrench, ramped)
+    assert m.mode == Mode.FAILSAFE and m.sends
+    assert [e.name for e in m.disarm()] == ["disarmed"] and not m.sends
+    m.command(Mode.STANDBY)  # in failsafe: where it returns to
+    m.arm()
+    assert m.sends and m.mode == Mode.FAILSAFE
+    m.period(True)  # fresh state again: back to standby, armed, sending nothing
+    assert m.mode == Mode.STANDBY and m.armed and not m.sends
+
+
+def _command(gcs, command, p1, p2=0.0):
+    gcs.send(mavlink.MAVLink_command_long_message(1, 191, command, 0, p1, p2, 0, 0, 0, 0, 0))
+    got = gcs.receive(5.0, until=lambda m: m.get_type() == "COMMAND_ACK" and m.command == command)
+    acks = [m for m in got if m.get_type() == "COMMAND_ACK" and m.command == command]
+    assert acks, f"command {command} not answered"
+    return acks[-1].result, got
+
+
+def _gcs_through(vehicle: Peer) -> Peer:
+    """A ground station (255/190) whose frames the fake ``vehicle`` routes to the service: it
+    sends from the vehicle's socket, as a vehicle forwards a GCS's frames."""
+    gcs = Peer(system_id=255, component_id=190, target=vehicle.target)
+    gcs.sock.close()
+    gcs.sock = vehicle.sock
+    return gcs
+
+
+def _heartbeats(gcs, until):
+    """The next heartbeats of both components (1: the SITL, 191: the service) satisfying ``until``."""
+    seen = {}
+    got = gcs.receive(10.0, until=lambda m: m.get_type() == "HEARTBEAT" and until(m)
+                      and seen.setdefault(m.get_srcComponent(), m) is not None and {1, 191} <= seen.keys())
+    return {c: m for c, m in seen.items()}, got
+
+
+def test_a_ground_station_disarms_and_arms_and_both_heartbeats_say_so():
+    gcs, sitl, fc = _gcs_via_sitl()
+    try:
+        hb, _ = _heartbeats(gcs, lambda m: m.base_mode & ARMED)
+        assert all(m.custom_mode == Mode.TRACKING for m in hb.values())  # armed at start, tracking
+        result, got = _command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
+        assert result == mavlink.MAV_RESULT_ACCEPTED
+        hb, _ = _heartbeats(gcs, lambda m: not m.base_mode & ARMED)
+        assert set(hb) == {1, 191}
+        result, got = _command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        assert result == mavlink.MAV_RESULT_ACCEPTED  # a state, a vehicle, inside the bound: checks pass
+        hb, _ = _heartbeats(gcs, lambda m: m.base_mode & ARMED)
+        assert set(hb) == {1, 191}
+        result, _ = _command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.5)  # neither arm nor disarm
+        assert result == mavlink.MAV_RESULT_DENIED
+    finally:
+        rc, out, err = _stop(gcs, sitl, fc)
+    s = summary(out)
+    assert s["armed"] is True and s["failsafe_events"][:2] == ["disarmed", "armed"]
+
+
+def test_arming_without_a_state_fails_with_the_reason_as_prearm_text():
+    vehicle = Peer(system_id=1, component_id=1)
+    fc = start_service(vehicle.port, "--disarmed", "--rate", "50")
+    try:
+        vehicle.receive(10.0, until=lambda m: m.get_type() == "HEARTBEAT")
+        vehicle.send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_AIRSHIP, 0, 0, 0, 4, 3))
+        gcs = _gcs_through(vehicle)
+        result, got = _command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        assert result == mavlink.MAV_RESULT_FAILED
+        texts = [m.text for m in got if m.get_type() == "STATUSTEXT"]
+        assert "PreArm: no valid state (position fix)" in texts, texts
+        # forced (ArduPilot's 21196) it arms anyway, and says so
+        result, got = _command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 21196.0)
+        assert result == mavlink.MAV_RESULT_ACCEPTED
+        got += vehicle.receive(2.0, until=lambda m: m.get_type() == "STATUSTEXT" and "armed" in m.text)
+        assert any(m.get_type() == "STATUSTEXT" and m.text == "airship_fc: armed (forced)" for m in got)
+    finally:
+        fc.terminate()
+        rc, out, err = finish(fc)
+        vehicle.close()
+    assert summary(out)["armed"] is True
+
+
+@pytest.mark.parametrize("forced", [False, True])
+def test_a_refused_vehicle_cannot_be_armed_even_forced(forced, tmp_path):
+    from airship_fc.mavlink.tlog import read_tlog
+    from tests.foreign_logs import no_fix_then_fix
+    from tests.test_service import _stream
+
+    path = tmp_path / "copter.tlog"
+    no_fix_then_fix(path, fix_at_s=0.5, dropout=None, duration_s=4.0)
+    frames = [(t, bytes(m.get_msgbuf())) for t, m in read_tlog(path)]
+    vehicle = Peer(system_id=1, component_id=1)
+    fc = start_service(vehicle.port, "--rate", "50")
+    try:
+        got = vehicle.receive(10.0, until=lambda m: m.get_type() == "HEARTBEAT")
+        _stream(vehicle, frames, got, speed=4.0)
+        result, got = _command(_gcs_through(vehicle), mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0,
+                               21196.0 if forced else 0.0)
+    finally:
+        fc.terminate()
+        rc, out, err = finish(fc)
+        vehicle.close()
+    assert result == mavlink.MAV_RESULT_FAILED
+    assert summary(out)["armed"] is False
