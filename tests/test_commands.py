@@ -70,7 +70,7 @@ def test_a_ground_station_disarms_and_arms_and_both_heartbeats_say_so():
     finally:
         rc, out, err = _stop(gcs, sitl, fc)
     s = summary(out)
-    assert s["armed"] is True and s["failsafe_events"][:2] == ["disarmed", "armed"]
+    assert s["armed"] is True and [e for _, e in s["arming"]] == ["armed", "disarmed", "armed"], (s["arming"], err[-2000:])
 
 
 def test_arming_without_a_state_fails_with_the_reason_as_prearm_text():
@@ -118,3 +118,11 @@ def test_a_refused_vehicle_cannot_be_armed_even_forced(forced, tmp_path):
         vehicle.close()
     assert result == mavlink.MAV_RESULT_FAILED
     assert summary(out)["armed"] is False
+
+
+def test_a_disarmed_machine_does_not_enter_failsafe():
+    m = ModeMachine(Mode.TRACKING, armed=False, lockstep=True, failsafe_periods=2)
+    assert m.period(False) == [] and m.mode == Mode.TRACKING
+    assert m.state_rejected() == [] and m.state_rejected() == [] and m.mode == Mode.TRACKING
+    m.arm()
+    assert [e.name for e in m.period(False)] == ["failsafe_enter"]

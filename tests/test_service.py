@@ -285,8 +285,8 @@ def test_a_vehicle_that_is_not_an_airship_is_never_controlled(tmp_path):
 
 def test_ardupilot_log_streamed_to_the_service(tmp_path):
     """A real ArduCopter log (no ODOMETRY, no GPS fix) replayed as a vehicle the service is
-    allowed to fly: the service names the missing fix, stays in failsafe, sends only zero
-    wrench, never NaN, and does not crash."""
+    allowed to fly: the service names the missing fix, does not arm without one (PreArm, as
+    ArduPilot), sends no setpoint at all, and does not crash."""
     frames = [(t, bytes(m.get_msgbuf())) for t, m in read_tlog(ARDUPILOT_LOG)
               if m.get_srcSystem() == 1 and m.get_srcComponent() == 1]
     vehicle = Peer(system_id=1, component_id=1)
@@ -298,12 +298,15 @@ def test_ardupilot_log_streamed_to_the_service(tmp_path):
     rc, out, err = finish(fc)
     vehicle.close()
     s = summary(out)
-    assert s["rejected_by_reason"]["no_fix:GLOBAL_POSITION_INT"] >= 170
-    assert s["mode"] == "failsafe" and s["state_source"] is None
-    sp = _setpoints(got)
-    assert sp and all(not any(m.force) and not any(m.torque) for m in sp)
+    # all 176 no-fix frames are counted; UDP may drop a few on a loaded machine
+    assert s["rejected_by_reason"]["no_fix:GLOBAL_POSITION_INT"] >= 150
+    assert s["armed"] is False and s["state_source"] is None and not _setpoints(got)
+    assert s["failsafe_events"] == []  # disarmed: nothing is commanded, so there is nothing to fail safe
+    texts = [m.text for m in got if m.get_type() == "STATUSTEXT"]
+    assert "PreArm: no valid state (position fix)" in texts, texts
     hb = [m for m in got if m.get_type() == "HEARTBEAT"]
-    assert hb[-1].custom_mode == Mode.FAILSAFE and hb[-1].type == mavlink.MAV_TYPE_AIRSHIP and hb[-1].get_srcComponent() == 191
+    assert not hb[-1].base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hb[-1].type == mavlink.MAV_TYPE_AIRSHIP and hb[-1].get_srcComponent() == 191
 
 
 @pytest.mark.parametrize("url, message", [

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import time
 
+from airship_fc.mavlink.enums import Mode
 from airship_fc.runtime.clock import FixedRateClock
 
 ARRIVAL_PHASE = 0.2  # the vehicle's states are expected this far (in periods) into their period
@@ -129,7 +130,7 @@ class RealtimeClock:
             # mission time is the vehicle's clock when it sends one (AIRSHIP_STATE.step): a
             # restarted service picks the reference up where the vehicle is in its mission
             self.offset = st.step - tick
-        svc.serve(tick + self.offset, st if fresh else None, events, send=svc.modes.sends)
+        svc.serve(tick + self.offset, st if fresh else None, events, send=svc.modes.mode != Mode.STANDBY)
 
     async def run(self, stop) -> None:
         clock = FixedRateClock(self.periods.dt)

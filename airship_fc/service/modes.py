@@ -107,14 +107,12 @@ class ModeMachine:
             return []
         self.armed = True
         self.restart = True
-        self._log("armed")
         return [Event("armed", f"mode {self.mode.label}")]
 
     def disarm(self) -> list[Event]:
         if not self.armed:
             return []
         self.armed = False
-        self._log("disarmed")
         return [Event("disarmed", f"mode {self.mode.label}")]
 
     # -- the operator ----------------------------------------------------------------------
@@ -143,7 +141,7 @@ class ModeMachine:
         states arrive); in lockstep, which has no clock of its own, ``failsafe_periods`` in a
         row trip it."""
         self.invalid_streak += 1
-        if self.lockstep and self.invalid_streak >= self.failsafe_periods:
+        if self.lockstep and self.invalid_streak >= self.failsafe_periods and self.armed:
             return self._enter(FailsafeFlag.STATE_INVALID, "invalid state")
         return []
 
@@ -158,7 +156,7 @@ class ModeMachine:
     def period(self, fresh: bool) -> list[Event]:
         """A real-time control period begins; ``fresh``: a valid state arrived within the
         failsafe time."""
-        if not fresh and self.mode != Mode.STANDBY:
+        if not fresh and self.mode != Mode.STANDBY and self.armed:  # disarmed: nothing to fail safe
             if self.invalid_streak:  # states did arrive, and none of them was valid
                 return self._enter(FailsafeFlag.STATE_INVALID, "invalid state")
             return self._enter(FailsafeFlag.STATE_STALE, "state stale")

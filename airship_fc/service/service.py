@@ -89,7 +89,12 @@ class ControlService:
         self.dt = scenario.control_dt
         self.modes = ModeMachine(Mode.TRACKING if config.mode == "tracking" else Mode.STANDBY,
                                  lockstep=config.lockstep, failsafe_periods=config.failsafe_periods,
-                                 bound_recovery_periods=config.bound_recovery_periods, armed=config.arm_at_start)
+                                 bound_recovery_periods=config.bound_recovery_periods, armed=False)
+        #: arm_at_start: arm at the first period whose arming checks pass (a vehicle far from the
+        #: reference, or without a fix, stays disarmed and is told why)
+        self._auto_arm = config.arm_at_start
+        self._prearm_said = (None, -1e9)  # (text, monotonic time): PreArm repeated every 5 s
+        self.arming_log: list = []  # [step, "armed" | "disarmed" | "PreArm: ..."] for the summary
         # with [sensors] the vehicle streams sensor outputs and the service estimates its state
         self.estimation = None
         if scenario.sensors is not None:
@@ -305,17 +310,18 @@ class ControlService:
         return f"{name} = {new:g}"
 
     # -- arming ----------------------------------------------------------------------------
-    def arming_checks(self) -> list[str]:
-        """Why the service may not arm now (empty: it may): what ArduPilot calls pre-arm checks."""
+    def arming_checks(self, state: VehicleState | None = None) -> list[str]:
+        """Why the service may not arm now (empty: it may): what ArduPilot calls pre-arm checks.
+        ``state``: this period's (fresh by construction), else the newest received."""
         why = []
         if self.modes.refused is not None:
             why.append("not an airship")
         if not self.link.heard.is_set():
             why.append("no vehicle heard")
-        st = self.state
+        st = state or self.state
         if st is None:
             why.append("no valid state (position fix)")
-        elif time.monotonic() - st.received_s > self.stale_after_s:
+        elif state is None and not self.config.lockstep and time.monotonic() - st.received_s > self.stale_after_s:
             why.append(f"state stale ({time.monotonic() - st.received_s:.1f} s old)")
         else:  # the reference where the mission is now: tracking would start from there
             e1 = st.y - self.controller.reference.evaluate((self._step or 0) * self.dt)[0]
@@ -326,18 +332,40 @@ class ControlService:
                            f"({', '.join(f'{abs(v):.0f} m' for v in e1[:3][far])})")
         return why
 
+    def _try_auto_arm(self, state: VehicleState | None) -> None:
+        failing = self.arming_checks(state)
+        if not failing:
+            self._auto_arm = False
+            self._armed_events(self.modes.arm())
+            return
+        text = ("PreArm: " + failing[0])[:50]
+        said, when = self._prearm_said
+        now = time.monotonic()
+        if text != said or now - when >= 5.0:
+            self._prearm_said = (text, now)
+            log.warning("not arming: %s", "; ".join(failing))
+            self.link.send_statustext(text)
+            self.arming_log.append([self._step, text])
+
+    def _armed_events(self, events) -> None:
+        for e in events:
+            self.arming_log.append([self._step, e.name])
+        self._publish_events(events)
+
     def _on_arm(self, arm: bool, force: bool) -> tuple[int, str | None]:
         """MAV_CMD_COMPONENT_ARM_DISARM: (MAV_RESULT, STATUSTEXT or None). Disarming always
         succeeds; arming only when :meth:`arming_checks` pass, or forced (param2 = 21196, as
         ArduPilot) — never for a refused vehicle."""
         if not arm:
-            self._publish_events(self.modes.disarm())
+            self._auto_arm = False  # the operator's word stands
+            self._armed_events(self.modes.disarm())
             return ACCEPTED, "airship_fc: disarmed"
         failing = self.arming_checks()
         if failing and (not force or self.modes.refused is not None):
             log.warning("arming refused: %s", "; ".join(failing))
             return FAILED, ("PreArm: " + failing[0])[:50]
-        self._publish_events(self.modes.arm())
+        self._auto_arm = False
+        self._armed_events(self.modes.arm())
         return ACCEPTED, "airship_fc: armed" + (" (forced)" if failing else "")
 
     def _on_state_rejected(self) -> None:
@@ -360,10 +388,13 @@ class ControlService:
     def serve(self, k_ref: int, state: VehicleState | None, events: list[Event], send: bool = True) -> None:
         """The control period of reference step ``k_ref`` (the clock decided it is due), with
         ``state`` (None: no fresh one) and the mode machine's ``events`` of this period; the
-        current mode's setpoint is sent unless ``send`` is false (standby in real time)."""
+        current mode's setpoint is sent unless ``send`` is false (standby in real time) or the
+        service is disarmed in real time (in lockstep a disarmed period answers valid_mask 0)."""
         self._step = self.modes.period_step = k_ref
         self._publish_events(events)
-        if send:
+        if not self.modes.armed and self._auto_arm:
+            self._try_auto_arm(state)  # None: the checks say why not (no state, stale)
+        if send and (self.modes.armed or self.config.lockstep):
             c0 = time.perf_counter()
             tau, mask = self._output(k_ref, state)
             self.send_setpoint(k_ref, tau, mask)
@@ -500,7 +531,8 @@ class ControlService:
             "gc": self.gc.summary(), "steps": self.steps_done,
             "overruns": self.clock.overruns,
             "overrun_times_s": [round(k * self.dt, 3) for k in self.clock.overrun_ticks],
-            "mode": self.modes.mode.label, "armed": self.modes.armed, "vehicle_refused": self.modes.refused,
+            "mode": self.modes.mode.label, "armed": self.modes.armed, "arming": list(self.arming_log),
+            "vehicle_refused": self.modes.refused,
             "parameters": {"count": len(self.parameters), "set": dict(self._param_values),
                            "refused": self.param_refused, "file": self.config.params_file},
             "frames_rejected": self.link.frames_rejected,
