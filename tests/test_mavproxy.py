@@ -23,7 +23,7 @@ MAVPROXY = Path(sysconfig.get_path("scripts")) / "mavproxy.py"
 class MavProxy:
     """mavproxy.py as a subprocess: commands on its stdin, its console lines read as they come."""
 
-    def __init__(self, port: int, state_dir: Path, modules: str = "link,param,mode,arm"):
+    def __init__(self, port: int, state_dir: Path, modules: str = "link,param,mode,arm,ftp"):
         self.proc = subprocess.Popen(
             [sys.executable, str(MAVPROXY), f"--master=udpin:{LOOPBACK}:{port}", "--target-system=1",
              "--target-component=191", "--nowait", f"--state-basedir={state_dir}", f"--default-modules={modules}"],
@@ -87,8 +87,12 @@ def test_mavproxy_sets_parameters_switches_modes_by_name_and_arms(tmp_path):
     mp = MavProxy(mp_port, tmp_path / "mavproxy")
     try:
         mp.expect(r"Detected vehicle 1:191")
+        # MAVProxy tries parameter FTP first: answered "no such file" at once, it falls back to
+        # PARAM_REQUEST_LIST well within its own FTP timeout
+        t0 = time.monotonic()
         mp.send("param fetch")
         mp.expect(r"Received 84 parameters")
+        assert time.monotonic() - t0 < 4.0 and not any("FTP: request timed out" in line for line in mp.seen)
         mp.send("param show FTSS_ALPHA1")
         assert float(mp.expect(r"^(?:\w+> )*FTSS_ALPHA1\s+(\S+)").group(1)) == pytest.approx(0.3)
         # a gain: set, answered, in force — the service's own event on Zenoh says so

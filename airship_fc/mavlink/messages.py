@@ -132,6 +132,12 @@ def param_value(name: str, value: float, integer: bool, count: int, index: int):
                                                count, index)
 
 
+def ftp_reply(target_system: int, target_component: int, payload: bytes):
+    """FILE_TRANSFER_PROTOCOL carrying ``payload`` (an FTP header and data, padded to 251 bytes)."""
+    return mavlink.MAVLink_file_transfer_protocol_message(0, target_system, target_component,
+                                                          list(payload.ljust(251, b"\0")))
+
+
 def command_ack(command: int, result: int, target_system: int, target_component: int):
     return mavlink.MAVLink_command_ack_message(command, result, 0, 0, target_system, target_component)
 

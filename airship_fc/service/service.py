@@ -534,6 +534,7 @@ class ControlService:
             "mode": self.modes.mode.label, "armed": self.modes.armed, "arming": list(self.arming_log),
             "vehicle_refused": self.modes.refused,
             "parameters": {"count": len(self.parameters), "set": dict(self._param_values),
+                           "ftp_answered": self.link.ftp_answered,
                            "refused": self.param_refused, "file": self.config.params_file},
             "frames_rejected": self.link.frames_rejected,
             "rejected_by_reason": self.link.rejected_by_reason(),

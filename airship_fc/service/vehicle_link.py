@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import struct
 import time
 from collections import Counter
 from typing import Callable
@@ -26,6 +27,10 @@ STATE_MESSAGES = frozenset({"AIRSHIP_STATE", "ODOMETRY", "ATTITUDE", "LOCAL_POSI
 
 
 PARAM_MESSAGES = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"})
+#: MAVLink FTP opcodes and error codes (mavlink.io/en/services/ftp.html, "Payload")
+FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS, FTP_ACK, FTP_NAK = 1, 2, 128, 129
+FTP_FILE_OPS = frozenset({3, 4, 5, 15, 16})  # ListDirectory, OpenFileRO, ReadFile, BurstReadFile, ListDirectoryWithTime
+FTP_ERR_UNKNOWN_COMMAND, FTP_ERR_FILE_NOT_FOUND = 7, 10
 
 
 def _param_id(raw) -> str:
@@ -62,6 +67,7 @@ class VehicleLink:
         #: which applies a PARAM_SET (the service sets both)
         self.parameters = None
         self.on_param_set = None
+        self.ftp_answered = 0  # MAVLink FTP requests answered "no such file" / "unknown"
         #: ``on_vehicle_type(mav_type)`` once, at the vehicle's first HEARTBEAT
         self.on_vehicle_type = on_vehicle_type
         self.vehicle_type: int | None = None
@@ -101,6 +107,9 @@ class VehicleLink:
             return
         if name in PARAM_MESSAGES:
             self._on_param(msg, name)
+            return
+        if name == "FILE_TRANSFER_PROTOCOL":
+            self._on_ftp(msg)
             return
         if name in ("AIRSHIP_AIR_DATA", "ACTUATOR_OUTPUT_STATUS"):
             self._on_actuator_message(msg, name, src)
@@ -203,6 +212,25 @@ class VehicleLink:
         self._send_param(table.index(pid))  # the answer first, then what the operator reads
         if text:
             self.send_statustext(text[:50])
+
+    def _on_ftp(self, msg) -> None:
+        """MAVLink FTP (mavlink.io/en/services/ftp.html), which the service does not serve: every
+        request is answered at once — a file or directory does not exist, other operations are
+        unknown, terminating a session succeeds — so that a ground station trying FTP first
+        (MAVProxy's parameter download) falls back to the parameter protocol without waiting
+        for its timeouts."""
+        if msg.target_network != 0 or not self._for_us_from_allowed(msg):
+            return
+        payload = bytes(msg.payload)
+        seq, session, opcode = struct.unpack_from("<HBB", payload)
+        if opcode in (FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS):
+            reply, size, data = FTP_ACK, 0, b""
+        else:
+            err = FTP_ERR_FILE_NOT_FOUND if opcode in FTP_FILE_OPS else FTP_ERR_UNKNOWN_COMMAND
+            reply, size, data = FTP_NAK, 1, bytes([err])
+        out = struct.pack("<HBBBBBBI", (seq + 1) % 65536, session, reply, size, opcode, 0, 0, 0) + data
+        self.ftp_answered += 1
+        self.endpoint.send(messages.ftp_reply(msg.get_srcSystem(), msg.get_srcComponent(), out))
 
     def _send_param(self, index: int) -> None:
         table = self.parameters
