@@ -126,3 +126,32 @@ def test_a_disarmed_machine_does_not_enter_failsafe():
     assert m.state_rejected() == [] and m.state_rejected() == [] and m.mode == Mode.TRACKING
     m.arm()
     assert [e.name for e in m.period(False)] == ["failsafe_enter"]
+
+
+def test_arming_checks_refuse_a_vehicle_far_from_the_reference_and_pass_one_near_it():
+    """Issue 12: a vehicle at home was sent the paper's absolute rose (2.8 km off, 19 km up)."""
+    import time
+
+    import numpy as np
+
+    from airship_fc.mavlink.state import VehicleState
+    from airship_fc.scenario import paper_scenario
+    from airship_fc.service.config import ServiceConfig
+    from airship_fc.service.service import ARM_MAX_BOUNDS, ControlService
+
+    svc = ControlService(ServiceConfig(), paper_scenario())
+    svc.link.heard.set()
+    start = svc.controller.reference.evaluate(0.0)[0]
+
+    def state(y):
+        return VehicleState(y=np.asarray(y, float), x=np.zeros(6), source="AIRSHIP_STATE", time_s=0.0,
+                            received_s=time.monotonic())
+
+    assert svc.arming_checks(state(start + [30.0, -50.0, 70.0, 0, 0, 0])) == []  # the paper's own start
+    w0 = np.asarray(svc.controller.base_bound.initial)
+    just_inside = start.copy()
+    just_inside[:3] += 0.99 * ARM_MAX_BOUNDS * w0[:3]
+    assert svc.arming_checks(state(just_inside)) == []
+    home = state(np.zeros(6))
+    why = svc.arming_checks(home)
+    assert len(why) == 1 and "from the reference" in why[0] and "m from the reference" in why[0], why

@@ -137,6 +137,7 @@ def test_sitl_restart_and_service_restart_mid_flight(tmp_path):
     out = _end_flight(fc, sitl, proxy)
     s2 = summary(out)
     assert s2["mode"] == "tracking" and s2["steps"] >= 390 and not s2["failsafe_events"]
+    assert s2["armed"], s2["arming"]  # 72 m from the reference (the first service widened the bound): armed
     sp2 = _setpoints(proxy.up_datagrams)[n_first:]
     step = np.array(limits.rate_per_s) * 0.01
     assert np.all(np.abs(sp2[0]) <= step * (1 + 1e-9))  # the new service starts from the zero the vehicle holds

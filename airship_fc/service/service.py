@@ -64,6 +64,11 @@ log = logging.getLogger(__name__)
 #: a state is stale after this many of the vehicle's own state intervals (when that is longer
 #: than failsafe_periods), but never later than MAX_STALE_S (a slower stream cannot be flown)
 STALE_INTERVALS = 3.0
+#: arming is refused while the vehicle is farther from the reference than this many initial
+#: bounds Ω_0 on a position axis: the bound would restart that wide around it, and the law's
+#: demand with it (the paper's rose seen from a vehicle at home: 2.8 km, 19 km). Closer, as after
+#: a restart mid-flight, tracking starts with Ω_0 widened to contain the error.
+ARM_MAX_BOUNDS = 4.0
 MAX_STALE_S = 2.0
 _ZERO = (0.0,) * 6
 
@@ -326,10 +331,10 @@ class ControlService:
         else:  # the reference where the mission is now: tracking would start from there
             e1 = st.y - self.controller.reference.evaluate((self._step or 0) * self.dt)[0]
             w0 = np.asarray(self.controller.base_bound.initial)
-            far = np.abs(e1[:3]) > w0[:3]
+            far = np.abs(e1[:3]) > ARM_MAX_BOUNDS * w0[:3]
             if far.any():
-                why.append("vehicle outside the bound of the reference start "
-                           f"({', '.join(f'{abs(v):.0f} m' for v in e1[:3][far])})")
+                why.append(f"vehicle {', '.join(f'{abs(v):.0f} m' for v in e1[:3][far])} from the reference "
+                           f"(> {ARM_MAX_BOUNDS:g} x its initial bound)")
         return why
 
     def _try_auto_arm(self, state: VehicleState | None) -> None:
@@ -345,7 +350,7 @@ class ControlService:
             self._prearm_said = (text, now)
             log.warning("not arming: %s", "; ".join(failing))
             self.link.send_statustext(text)
-            self.arming_log.append([self._step, text])
+            self.arming_log.append([self._step, "PreArm: " + "; ".join(failing)])
 
     def _armed_events(self, events) -> None:
         for e in events:
