@@ -139,7 +139,7 @@ def test_arming_checks_refuse_a_vehicle_far_from_the_reference_and_pass_one_near
     from airship_fc.service.config import ServiceConfig
     from airship_fc.service.service import ARM_MAX_BOUNDS, ControlService
 
-    svc = ControlService(ServiceConfig(), paper_scenario())
+    svc = ControlService(ServiceConfig(lockstep=True), paper_scenario())  # no state rate to learn
     svc.link.heard.set()
     start = svc.controller.reference.evaluate(0.0)[0]
 

@@ -326,6 +326,10 @@ class ControlService:
         st = state or self.state
         if st is None:
             why.append("no valid state (position fix)")
+        elif not self.config.lockstep and self.estimation is None and self.state_interval_s is None:
+            # its rate sets when a state is stale: not known from one state (a 2 Hz vehicle
+            # would otherwise trip the 0.5 s default before its second state)
+            why.append("state rate not known yet (one state)")
         elif state is None and not self.config.lockstep and time.monotonic() - st.received_s > self.stale_after_s:
             why.append(f"state stale ({time.monotonic() - st.received_s:.1f} s old)")
         else:  # the reference where the mission is now: tracking would start from there
