@@ -144,12 +144,9 @@ def simulate(scenario: Scenario, law: str | None = None, observer: str | None = 
     return SimulationResult(t=np.arange(n) * dt, violation=violation, meta=meta, **out, **estimated, **extra)
 
 
-def _schedule(bound, start_s: float | None) -> dict | None:
+def _schedule(bound, start_s: float) -> dict:
     """The bound schedule a flight is judged against (docs/metrics.md): the bound the
-    controller starts tracking with, from ``start_s`` on, as if it were never restarted or held
-    (None: tracking never started)."""
-    if start_s is None:
-        return None
+    controller starts tracking with, from ``start_s`` on, as if it were never restarted or held."""
     return {"start_s": start_s, "initial": list(bound.initial), "final": list(bound.final),
             "decay_rate_per_s": list(bound.decay_rate_per_s)}
 

@@ -38,3 +38,11 @@ def test_bad_bounds_are_named():
         PrescribedBound((1,) * 6, (2,) * 6, (0.1,) * 6)
     with pytest.raises(ScenarioError, match="6 finite"):
         PrescribedBound((1,) * 5, (1,) * 6, (0.1,) * 6)
+
+
+def test_the_whole_flight_form_of_the_bound_is_the_step_forms():
+    """evaluate_array (metrics) and evaluate_lists (the control step) are one equation."""
+    b = PrescribedBound((40.0, 40.0, 30.0, 0.2, 0.2, 0.3), (15.0, 15.0, 10.0, 0.07, 0.07, 0.0873), (0.02, 0.05, 0.0,
+                                                                                                     0.1, 0.02, 1.0))
+    t = np.linspace(0.0, 300.0, 97)
+    np.testing.assert_allclose(b.evaluate_array(t), [b.evaluate_lists(s)[0] for s in t], rtol=1e-15, atol=0)

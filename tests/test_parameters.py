@@ -9,15 +9,21 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from airship_fc.scenario import load_scenario, paper_scenario
 from airship_fc.service.config import ServiceConfig
-from airship_fc.service.parameters import MAX_NAME, ParamRefused, float32, load_parm, save_parm
+from airship_fc.service.parameters import MAX_NAME, ParamRefused, load_parm, save_parm
 from airship_fc.service.service import ControlService
 from tests.mavlink_peer import LOOPBACK, Peer, finish, free_port, mavlink, start_service, start_sitl, summary
 
 WIND = "airship_fc/data/stratosphere_wind.toml"
+
+
+def float32(v: float) -> float:
+    """What a value becomes on the wire (PARAM_VALUE.param_value is a float)."""
+    return float(np.float32(v))
 
 
 def _table(scenario=None, **config):

@@ -172,7 +172,6 @@ def summarize(rows: list[dict], laws: list[str]) -> dict:
         runs = [r for r in rows if r["law"] == law and r["seed"] is not None]
         ok = [r for r in runs if "failed" not in r]
         ref = next((r for r in rows if r["law"] == law and r["seed"] is None and "failed" not in r), None)
-        norm = np.array([r["max_normalized_error"] for r in ok]) if ok else np.array([np.nan])
         inc = np.array([r["control_increment_rms"] for r in ok]) if ok else np.full((1, 6), np.nan)
         out[law] = {
             "runs": len(runs), "failed": len(runs) - len(ok),
@@ -182,8 +181,7 @@ def summarize(rows: list[dict], laws: list[str]) -> dict:
             "schedule_first_violation_s_median": _median_scalar(ok, "schedule_first_violation_s"),
             "noise_free_schedule_max_normalized_error": None if ref is None else
             ref.get("schedule_max_normalized_error"),
-            "max_normalized_error": {q: float(np.percentile(norm, p)) for q, p in
-                                     (("min", 0), ("median", 50), ("p90", 90), ("max", 100))},
+            "max_normalized_error": _percentiles(ok, "max_normalized_error"),
             "control_increment_rms_median": np.median(inc, axis=0).tolist(),
             "control_increment_rms_noise_free": None if ref is None else ref["control_increment_rms"],
             "increment_ratio_median": None if ref is None else
@@ -229,7 +227,7 @@ def write_report(summary: dict, rows: list[dict], out: Path, scenario_name: str,
         lambda s: f"{100 * s['zero_violation_fraction']:.0f} %")
     for q in ("min", "median", "p90", "max"):
         row(f"max normalized truth error against the bound as flown, {q}",
-            lambda s, q=q: f"{s['max_normalized_error'][q]:.3f}")
+            lambda s, q=q: fmt(s["max_normalized_error"][q], ".3f"))
     row("noise-free run: the same",
         lambda s: "—" if s["noise_free_max_normalized_error"] is None else f"{s['noise_free_max_normalized_error']:.3f}")
 

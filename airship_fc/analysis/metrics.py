@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from airship_fc.core.bounds import PrescribedBound
 from airship_fc.core.kinematics import rot_gamma_inv, rot_zeta
 
 #: A component has converged once |e_i| stays at or below this fraction of |e_i(0)|.
@@ -95,11 +96,10 @@ def schedule_varpi(t: np.ndarray, schedule: dict) -> np.ndarray:
     """The schedule's ``ϖ(t)`` (n, 6), eq. (32) from ``schedule["start_s"]`` on (NaN before):
     the bound as the scenario prescribes it, never restarted or held (the bound the controller
     flew with, ``varpi``, may be either: docs/metrics.md)."""
-    w0, wt = np.array(schedule["initial"], float), np.array(schedule["final"], float)
-    lam = np.array(schedule["decay_rate_per_s"], float)
-    age = (t - float(schedule["start_s"]))[:, None]
-    w = wt + (w0 - wt) * np.exp(-lam * np.maximum(age, 0.0))
-    w[age[:, 0] < -1e-9] = np.nan
+    bound = PrescribedBound(schedule["initial"], schedule["final"], schedule["decay_rate_per_s"])
+    age = t - float(schedule["start_s"])
+    w = bound.evaluate_array(np.maximum(age, 0.0))
+    w[age < -1e-9] = np.nan
     return w
 
 

@@ -63,6 +63,12 @@ class PrescribedBound:
         w, wd, wdd = self.evaluate_lists(t)
         return np.array(w), np.array(wd), np.array(wdd)
 
+    def evaluate_array(self, t: np.ndarray) -> np.ndarray:
+        """eq. (32): ``ϖ`` at the times ``t`` (n,) as (n, 6), for a whole flight at once (the
+        metrics' schedule); the control step uses :meth:`evaluate_lists` (tests cross-check)."""
+        rows = np.array(self._rows)  # per component (Ω_t, Ω_0 - Ω_t, λ)
+        return rows[:, 0] + rows[:, 1] * np.exp(-np.outer(t, rows[:, 2]))
+
     def evaluate_lists(self, t: float) -> tuple[list, list, list]:
         """:meth:`evaluate` as three lists of floats (the controller's fast path)."""
         w, wd, wdd = [0.0] * 6, [0.0] * 6, [0.0] * 6

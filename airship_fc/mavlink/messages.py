@@ -45,17 +45,22 @@ def time_usec(step: int, dt_s: float) -> int:
 
 
 # -- the control service ---------------------------------------------------------------------
+def _base_mode(mode: int, armed: bool) -> int:
+    """HEARTBEAT.base_mode of a flight-controller mode: custom mode on, guided while tracking,
+    SAFETY_ARMED when armed (the service's and the SITL's, which mirrors it)."""
+    return (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            | (mavlink.MAV_MODE_FLAG_GUIDED_ENABLED if mode == Mode.TRACKING else 0)
+            | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0))
+
+
 def service_heartbeat(mode: Mode, armed: bool = True):
     """HEARTBEAT of the service, the airship's flight controller (component 191): MAV_TYPE_AIRSHIP,
     a generic autopilot, custom mode = AIRSHIP_MODE (numbered as ArduPilot Blimp's), so that a
     ground station addressing component 191 (MAVProxy ``--target-component 191``) takes it for
     the autopilot it commands and names its mode. It was MAV_TYPE_ONBOARD_CONTROLLER, which
     pymavlink and MAVProxy skip as "not a vehicle": no mode was ever shown."""
-    base = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-            | (mavlink.MAV_MODE_FLAG_GUIDED_ENABLED if mode == Mode.TRACKING else 0)
-            | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0))
     return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_AIRSHIP, mavlink.MAV_AUTOPILOT_GENERIC,
-                                             base, int(mode), _SYSTEM_STATUS[mode], 3)
+                                             _base_mode(mode, armed), int(mode), _SYSTEM_STATUS[mode], 3)
 
 
 def wrench_setpoint(step: int, dt_s: float, target_system: int, target_component: int, wrench_body,
@@ -150,11 +155,8 @@ def vehicle_heartbeat(controller_mode: int | None = None, armed: bool = False):
     heard — a ground station takes the mode it shows from the vehicle's heartbeat, not from a
     companion's."""
     mode = int(Mode.STANDBY if controller_mode is None else controller_mode)
-    base = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-            | (mavlink.MAV_MODE_FLAG_GUIDED_ENABLED if mode == Mode.TRACKING else 0)
-            | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0))
-    return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_AIRSHIP, mavlink.MAV_AUTOPILOT_GENERIC, base, mode,
-                                             mavlink.MAV_STATE_ACTIVE, 3)
+    return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_AIRSHIP, mavlink.MAV_AUTOPILOT_GENERIC,
+                                             _base_mode(mode, armed), mode, mavlink.MAV_STATE_ACTIVE, 3)
 
 
 def vehicle_sys_status():

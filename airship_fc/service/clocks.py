@@ -87,6 +87,7 @@ class LockstepClock:
             svc.send_setpoint(*svc.last_setpoint)  # a re-sent step: answer again, do not step twice
             return
         self.last_step = step
+        svc.modes.period_step = step  # the step of what the machine decides and logs now
         svc.serve(step, state, svc.modes.lockstep_step())
 
     async def run(self, stop) -> None:

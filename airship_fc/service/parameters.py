@@ -21,14 +21,11 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import struct
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from airship_fc.core.laws import LAWS
-from airship_fc.core.observers import OBSERVERS
 from airship_fc.errors import ConfigError
 
 AXES = ("N", "E", "D", "R", "P", "Y")  # north, east, down; roll, pitch, yaw
@@ -57,7 +54,7 @@ class Param:
 class Group:
     """A group of parameters: ``get()`` its current object, ``apply(new)`` installs a new one
     (validated by its constructor), ``prefix`` of its parameter names, per field its unit and
-    description."""
+    description (a field holding a tuple is a 6-vector: one parameter per axis)."""
 
     key: str
     prefix: str
@@ -65,7 +62,6 @@ class Group:
     apply: Callable[[object], None]
     fields: dict  # field -> (unit, description)
     in_flight: bool = True
-    vector: tuple[str, ...] = ()  # fields that are 6-vectors (one parameter per axis)
 
 
 class ParamRefused(ConfigError):
@@ -111,19 +107,10 @@ SERVICE_FIELDS = {"failsafe_periods": ("periods", "control periods without a val
                   "bound_recovery_periods": ("periods", "periods outside the bound before it is re-armed")}
 
 
-def gains_fields(gains) -> dict:
-    """{field: (unit, description)} of a gains object (its class's fields, in order)."""
-    law = {v.__name__: k for k, v in _gain_classes().items()}.get(type(gains).__name__)
-    return {f.name: _GAIN_TEXT.get((law, f.name), ("", f"gain {f.name}")) for f in dataclasses.fields(gains)}
-
-
-def vector_fields(gains) -> tuple[str, ...]:
-    """The fields of ``gains`` that are 6-vectors (one parameter per axis)."""
-    return tuple(f.name for f in dataclasses.fields(gains) if isinstance(getattr(gains, f.name), tuple))
-
-
-def _gain_classes() -> dict:
-    return {**{k: v[1] for k, v in LAWS.items()}, **{k: v[1] for k, v in OBSERVERS.items()}}
+def gains_fields(name: str, gains) -> dict:
+    """{field: (unit, description)} of the gains object of law or observer ``name`` (its
+    class's fields, in order)."""
+    return {f.name: _GAIN_TEXT.get((name, f.name), ("", f"gain {f.name}")) for f in dataclasses.fields(gains)}
 
 
 def _name(prefix: str, field: str, axis: int | None) -> str:
@@ -132,11 +119,6 @@ def _name(prefix: str, field: str, axis: int | None) -> str:
     if len(name) > MAX_NAME:
         raise ValueError(f"parameter name {name!r} is longer than {MAX_NAME} characters: add it to _SHORT")
     return name
-
-
-def float32(v: float) -> float:
-    """What a value becomes on the wire (PARAM_VALUE.param_value is a float)."""
-    return struct.unpack("<f", struct.pack("<f", v))[0]
 
 
 class ParameterTable:
@@ -151,7 +133,7 @@ class ParameterTable:
             for field, (unit, text) in g.fields.items():
                 v = getattr(obj, field)
                 integer = isinstance(v, int) and not isinstance(v, bool)
-                axes = range(6) if field in g.vector else (None,)
+                axes = range(6) if isinstance(v, tuple) else (None,)
                 for a in axes:
                     self.params.append(Param(_name(g.prefix, field, a), g.key, field, a, unit,
                                              text + ("" if a is None else f" ({AXES[a]})"), integer, g.in_flight))

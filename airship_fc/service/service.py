@@ -52,7 +52,6 @@ from airship_fc.service.parameters import (
     gains_fields,
     load_parm,
     save_parm,
-    vector_fields,
 )
 from airship_fc.service.record import FlightRecord
 from airship_fc.service.telemetry_out import TelemetryOut
@@ -71,6 +70,11 @@ STALE_INTERVALS = 3.0
 ARM_MAX_BOUNDS = 4.0
 MAX_STALE_S = 2.0
 _ZERO = (0.0,) * 6
+
+
+def _prearm_text(failing: list[str]) -> str:
+    """The STATUSTEXT of failed arming checks, as ArduPilot words it: the first reason."""
+    return ("PreArm: " + failing[0])[:50]
 
 
 class ControlService:
@@ -141,6 +145,9 @@ class ControlService:
         self._step: int | None = None
         self.param_refused = 0  # PARAM_SETs refused (the summary counts them)
         self._state_intervals: deque = deque(maxlen=32)  # s between valid states received
+        #: the vehicle's own state interval: the median of those (robust to a lost frame or a
+        #: burst), None before two states
+        self.state_interval_s: float | None = None
         self.last_setpoint = None  # (step, wrench, valid_mask)
         self._stepped = False  # the law ran in this period
         self._stop = asyncio.Event()
@@ -150,20 +157,13 @@ class ControlService:
     def _on_state(self, state: VehicleState) -> None:
         self.modes.state_accepted()
         if self.state is not None:
-            self._state_intervals.append(state.received_s - self.state.received_s)
+            iv = self._state_intervals
+            iv.append(state.received_s - self.state.received_s)
+            ordered = sorted(iv)  # the median of 32: once per state, read every period
+            n = len(ordered)
+            self.state_interval_s = ordered[n // 2] if n % 2 else 0.5 * (ordered[n // 2 - 1] + ordered[n // 2])
         self.state = state
         self.clock.on_state(state)
-
-    @property
-    def state_interval_s(self) -> float | None:
-        """The vehicle's own state interval: the median of the last ones received (robust to a
-        lost frame or a burst), None before two states."""
-        iv = self._state_intervals
-        if not iv:
-            return None
-        ordered = sorted(iv)  # 32 floats: cheaper than numpy's median, called every period
-        n = len(ordered)
-        return ordered[n // 2] if n % 2 else 0.5 * (ordered[n // 2 - 1] + ordered[n // 2])
 
     @property
     def stale_after_s(self) -> float:
@@ -240,13 +240,18 @@ class ControlService:
     def _parameter_table(self) -> ParameterTable:
         """The gains of every law and observer (the flying ones retuned live), the bound
         schedule (not while tracking), the failsafe settings."""
-        ctrl, gains, groups = self.controller, {}, []
-        for name, (_, gains_cls) in LAWS.items():
-            gains[name] = ctrl.law.gains if name == self.law else gains_from_dict(
-                gains_cls, self.scenario.gains.get(name), f"gains.{name}")
-        for name, (_, gains_cls) in OBSERVERS.items():
-            # [gains.observer] is the flying observer's; another one starts from its defaults
-            gains["observer:" + name] = ctrl.observer.gains if name == self.observer else gains_cls()
+        ctrl, groups = self.controller, []
+        # (group key, name prefix, law/observer name, its gains, the flying object or None);
+        # [gains.observer] is the flying observer's, another one starts from its defaults
+        # (in the prefix tables' order: it fixes the parameters' indices)
+        sets = [(f"gains.{name}", prefix, name,
+                 ctrl.law.gains if name == self.law else gains_from_dict(LAWS[name][1], self.scenario.gains.get(name),
+                                                                          f"gains.{name}"),
+                 ctrl.law if name == self.law else None) for name, prefix in LAW_PREFIXES.items()]
+        sets += [(f"gains.observer.{name}", prefix, name,
+                  ctrl.observer.gains if name == self.observer else OBSERVERS[name][1](),
+                  ctrl.observer if name == self.observer else None) for name, prefix in OBSERVER_PREFIXES.items()]
+        gains = {key: g for key, _, _, g, _ in sets}
 
         def setter(key, live):
             def apply(new):
@@ -255,21 +260,13 @@ class ControlService:
                     live.retune(new)
             return apply
 
-        for key, prefix in LAW_PREFIXES.items():
-            live = ctrl.law if key == self.law else None
-            groups.append(Group(f"gains.{key}", prefix, lambda k=key: gains[k], setter(key, live),
-                                gains_fields(gains[key]), vector=vector_fields(gains[key])))
-        for key, prefix in OBSERVER_PREFIXES.items():
-            live = ctrl.observer if key == self.observer else None
-            k = "observer:" + key
-            groups.append(Group(f"gains.observer.{key}", prefix, lambda k=k: gains[k], setter(k, live),
-                                gains_fields(gains[k])))
+        for key, prefix, name, g, live in sets:
+            groups.append(Group(key, prefix, lambda k=key: gains[k], setter(key, live), gains_fields(name, g)))
 
         def set_bound(new):
             ctrl.base_bound = ctrl.bound = new
 
-        groups.append(Group("bounds", "BND", lambda: ctrl.base_bound, set_bound, BOUND_FIELDS, in_flight=False,
-                            vector=tuple(BOUND_FIELDS)))
+        groups.append(Group("bounds", "BND", lambda: ctrl.base_bound, set_bound, BOUND_FIELDS, in_flight=False))
 
         def set_service(new):
             self.config = new
@@ -347,7 +344,7 @@ class ControlService:
             self._auto_arm = False
             self._armed_events(self.modes.arm())
             return
-        text = ("PreArm: " + failing[0])[:50]
+        text = _prearm_text(failing)
         said, when = self._prearm_said
         now = time.monotonic()
         if text != said or now - when >= 5.0:
@@ -372,7 +369,7 @@ class ControlService:
         failing = self.arming_checks()
         if failing and (not force or self.modes.refused is not None):
             log.warning("arming refused: %s", "; ".join(failing))
-            return FAILED, ("PreArm: " + failing[0])[:50]
+            return FAILED, _prearm_text(failing)
         self._auto_arm = False
         self._armed_events(self.modes.arm())
         return ACCEPTED, "airship_fc: armed" + (" (forced)" if failing else "")
@@ -399,11 +396,13 @@ class ControlService:
         ``state`` (None: no fresh one) and the mode machine's ``events`` of this period; the
         current mode's setpoint is sent unless ``send`` is false (standby in real time) or the
         service is disarmed in real time (in lockstep a disarmed period answers valid_mask 0)."""
+        # the clock stamped the machine with the period's step before its decision; the real-time
+        # one may have moved the mission offset since (a restart): the step served is this
         self._step = self.modes.period_step = k_ref
         self._publish_events(events)
         if not self.modes.armed and self._auto_arm:
             self._try_auto_arm(state)  # None: the checks say why not (no state, stale)
-        if send and (self.modes.armed or self.config.lockstep):
+        if send and (self.modes.sends or self.config.lockstep):
             c0 = time.perf_counter()
             tau, mask = self._output(k_ref, state)
             self.send_setpoint(k_ref, tau, mask)

@@ -33,13 +33,6 @@ FTP_FILE_OPS = frozenset({3, 4, 5, 15, 16})  # ListDirectory, OpenFileRO, ReadFi
 FTP_ERR_UNKNOWN_COMMAND, FTP_ERR_FILE_NOT_FOUND = 7, 10
 
 
-def _param_id(raw) -> str:
-    """A param_id as text: 16 bytes, NUL-padded (not terminated when all 16 are used)."""
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", "replace")
-    return raw.split("\x00", 1)[0]
-
-
 class VehicleLink:
     """``on_state(state)`` is called for every valid decoded state of the vehicle,
     ``on_state_rejected()`` for every decoded state that failed validation,
@@ -197,13 +190,13 @@ class VehicleLink:
                 else:
                     self.rejected["param_index_unknown"] += 1
                 return
-            pid = _param_id(msg.param_id)
+            pid = msg.param_id  # pymavlink: text, its NUL padding stripped
             if pid in table.by_name:
                 self._send_param(table.index(pid))
             else:
                 self.rejected["param_unknown"] += 1
             return
-        pid = _param_id(msg.param_id)  # PARAM_SET
+        pid = msg.param_id  # PARAM_SET
         if pid not in table.by_name:
             self.rejected["param_unknown"] += 1
             self.send_statustext(f"param {pid} unknown"[:50])
