@@ -260,11 +260,13 @@ class SimVehicle:
             ep.send_batch(batch)
 
     def _housekeeping(self, k: int) -> list:
-        """HEARTBEAT and SYS_STATUS, once a second."""
+        """HEARTBEAT, HOME_POSITION (the origin of its NED frame: where a mission's positions
+        are placed) and SYS_STATUS, once a second."""
         if k % self.heartbeat_every != 0:
             return []
-        return [messages.vehicle_heartbeat(self.controller_mode, self.controller_armed)] + ([messages.vehicle_sys_status()] if "sys_status" in self.streams
-                                                  else [])
+        return [messages.vehicle_heartbeat(self.controller_mode, self.controller_armed),
+                messages.home_position(self.home)] + ([messages.vehicle_sys_status()] if "sys_status" in self.streams
+                                                      else [])
 
     def _send_outputs(self) -> None:
         """With sensors: the outputs delivered at this step (sampled once, re-sent as they were),

@@ -91,7 +91,7 @@ def test_mavproxy_sets_parameters_switches_modes_by_name_and_arms(tmp_path):
         # PARAM_REQUEST_LIST well within its own FTP timeout
         t0 = time.monotonic()
         mp.send("param fetch")
-        mp.expect(r"Received 84 parameters")
+        mp.expect(r"Received 90 parameters")
         assert time.monotonic() - t0 < 4.0 and not any("FTP: request timed out" in line for line in mp.seen)
         mp.send("param show FTSS_ALPHA1")
         assert float(mp.expect(r"^(?:\w+> )*FTSS_ALPHA1\s+(\S+)").group(1)) == pytest.approx(0.3)
@@ -114,7 +114,7 @@ def test_mavproxy_sets_parameters_switches_modes_by_name_and_arms(tmp_path):
         mp.send("mode AUTO")
         mp.expect(r"DO_SET_MODE: ACCEPTED")
         mp.expect_mode("AUTO")
-        mp.send("mode LOITER")  # not (yet) a mode of the service
+        mp.send("mode VELOCITY")  # not a mode of the service
         mp.expect(r"DO_SET_MODE: DENIED")
         # disarm and arm: MAVProxy reads ARMED / DISARMED from the heartbeat
         mp.send("disarm")

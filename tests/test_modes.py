@@ -130,7 +130,7 @@ def test_transition(row):
     start, _, action, *expected = row
     m = _start(start)
     if expected == [RuntimeError]:
-        with pytest.raises(RuntimeError, match="only while tracking"):
+        with pytest.raises(RuntimeError, match="only in tracking or loiter"):
             action(m)
         return
     mode, requested, flags, restart, events = expected
@@ -171,9 +171,9 @@ def test_events_say_what_happened():
 
 
 def test_failsafe_cannot_be_requested():
-    with pytest.raises(ValueError, match="standby or tracking"):
+    with pytest.raises(ValueError, match="standby, tracking or loiter"):
         ModeMachine(FS)
-    with pytest.raises(ValueError, match="standby or tracking"):
+    with pytest.raises(ValueError, match="standby, tracking or loiter"):
         _start("tracking").command(FS)
 
 

@@ -155,7 +155,7 @@ def test_a_ground_station_lists_reads_and_sets_parameters_through_the_sitl(tmp_p
         got = gcs.receive(10.0, until=lambda m: m.get_type() == "PARAM_VALUE" and m.param_index == m.param_count - 1)
         vals = _values(got)
         count = vals[0].param_count
-        assert count == 84 and sorted(v.param_index for v in vals) == list(range(count))
+        assert count == 90 and sorted(v.param_index for v in vals) == list(range(count))
         by_name = {v.param_id: v for v in vals}
         assert by_name["FS_PERIODS"].param_type == mavlink.MAV_PARAM_TYPE_INT32
         assert by_name["FTSS_ALPHA1"].param_type == mavlink.MAV_PARAM_TYPE_REAL32

@@ -10,9 +10,10 @@
   <dialect>44</dialect>
   <enums>
     <enum name="AIRSHIP_MODE">
-      <description>Modes of the airship_fc control service (HEARTBEAT.custom_mode, MAV_CMD_DO_SET_MODE param2). Numbered as ArduPilot Blimp numbers its custom modes, so that ground stations name them for a MAV_TYPE_AIRSHIP vehicle (pymavlink's mode_mapping_blimp: 1 MANUAL, 5 AUTO, 6 HOLD).</description>
+      <description>Modes of the airship_fc control service (HEARTBEAT.custom_mode, MAV_CMD_DO_SET_MODE param2). Numbered as ArduPilot Blimp numbers its custom modes, so that ground stations name them for a MAV_TYPE_AIRSHIP vehicle (pymavlink's mode_mapping_blimp: 1 MANUAL, 3 LOITER, 5 AUTO, 6 HOLD).</description>
       <entry value="1" name="AIRSHIP_MODE_STANDBY"><description>Running, sending no setpoints: the airship is its autopilot's or pilot's (Blimp MANUAL).</description></entry>
-      <entry value="5" name="AIRSHIP_MODE_TRACKING"><description>Observer and law running, setpoints sent every control period: the reference or mission is flown (Blimp AUTO).</description></entry>
+      <entry value="3" name="AIRSHIP_MODE_LOITER"><description>Observer and law running, holding station where the airship was when the mode began (Blimp LOITER).</description></entry>
+      <entry value="5" name="AIRSHIP_MODE_TRACKING"><description>Observer and law running, setpoints sent every control period: the mission if one is loaded, else the scenario's reference, is flown (Blimp AUTO).</description></entry>
       <entry value="6" name="AIRSHIP_MODE_FAILSAFE"><description>Stale or invalid state: the documented safe setpoint (zero wrench) is sent until valid state returns (Blimp HOLD: stop moving).</description></entry>
     </enum>
     <enum name="AIRSHIP_FAILSAFE_FLAGS" bitmask="true">

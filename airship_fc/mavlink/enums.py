@@ -19,12 +19,18 @@ class Mode(IntEnum):
 
     STANDBY = mavlink.AIRSHIP_MODE_STANDBY
     TRACKING = mavlink.AIRSHIP_MODE_TRACKING
+    LOITER = mavlink.AIRSHIP_MODE_LOITER
     FAILSAFE = mavlink.AIRSHIP_MODE_FAILSAFE
 
     @property
     def label(self) -> str:
-        """``"standby"``, ``"tracking"``, ``"failsafe"`` (telemetry, summaries, config)."""
+        """``"standby"``, ``"tracking"``, ``"loiter"``, ``"failsafe"`` (telemetry, summaries, config)."""
         return self.name.lower()
+
+    @property
+    def flying(self) -> bool:
+        """The law runs in this mode (tracking the mission or reference, or holding station)."""
+        return self in (Mode.TRACKING, Mode.LOITER)
 
 
 class FailsafeFlag(IntFlag):

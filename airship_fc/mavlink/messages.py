@@ -25,7 +25,8 @@ from airship_fc.mavlink.state import Home, ned_to_global
 
 #: ODOMETRY covariance "unknown" (first element NaN, as the message definition says).
 NAN_COVARIANCE = [float("nan")] + [0.0] * 20
-_SYSTEM_STATUS = {Mode.TRACKING: mavlink.MAV_STATE_ACTIVE, Mode.STANDBY: mavlink.MAV_STATE_STANDBY,
+_SYSTEM_STATUS = {Mode.TRACKING: mavlink.MAV_STATE_ACTIVE, Mode.LOITER: mavlink.MAV_STATE_ACTIVE,
+                  Mode.STANDBY: mavlink.MAV_STATE_STANDBY,
                   Mode.FAILSAFE: mavlink.MAV_STATE_CRITICAL}
 
 
@@ -46,10 +47,10 @@ def time_usec(step: int, dt_s: float) -> int:
 
 # -- the control service ---------------------------------------------------------------------
 def _base_mode(mode: int, armed: bool) -> int:
-    """HEARTBEAT.base_mode of a flight-controller mode: custom mode on, guided while tracking,
+    """HEARTBEAT.base_mode of a flight-controller mode: custom mode on, guided while the law flies,
     SAFETY_ARMED when armed (the service's and the SITL's, which mirrors it)."""
     return (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-            | (mavlink.MAV_MODE_FLAG_GUIDED_ENABLED if mode == Mode.TRACKING else 0)
+            | (mavlink.MAV_MODE_FLAG_GUIDED_ENABLED if mode in (Mode.TRACKING, Mode.LOITER) else 0)
             | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0))
 
 
@@ -159,8 +160,21 @@ def vehicle_heartbeat(controller_mode: int | None = None, armed: bool = False):
                                              _base_mode(mode, armed), mode, mavlink.MAV_STATE_ACTIVE, 3)
 
 
+#: what the SITL airship carries (SYS_STATUS onboard_control_sensors_*): IMU, magnetometer,
+#: GNSS, static and differential pressure (air data), its AHRS, and motor outputs
+SITL_SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_GPS
+                | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | mavlink.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
+                | mavlink.MAV_SYS_STATUS_AHRS | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+
+
 def vehicle_sys_status():
-    return mavlink.MAVLink_sys_status_message(0, 0, 0, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0)
+    """SYS_STATUS of the SITL: its sensors present, enabled and healthy (a simulation's are);
+    the geofence bit set in health only, as ArduPilot does for a vehicle without a fence (a
+    fence that is not there is not breached: all zeros made MAVProxy announce a fence breach);
+    battery unknown (-1), no load or link errors measured."""
+    return mavlink.MAVLink_sys_status_message(SITL_SENSORS, SITL_SENSORS, SITL_SENSORS | mavlink.MAV_SYS_STATUS_GEOFENCE,
+                                              0, 0, -1, -1, 0, 0, 0, 0, 0, 0)
 
 
 def airship_state(t_usec: int, step: int, y: list, x: list):
@@ -210,3 +224,21 @@ def global_position_int(time_ms: int, y, velocity_ned_m_s, home: Home):
         time_ms, saturate_int(lat * 1e7, 31), saturate_int(lon * 1e7, 31), saturate_int(alt * 1e3, 31),
         saturate_int(-y[2] * 1e3, 31), *(saturate_int(c * 100, 15) for c in velocity_ned_m_s),
         int(round(math.degrees(y[5]) % 360 * 100)) % 36000)
+
+
+# -- missions, home ----------------------------------------------------------------------------
+def mission_current(seq: int, total: int, state: int, in_mission_mode: bool):
+    """MISSION_CURRENT: the item flown, the number of items (home excluded), MISSION_STATE."""
+    return mavlink.MAVLink_mission_current_message(seq, total, state, 1 if in_mission_mode else 0)
+
+
+def mission_item_reached(seq: int):
+    return mavlink.MAVLink_mission_item_reached_message(seq)
+
+
+def home_position(home: Home):
+    """HOME_POSITION: home in lat/lon (1e-7 deg) and altitude (mm AMSL); the local NED origin is
+    home itself, so x = y = z = 0; attitude unknown (q[0] NaN); approach vector unused."""
+    return mavlink.MAVLink_home_position_message(int(round(home.lat_deg * 1e7)), int(round(home.lon_deg * 1e7)),
+                                                 int(round(home.alt_m * 1e3)), 0.0, 0.0, 0.0,
+                                                 [float("nan"), 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)

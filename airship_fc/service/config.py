@@ -82,6 +82,16 @@ class ServiceConfig:
     #: armed at start (the SITL demo flies at once); false: a ground station arms it
     #: (MAV_CMD_COMPONENT_ARM_DISARM, after the arming checks)
     arm_at_start: bool = check(True, Flag())
+    #: missions (docs/mavlink.md, "Missions"): the reference's peak speed, acceleration, yaw rate
+    #: and yaw acceleration (the accelerations capped further by what the actuators can give,
+    #: when there are any), the acceptance radius of an item that gives none, how far from home
+    #: an item may be
+    mission_speed_m_s: float = check(3.0, Number(gt=0, le=20))
+    mission_accel_m_s2: float = check(0.02, Number(gt=0, le=1))
+    mission_yaw_rate_deg_s: float = check(1.0, Number(gt=0, le=30))
+    mission_yaw_accel_deg_s2: float = check(0.05, Number(gt=0, le=30))
+    mission_radius_m: float = check(5.0, Number(gt=0))
+    mission_max_distance_m: float = check(20_000.0, Number(gt=0))
     home: tuple[float, float, float] | None = check(None, Numbers(3, optional=True, expected="[lat_deg, lon_deg, alt_m]"))
     status_rate_hz: float = check(10.0, Number(gt=0))
     duration_s: float | None = check(None, _SECONDS)

@@ -2,8 +2,10 @@
 and events out. No clock, no I/O, no controller: the service calls one method per thing that
 happened and carries out what the machine decided (docs/mavlink.md, "Modes and failsafe").
 
-Modes (AIRSHIP_MODE): STANDBY (no setpoints), TRACKING (observer and law every period),
-FAILSAFE (zero wrench, ramped at the slew rate). The operator *requests* STANDBY or TRACKING;
+Modes (AIRSHIP_MODE): STANDBY (no setpoints), TRACKING (observer and law every period, flying
+the mission or the scenario's reference), LOITER (observer and law holding station where the
+airship was), FAILSAFE (zero wrench, ramped at the slew rate). The operator *requests* STANDBY,
+TRACKING or LOITER;
 FAILSAFE is entered on its own and left on its own, back to the requested mode. Failsafes,
 each a check -> action on its own:
 
@@ -25,6 +27,9 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from airship_fc.mavlink.enums import FailsafeFlag, Mode
+
+#: the modes an operator may ask for (FAILSAFE is entered and left on its own)
+REQUESTABLE = (Mode.STANDBY, Mode.TRACKING, Mode.LOITER)
 
 
 @dataclass(frozen=True)
@@ -58,8 +63,8 @@ class ModeMachine:
 
     def __init__(self, requested: Mode = Mode.TRACKING, *, lockstep: bool = False, failsafe_periods: int = 50,
                  bound_recovery_periods: int = 100, armed: bool = True):
-        if requested not in (Mode.STANDBY, Mode.TRACKING):
-            raise ValueError(f"the operator requests standby or tracking, not {requested!r}")
+        if requested not in REQUESTABLE:
+            raise ValueError(f"the operator requests standby, tracking or loiter, not {requested!r}")
         self.lockstep = lockstep
         self.failsafe_periods = failsafe_periods
         self.bound_recovery_periods = bound_recovery_periods
@@ -117,19 +122,20 @@ class ModeMachine:
 
     # -- the operator ----------------------------------------------------------------------
     def command(self, mode: Mode) -> list[Event]:
-        """MAV_CMD_DO_SET_MODE to STANDBY or TRACKING. In failsafe it only changes where the
-        service returns to; leaving standby for tracking restarts observer and law. TRACKING
-        of a refused vehicle raises :class:`PermissionError` naming why."""
-        if mode not in (Mode.STANDBY, Mode.TRACKING):
-            raise ValueError(f"the operator requests standby or tracking, not {mode!r}")
-        if mode == Mode.TRACKING and self.refused is not None:
+        """MAV_CMD_DO_SET_MODE to STANDBY, TRACKING or LOITER. In failsafe it only changes where
+        the service returns to; a change between modes that fly (or from standby to one)
+        restarts observer and law on the new reference. Flying a refused vehicle raises
+        :class:`PermissionError` naming why."""
+        if mode not in REQUESTABLE:
+            raise ValueError(f"the operator requests standby, tracking or loiter, not {mode!r}")
+        if mode.flying and self.refused is not None:
             raise PermissionError(self.refused)
         events = []
         if mode != self.requested:
             events.append(Event("mode_change", f"{self.requested.label} -> {mode.label} (command)"))
         self.requested = mode
         if self.mode != Mode.FAILSAFE:
-            if mode == Mode.TRACKING and self.mode != Mode.TRACKING:
+            if mode.flying and self.mode != mode:
                 self.restart = True
             self.mode = mode
         return events
@@ -174,9 +180,9 @@ class ModeMachine:
 
     # -- a control step --------------------------------------------------------------------
     def step(self, outcome: StepOutcome) -> tuple[list[Event], bool]:
-        """The law ran (it runs in TRACKING only); returns (events, re-arm the bound now)."""
-        if self.mode != Mode.TRACKING:
-            raise RuntimeError(f"a control step reported in {self.mode.label}: the law runs only while tracking")
+        """The law ran (it runs in TRACKING and LOITER only); returns (events, re-arm the bound now)."""
+        if not self.mode.flying:
+            raise RuntimeError(f"a control step reported in {self.mode.label}: the law runs only in tracking or loiter")
         events = []
         if outcome.command_fault:
             self.flags |= FailsafeFlag.COMMAND_FAULT

@@ -30,7 +30,10 @@ from airship_fc.errors import ConfigError
 
 AXES = ("N", "E", "D", "R", "P", "Y")  # north, east, down; roll, pitch, yaw
 _SHORT = {"nns_epsilon": "NNS_EPS", "anti_windup_rate": "AW_RATE", "decay_rate_per_s": "LAM", "initial": "W0",
-          "final": "WT", "failsafe_periods": "PERIODS", "bound_recovery_periods": "RECOV_PER"}
+          "final": "WT", "failsafe_periods": "PERIODS", "bound_recovery_periods": "RECOV_PER",
+          "mission_speed_m_s": "SPEED", "mission_accel_m_s2": "ACCEL", "mission_radius_m": "RADIUS",
+          "mission_yaw_rate_deg_s": "YAW_RATE", "mission_yaw_accel_deg_s2": "YAW_ACCEL",
+          "mission_max_distance_m": "MAX_DIST"}
 MAX_NAME = 16
 
 
@@ -105,6 +108,14 @@ BOUND_FIELDS = {"initial": ("m, rad", "bound Ω_0 at the start of tracking (eq. 
                 "decay_rate_per_s": ("1/s", "decay rate λ of the bound")}
 SERVICE_FIELDS = {"failsafe_periods": ("periods", "control periods without a valid state before failsafe"),
                   "bound_recovery_periods": ("periods", "periods outside the bound before it is re-armed")}
+MISSION_FIELDS = {"mission_speed_m_s": ("m/s", "peak speed of a mission's reference (DO_CHANGE_SPEED changes it)"),
+                  "mission_accel_m_s2": ("m/s²", "peak acceleration of a mission's reference (capped by the "
+                                                 "actuators' authority)"),
+                  "mission_yaw_rate_deg_s": ("deg/s", "peak yaw rate of a mission's turns"),
+                  "mission_yaw_accel_deg_s2": ("deg/s²", "peak yaw acceleration of a mission's turns (capped by "
+                                                         "the actuators' authority)"),
+                  "mission_radius_m": ("m", "acceptance radius of an item that gives none"),
+                  "mission_max_distance_m": ("m", "how far from home a mission item may be")}
 
 
 def gains_fields(name: str, gains) -> dict:

@@ -22,7 +22,9 @@ from collections import deque
 import numpy as np
 
 from airship_fc.core.estimator import AHRS, GNSS, WindEstimator
+from airship_fc.core.kinematics import frd_to_ned, wrap_angle
 from airship_fc.core.laws import LAWS, gains_from_dict
+from airship_fc.core.mission import MotionLimits, authority_limits
 from airship_fc.core.observers import FLIGHT_DEFAULT_OBSERVER, OBSERVERS
 from airship_fc.errors import ConfigError, InvalidStateError, LinkError
 from airship_fc.mavlink import messages
@@ -32,7 +34,7 @@ from airship_fc.mavlink.enums import MAV_RESULT_FAILED as FAILED
 from airship_fc.mavlink.link import parse_url
 from airship_fc.mavlink.messages import axes_mask
 from airship_fc.mavlink.signing import signing_counters
-from airship_fc.mavlink.state import VehicleState
+from airship_fc.mavlink.state import Home, VehicleState
 from airship_fc.runtime.realtime import GcMonitor, prepare_loop
 from airship_fc.runtime.stats import DurationStats
 from airship_fc.scenario import build_controller, build_estimator, load_scenario
@@ -40,10 +42,12 @@ from airship_fc.service.cli import config_from_args
 from airship_fc.service.clocks import LockstepClock, RealtimeClock
 from airship_fc.service.config import ServiceConfig
 from airship_fc.service.estimation import EstimatedState
+from airship_fc.service.missions import MissionFlight, MissionProtocol, MissionRules, legs_of
 from airship_fc.service.modes import Event, ModeMachine, StepOutcome
 from airship_fc.service.parameters import (
     BOUND_FIELDS,
     LAW_PREFIXES,
+    MISSION_FIELDS,
     OBSERVER_PREFIXES,
     SERVICE_FIELDS,
     Group,
@@ -126,6 +130,13 @@ class ControlService:
                                 on_actuator_status=None if self.actuation is None else self._on_actuator_status,
                                 on_vehicle_type=self._on_vehicle_type)
         self.clock = LockstepClock(self) if config.lockstep else RealtimeClock(self, self.dt)
+        # missions: the microservice (transfers) and what is flown (docs/mavlink.md, "Missions")
+        self._scenario_reference = self.controller.reference
+        self.mission_flight = MissionFlight(self._motion_limits)
+        self.mission = MissionProtocol(config.system_id, config.component_id, self.link.endpoint.send, self.home,
+                                       self._mission_rules(), self._accept_mission, self._set_mission_current,
+                                       lambda text: self.link.send_statustext(text[:50]))
+        self.link.mission, self.link.home, self.link.mission_current = self.mission, self.home, self._mission_current
         self._param_values: dict[str, float] = {}  # what was set over MAVLink (persisted)
         self.parameters = self._parameter_table()
         self.link.parameters, self.link.on_param_set = self.parameters, self._on_param_set
@@ -209,7 +220,7 @@ class ControlService:
 
     def _on_actuator_status(self, positions) -> None:
         self.actuator_positions = positions
-        if self.modes.mode != Mode.TRACKING or self.actuation.last is None:
+        if not self.modes.mode.flying or self.actuation.last is None:
             return
         for name in self.actuation.report(self._step, positions):
             detail = self.actuation.events[-1][1]
@@ -235,6 +246,76 @@ class ControlService:
         log.error("vehicle refused: %s", why)
         self.link.send_statustext(f"airship_fc: not an airship (type {mav_type}): no control")
         self._publish_events(self.modes.refuse_vehicle(why))
+
+    # -- missions ---------------------------------------------------------------------------
+    def home(self) -> Home | None:
+        """The home position: the origin of the NED frame the state is in, where a mission's
+        positions are placed. States from global positions are NED about the assembler's home
+        (configured, or the vehicle's first fix); local ones (AIRSHIP_STATE, ODOMETRY,
+        LOCAL_POSITION_NED) about the vehicle's own origin: configured, or its HOME_POSITION.
+        None while unknown."""
+        st, assembled = self.state, self.link.assembler.home
+        if st is not None and st.source.startswith("GLOBAL_POSITION_INT") and assembled is not None:
+            return assembled
+        if self.config.home is not None:
+            return Home(*self.config.home)
+        return self.link.vehicle_home or assembled
+
+    def _mission_rules(self) -> MissionRules:
+        c = self.config
+        return MissionRules(c.mission_max_distance_m, 20.0, c.mission_radius_m)
+
+    def _motion_limits(self) -> MotionLimits:
+        """The reference's limits: as configured, the accelerations capped at 30 % of what the
+        actuators give the airship (the rest is for the wind and the law's corrections)."""
+        c = self.config
+        limits = MotionLimits(c.mission_speed_m_s, c.mission_accel_m_s2, math.radians(c.mission_yaw_rate_deg_s),
+                              math.radians(c.mission_yaw_accel_deg_s2))
+        act = self.actuation
+        authority = None if act is None else act.actuators.authority(self.config.mission_speed_m_s)
+        return authority_limits(limits, self.controller.model.M, authority, 0.3)
+
+    def _accept_mission(self, items) -> None:
+        """A complete, checked upload: its legs replace the mission (raises Rejected if they
+        cannot be made); flown from its first item when tracking (re)starts, at once if tracking."""
+        down = float(self.state.y[2]) if self.state is not None else 0.0
+        legs = legs_of(items, self.home(), self.mission.rules, rtl_down_m=down)
+        self.mission_flight.load(legs, len(items))
+        detail = f"{len(items)} items ({len(legs)} legs)"
+        log.info("mission accepted: %s", detail)
+        self._publish_events([Event("mission_uploaded", detail)])
+        self.link.endpoint.send(self._mission_current())
+
+    def _set_mission_current(self, seq: int) -> str | None:
+        why = self.mission_flight.set_current(seq)
+        if why is None:
+            self._publish_events([Event("mission_current", f"item {seq} (command)")])
+            self.link.endpoint.send(self._mission_current())
+        return why
+
+    def _mission_current(self):
+        mf = self.mission_flight
+        return messages.mission_current(mf.seq, mf.total, mf.state(), self.modes.mode == Mode.TRACKING)
+
+    def _choose_reference(self, k_ref: int, state: VehicleState) -> None:
+        """At a tracking (re)start or a mission change: the mission from the vehicle's state,
+        a station-keeping hold (LOITER), or the scenario's reference."""
+        y = state.y.tolist()
+        v_ned = frd_to_ned(y[3], y[4], y[5], state.x[:3].tolist())
+        traj = self.mission_flight.reference(self.modes.mode == Mode.LOITER, k_ref * self.dt, y[:3], v_ned, y[5])
+        self.controller.reference = self._scenario_reference if traj is None else traj
+
+    def _mission_events(self, events) -> None:
+        for kind, seq in events:
+            if kind == "reached":
+                self.link.endpoint.send(messages.mission_item_reached(seq))
+                self.link.send_statustext(f"Reached waypoint #{seq}")
+                self._publish_events([Event("mission_item_reached", f"item {seq}")])
+            elif kind == "current":
+                self.link.endpoint.send(self._mission_current())
+            elif kind == "done":
+                self.link.send_statustext("Mission complete: holding station")
+                self._publish_events([Event("mission_complete", f"last item {seq}")])
 
     # -- parameters (docs/parameters.md) ----------------------------------------------------
     def _parameter_table(self) -> ParameterTable:
@@ -272,8 +353,10 @@ class ControlService:
             self.config = new
             self.modes.failsafe_periods = new.failsafe_periods
             self.modes.bound_recovery_periods = new.bound_recovery_periods
+            self.mission.rules = self._mission_rules()
 
         groups.append(Group("service", "FS", lambda: self.config, set_service, SERVICE_FIELDS))
+        groups.append(Group("mission", "MIS", lambda: self.config, set_service, MISSION_FIELDS))
         return ParameterTable(groups)
 
     def _load_parameters(self) -> None:
@@ -297,7 +380,7 @@ class ControlService:
         PARAM_VALUE answer (the value in force)."""
         old = self.parameters.value(name)
         try:
-            new = self.parameters.set(name, value, tracking=self.modes.mode == Mode.TRACKING)
+            new = self.parameters.set(name, value, tracking=self.modes.mode.flying)
         except ParamRefused as exc:
             log.warning("PARAM_SET refused: %s", exc)
             self.param_refused += 1
@@ -329,7 +412,8 @@ class ControlService:
             why.append("state rate not known yet (one state)")
         elif state is None and not self.config.lockstep and time.monotonic() - st.received_s > self.stale_after_s:
             why.append(f"state stale ({time.monotonic() - st.received_s:.1f} s old)")
-        else:  # the reference where the mission is now: tracking would start from there
+        elif not self.mission_flight.legs:  # a mission starts from the vehicle: no distance to check
+            # the scenario's reference where it is now: tracking would start from there
             e1 = st.y - self.controller.reference.evaluate((self._step or 0) * self.dt)[0]
             w0 = np.asarray(self.controller.base_bound.initial)
             far = np.abs(e1[:3]) > ARM_MAX_BOUNDS * w0[:3]
@@ -400,6 +484,7 @@ class ControlService:
         # one may have moved the mission offset since (a restart): the step served is this
         self._step = self.modes.period_step = k_ref
         self._publish_events(events)
+        self.mission.tick(time.monotonic())
         if not self.modes.armed and self._auto_arm:
             self._try_auto_arm(state)  # None: the checks say why not (no state, stale)
         if send and (self.modes.sends or self.config.lockstep):
@@ -430,8 +515,14 @@ class ControlService:
     def _track(self, k_ref: int, state: VehicleState) -> tuple[np.ndarray, int]:
         ctrl = self.controller
         if self.modes.restart:
+            self._choose_reference(k_ref, state)
             ctrl.start_tracking(k_ref, state.y)
             self.modes.tracking_started()
+        elif self.mission_flight.changed and self.modes.mode == Mode.TRACKING:  # a new mission, or item, in flight
+            self._choose_reference(k_ref, state)
+            e1 = state.y - ctrl.reference.evaluate(k_ref * self.dt)[0]
+            e1[3:] = wrap_angle(e1[3:])
+            ctrl.rearm_bound(k_ref, e1)
         try:
             air = None
             if self.actuation is not None:
@@ -445,6 +536,7 @@ class ControlService:
             return np.zeros(6), ALL_AXES_VALID
         ctx = ctrl.ctx
         self._stepped = True
+        self._mission_events(self.mission_flight.update(ctx.t, state.y[:3].tolist()))
         events, rearm = self.modes.step(StepOutcome(ctx.t, ctx.violation, ctx.normalized_error, ctx.saturated,
                                                     ctx.command_fault))
         if rearm:
@@ -493,7 +585,7 @@ class ControlService:
     # -- what it reports -------------------------------------------------------------------
     def _send_status(self, step: int) -> None:
         ctx, ctrl = self.controller.ctx, self.controller
-        have = self.modes.mode == Mode.TRACKING and getattr(ctx, "e1", None) is not None
+        have = self.modes.mode.flying and getattr(ctx, "e1", None) is not None
         age = time.monotonic() - self.state.received_s if self.state is not None else None
         self.link.send_status(step, self.dt, self.modes.mode, self.modes.flags, Law.of(self.law),
                               ctx.e1 if have else _ZERO, ctx.varpi if have else _ZERO,
@@ -544,6 +636,12 @@ class ControlService:
             "parameters": {"count": len(self.parameters), "set": dict(self._param_values),
                            "ftp_answered": self.link.ftp_answered,
                            "refused": self.param_refused, "file": self.config.params_file},
+            "mission": {"items": len(self.mission.items), "legs": len(self.mission_flight.legs),
+                        "uploads": self.mission.uploads, "uploads_rejected": self.mission.rejected,
+                        "upload_timeouts": self.mission.timeouts, "requests_resent": self.mission.resent,
+                        "items_dropped": self.mission.dropped, "downloads": self.mission.downloads,
+                        "reached": list(self.mission_flight.reached), "current": self.mission_flight.seq,
+                        "state": self.mission_flight.state()},
             "frames_rejected": self.link.frames_rejected,
             "rejected_by_reason": self.link.rejected_by_reason(),
             "unknown_messages": sum(ep.unknown.values()),  # well-formed, of ids this dialect lacks
@@ -581,6 +679,8 @@ class ControlService:
     async def _heartbeat_loop(self) -> None:
         while not self._stop.is_set():
             self.link.send_heartbeat(self.modes.mode, self.modes.armed)
+            self.link.endpoint.send(self._mission_current())  # streamed at 1 Hz, as ArduPilot does
+            self.mission.tick(time.monotonic())  # transfers time out even while no period is served
             try:
                 await asyncio.wait_for(self._stop.wait(), 1.0)
             except asyncio.TimeoutError:

@@ -21,6 +21,8 @@ from airship_fc.mavlink.link import MavlinkEndpoint, mavlink
 from airship_fc.mavlink.signing import load_key
 from airship_fc.mavlink.state import Home, StateAssembler, VehicleState, sensor_output
 from airship_fc.service.config import ServiceConfig
+from airship_fc.service.missions import MESSAGES as MISSION_MESSAGES
+from airship_fc.service.modes import REQUESTABLE
 
 #: the messages the state assembler can use
 STATE_MESSAGES = frozenset({"AIRSHIP_STATE", "ODOMETRY", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"})
@@ -76,9 +78,20 @@ class VehicleLink:
         self.heard = asyncio.Event()  # the vehicle's heartbeat or a valid state arrived
         #: command id -> handler(msg) -> MAV_RESULT; a command not here is answered UNSUPPORTED
         self.commands = {mavlink.MAV_CMD_DO_SET_MODE: self._do_set_mode,
-                         mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm}
+                         mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
+                         mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: self._do_set_mission_current,
+                         mavlink.MAV_CMD_GET_HOME_POSITION: self._get_home_position,
+                         mavlink.MAV_CMD_REQUEST_MESSAGE: self._request_message}
         #: ``on_arm(arm, force) -> (MAV_RESULT, STATUSTEXT or None)`` (the service sets it)
         self.on_arm = None
+        #: the mission microservice (:class:`~airship_fc.service.missions.MissionProtocol`,
+        #: the service sets it); ``home()`` -> the home position or None; ``mission_current()``
+        #: -> the MISSION_CURRENT to send (the service sets both)
+        self.mission = None
+        self.home = lambda: None
+        self.mission_current = None
+        #: the vehicle's own HOME_POSITION (the origin of the NED state it sends), or None
+        self.vehicle_home: Home | None = None
 
     # -- receiving -------------------------------------------------------------------------
     def _on_message(self, msg, addr) -> None:
@@ -103,6 +116,14 @@ class VehicleLink:
             return
         if name == "FILE_TRANSFER_PROTOCOL":
             self._on_ftp(msg)
+            return
+        if name in MISSION_MESSAGES:
+            if self.mission is not None and self._for_us_from_allowed(msg):
+                self.mission.handle(msg, time.monotonic())
+            return
+        if name == "HOME_POSITION":
+            if src == self.vehicle_system_id and msg.get_srcComponent() == self.vehicle_component_id:
+                self._on_vehicle_home(msg)
             return
         if name in ("AIRSHIP_AIR_DATA", "ACTUATOR_OUTPUT_STATUS"):
             self._on_actuator_message(msg, name, src)
@@ -239,12 +260,12 @@ class VehicleLink:
         self.endpoint.send(messages.command_ack(msg.command, result, *src))
 
     def _do_set_mode(self, msg) -> int:
-        """param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = AIRSHIP_MODE (standby or tracking)."""
+        """param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = AIRSHIP_MODE (standby, tracking or loiter)."""
         p1, p2 = msg.param1, msg.param2
         if not (math.isfinite(p1) and math.isfinite(p2)) or not int(p1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return mavlink.MAV_RESULT_DENIED
         mode = int(round(p2))
-        if mode not in (Mode.STANDBY, Mode.TRACKING):
+        if mode not in REQUESTABLE:
             return mavlink.MAV_RESULT_DENIED
         try:
             self.on_set_mode(Mode(mode))
@@ -264,6 +285,46 @@ class VehicleLink:
         if text:
             self.send_statustext(text)
         return result
+
+    def _do_set_mission_current(self, msg) -> int:
+        """param1 = the item to fly next (MAV_CMD_DO_SET_MISSION_CURRENT; -1: unchanged)."""
+        if self.mission is None or not math.isfinite(msg.param1):
+            return mavlink.MAV_RESULT_DENIED
+        seq = int(msg.param1)
+        if seq == -1:
+            return mavlink.MAV_RESULT_ACCEPTED
+        why = self.mission.on_set_current(seq)
+        if why:
+            self.send_statustext(f"Set current {seq} refused: {why}"[:50])
+            return mavlink.MAV_RESULT_DENIED
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _get_home_position(self, msg) -> int:
+        """MAV_CMD_GET_HOME_POSITION (what MAVProxy asks every 2 s until it has one): the home
+        position is sent, or FAILED while it is not known."""
+        home = self.home()
+        if home is None:
+            return mavlink.MAV_RESULT_FAILED
+        self.endpoint.send(messages.home_position(home))
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _request_message(self, msg) -> int:
+        """MAV_CMD_REQUEST_MESSAGE, param1 = the message id: HOME_POSITION and MISSION_CURRENT
+        are sent once (after the ACK's result is decided); others are UNSUPPORTED."""
+        mid = int(msg.param1) if math.isfinite(msg.param1) else -1
+        if mid == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
+            return self._get_home_position(msg)
+        if mid == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT and self.mission_current is not None:
+            self.endpoint.send(self.mission_current())
+            return mavlink.MAV_RESULT_ACCEPTED
+        return mavlink.MAV_RESULT_UNSUPPORTED
+
+    def _on_vehicle_home(self, msg) -> None:
+        lat, lon, alt = msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3
+        if (lat, lon) == (0.0, 0.0) or not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            self.rejected["home_position_invalid"] += 1
+            return
+        self.vehicle_home = Home(lat, lon, alt)
 
     # -- sending ---------------------------------------------------------------------------
     def send_setpoint(self, step: int, dt_s: float, wrench_body, valid_mask: int = ALL_AXES_VALID) -> None:
