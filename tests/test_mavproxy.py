@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from airship_fc.mavlink.state import Home, ned_to_global
 from airship_fc.service.parameters import load_parm
 from tests.mavlink_peer import LOOPBACK, finish, free_port, start_service, start_sitl, summary, zenoh_endpoint
 from tests.test_telemetry import Listener
@@ -133,3 +134,59 @@ def test_mavproxy_sets_parameters_switches_modes_by_name_and_arms(tmp_path):
     assert load_parm(tmp_path / "airship.parm") == {"FTSS_ALPHA1": pytest.approx(0.5)}
     s = summary(out)
     assert s["parameters"]["refused"] >= 1 and s["parameters"]["set"] == {"FTSS_ALPHA1": pytest.approx(0.5)}
+
+
+def _wpl_file(path: Path, points_ned, home: Home) -> None:
+    """A QGC WPL 110 waypoint file (what MAVProxy's ``wp save`` and QGroundControl write): item
+    0 home, then NAV_WAYPOINTs at NED ``points_ned`` (m from home), relative altitude."""
+    lines = ["QGC WPL 110", f"0\t1\t0\t16\t0\t0\t0\t0\t{home.lat_deg:.7f}\t{home.lon_deg:.7f}\t{home.alt_m:.2f}\t1"]
+    for i, (n, e, d) in enumerate(points_ned, 1):
+        lat, lon, alt = ned_to_global(n, e, d, home)
+        lines.append(f"{i}\t0\t3\t16\t2\t0\t0\t0\t{lat:.7f}\t{lon:.7f}\t{alt - home.alt_m:.2f}\t1")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_mavproxy_loads_a_waypoint_file_that_is_then_flown_item_by_item(tmp_path):
+    """``wp load`` of a QGC WPL 110 file: uploaded over the mission protocol, flown (lockstep,
+    so the flight takes seconds), a MISSION_ITEM_REACHED and "Reached waypoint #n" per item,
+    then station keeping; ``wp list`` downloads it back."""
+    home = Home(47.397742, 8.545594, 0.0)  # the SITL's
+    points = [(2100.0, 2150.0, -18950.0), (2150.0, 2150.0, -18950.0), (2150.0, 2100.0, -18960.0)]
+    _wpl_file(tmp_path / "mission.txt", points, home)
+    mp_port, port = free_port(), free_port()
+    sitl = start_sitl(port, "--lockstep", "--rate", "10", "--out", f"udpout:{LOOPBACK}:{mp_port}", "--duration", "4000")
+    fc = start_service(port, "--lockstep", "--rate", "10", "--duration", "3900", "--no-telemetry")
+    mp = MavProxy(mp_port, tmp_path / "mavproxy", modules="link,param,mode,arm,ftp,wp")
+    try:
+        mp.expect(r"Detected vehicle 1:191")
+        mp.send("param fetch")
+        mp.expect(r"Received 90 parameters")
+        for name, value in (("MIS_SPEED", 5), ("MIS_ACCEL", 0.5), ("MIS_YAW_RATE", 10), ("MIS_YAW_ACCEL", 5)):
+            mp.send(f"param set {name} {value}")
+            mp.expect(rf"AP: {name} = {value}")
+        mp.send(f"wp load {tmp_path / 'mission.txt'}")
+        mp.expect(r"Loaded 4 waypoints")
+        mp.expect(r"Sent all 4 waypoints")
+        for seq in (1, 2, 3):
+            mp.expect(rf"AP: Reached waypoint #{seq}", timeout_s=120.0)
+        mp.expect(r"AP: Mission complete", timeout_s=60.0)
+        mp.send("wp list")
+        mp.expect(r"Requesting 4 waypoints")
+        saved = Path(mp.expect(r"Saved 4 waypoints to (\S+)").group(1))
+        # what came back is what was loaded: frame, command, position, hold of every item
+        rows = [line.split("\t") for line in (tmp_path / "mission.txt").read_text().splitlines()[1:]]
+        back = [line.split("\t") for line in saved.read_text().splitlines()[1:]]
+        assert [(r[2], r[3], float(r[4]), float(r[10])) for r in back] == \
+            [(r[2], r[3], float(r[4]), float(r[10])) for r in rows]
+        for a, b in zip(back, rows):  # MAVProxy writes 6 decimals of a degree (0.1 m)
+            assert (float(a[8]), float(a[9])) == pytest.approx((float(b[8]), float(b[9])), abs=1e-6)
+    finally:
+        mp.close()
+        fc.terminate()
+        rc, out, err = finish(fc)
+        sitl.terminate()
+        finish(sitl)
+    s = summary(out)
+    assert s["mission"]["reached"] == [1, 2, 3] and s["mission"]["uploads"] == 1 and s["mission"]["downloads"] == 1
+    assert s["mission"]["state"] == 5  # MISSION_STATE_COMPLETE
+    assert s["failsafe_events"] == []

@@ -5,7 +5,7 @@ by the MAVLink adapter from mission items. :class:`MissionTrajectory` turns them
 ``Trajectory`` the controller follows (``evaluate(t) -> (3, 6)``: y_c, ẏ_c, ÿ_c), and
 :class:`MissionRunner` decides, period by period, when a leg is reached and the next begins.
 
-The shape (ours, docs/decisions.md §18): every leg is *rest to rest* — the airship turns on
+The shape (ours, docs/decisions.md §20): every leg is *rest to rest* — the airship turns on
 the spot to the leg's bearing, flies the straight leg, and stops on the waypoint — each
 motion a quintic polynomial in time with zero velocity and acceleration at both ends (the
 first one starts from the vehicle's current velocity instead). So the reference is C² with

@@ -188,7 +188,8 @@ class MissionProtocol:
     ``accept(items)`` is called with a complete, checked upload and may raise
     :class:`Rejected` (e.g. the legs cannot be planned) — only then is the mission replaced;
     ``set_current(seq)`` is called for MISSION_SET_CURRENT / MAV_CMD_DO_SET_MISSION_CURRENT
-    and returns an error text or None. Counters (``uploads``, ``rejected``, ``timeouts``,
+    and returns an error text or None; ``accept([])`` when the mission is cleared
+    (MISSION_CLEAR_ALL, or an upload of 0 items). Counters (``uploads``, ``rejected``, ``timeouts``,
     ``resent``, ``dropped``) are what a user sees in the summary.
     """
 
@@ -225,13 +226,11 @@ class MissionProtocol:
         elif name == "MISSION_CLEAR_ALL":
             if self._upload is not None and self._upload["partner"] == partner:
                 self._upload = None
-            self._replace([])
+            self._clear()
             self._ack(partner, mavlink.MAV_MISSION_ACCEPTED)
-        elif name == "MISSION_ACK":  # the end of a download (or a partner cancelling its upload)
+        elif name == "MISSION_ACK":  # the end of a download, or the partner cancelling its upload
             if self._upload is not None and self._upload["partner"] == partner:
                 self._upload = None
-            elif msg.type == mavlink.MAV_MISSION_ACCEPTED:
-                self.downloads += 1
 
     def tick(self, now_s: float) -> None:
         """Resend the outstanding item request when it timed out; cancel after MAX_RETRIES."""
@@ -256,7 +255,7 @@ class MissionProtocol:
             return
         if count == 0:  # an empty mission is a clear
             self._upload = None
-            self._replace([])
+            self._clear()
             self._ack(partner, mavlink.MAV_MISSION_ACCEPTED)
             return
         if count > MAX_ITEMS:
@@ -313,6 +312,10 @@ class MissionProtocol:
         self._ack(partner, exc.result)
         self.say(f"Mission rejected: {'' if seq is None else f'item {seq}: '}{exc}")
 
+    def _clear(self) -> None:
+        self.accept([])
+        self._replace([])
+
     def _replace(self, items: list[Item]) -> None:
         self.items = list(items)
         self.opaque_id = zlib.crc32(repr(self.items).encode()) if self.items else 0
@@ -323,6 +326,8 @@ class MissionProtocol:
             self._ack(partner, mavlink.MAV_MISSION_INVALID_SEQUENCE)
             return
         it = self.items[seq]
+        if seq == len(self.items) - 1:
+            self.downloads += 1  # its last item sent (MAVProxy sends no MISSION_ACK after a download)
         self.send(mavlink.MAVLink_mission_item_int_message(
             *partner, it.seq, it.frame, it.command, it.current, it.autocontinue, it.param1, it.param2, it.param3,
             it.param4, it.x, it.y, it.z, MISSION))
@@ -354,8 +359,15 @@ class MissionFlight:
         self.changed = False
         self.flying = False  # the runner is what the controller follows
         self.reached: list[int] = []  # every MISSION_ITEM_REACHED sent, in order
+        #: a mission was cleared (or replaced by an empty one) while flown: hold station from
+        #: then on rather than jump to the scenario's reference, until a new mission comes
+        self.hold = False
 
     def load(self, legs: list[Leg], n_items: int) -> None:
+        if not legs and self.flying:
+            self.hold = True
+        elif legs:
+            self.hold = False
         self.legs, self.total = list(legs), max(0, n_items - 1)
         self.start_seq = 1
         self.changed = True
@@ -388,12 +400,12 @@ class MissionFlight:
     def reference(self, loiter: bool, t: float, pos_ned_m, vel_ned_m_s, yaw_rad: float):
         finished = self.runner is not None and self.runner.done and not self.changed
         self.changed = False
-        if loiter or finished:  # a finished mission, restarted (after a failsafe): hold there
+        if loiter or finished or self.hold:  # a finished mission, restarted (failsafe), or cleared: hold there
             self.flying = False
             return MissionTrajectory(t, pos_ned_m, vel_ned_m_s, yaw_rad, self.limits())
         if not self.legs:
             self.flying, self.runner = False, None
-            return None
+            return None  # no mission: the scenario's reference
         # from the current item (kept by the runner's "current" events: a restart resumes it)
         first = next((i for i, leg in enumerate(self.legs) if leg.seq >= self.start_seq), len(self.legs))
         self.runner = MissionRunner(self.legs, t, pos_ned_m, vel_ned_m_s, yaw_rad, self.limits(), current=first)

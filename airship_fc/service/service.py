@@ -276,13 +276,14 @@ class ControlService:
         return authority_limits(limits, self.controller.model.M, authority, 0.3)
 
     def _accept_mission(self, items) -> None:
-        """A complete, checked upload: its legs replace the mission (raises Rejected if they
-        cannot be made); flown from its first item when tracking (re)starts, at once if tracking."""
+        """A complete, checked upload (or none: cleared): its legs replace the mission (raises
+        Rejected if they cannot be made); flown from its first item when tracking (re)starts, at
+        once if tracking; cleared while flown, the airship holds station where it is."""
         down = float(self.state.y[2]) if self.state is not None else 0.0
-        legs = legs_of(items, self.home(), self.mission.rules, rtl_down_m=down)
+        legs = legs_of(items, self.home(), self.mission.rules, rtl_down_m=down) if items else []
         self.mission_flight.load(legs, len(items))
-        detail = f"{len(items)} items ({len(legs)} legs)"
-        log.info("mission accepted: %s", detail)
+        detail = f"{len(items)} items ({len(legs)} legs)" if items else "cleared"
+        log.info("mission %s", "accepted: " + detail if items else detail)
         self._publish_events([Event("mission_uploaded", detail)])
         self.link.endpoint.send(self._mission_current())
 
