@@ -75,7 +75,8 @@ def test_every_part_imports_only_what_its_layer_allows():
         me = rel.parts[0].removesuffix(".py")
         seen_parts.add(me)
         assert me in ALLOWED, f"{rel}: a new part of airship_fc; give it a row in ALLOWED (and docs/architecture.md)"
-        used = {_part(n) for n in _imports(path)} - {None, me}
+        # the package's __version__ (airship_fc/__init__.py) is no layer: any part may read it
+        used = {_part(n) for n in _imports(path)} - {None, me, "__version__"}
         assert used <= ALLOWED[me], (str(rel), sorted(used - ALLOWED[me]))
     assert seen_parts == set(ALLOWED), sorted(set(ALLOWED) - seen_parts)
 

@@ -1,5 +1,6 @@
-"""The mission microservice, conformance over real UDP: a pymavlink ground station on the
-SITL's ground-station output, the service (component 191) behind it, both real processes.
+"""The mission microservice and the commands around it (home, reposition, message intervals,
+autopilot version, standard modes), conformance over real UDP: a pymavlink ground station on
+the SITL's ground-station output, the service (component 191) behind it, both real processes.
 
 The sequences are mavlink.io/en/services/mission.html's: upload item by item, a lost request
 resent after 250 ms, an out-of-order item dropped and the expected one requested again, a
@@ -179,6 +180,147 @@ def test_clear_set_current_and_home(link):
     assert gcs.wait("MISSION_CURRENT").mission_state == mavlink.MISSION_STATE_NO_MISSION
 
 
+def _command(gcs, command, *params, x=None, frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+    """COMMAND_LONG (or COMMAND_INT when ``x`` = (lat e7, lon e7, z) is given); the COMMAND_ACK's result."""
+    if x is None:
+        p = list(params) + [0.0] * (7 - len(params))
+        gcs.send(mavlink.MAVLink_command_long_message(*FC, command, 0, *p))
+    else:
+        p = list(params) + [0.0] * (4 - len(params))
+        gcs.send(mavlink.MAVLink_command_int_message(*FC, frame, command, 0, 0, *p, *x))
+    return gcs.wait("COMMAND_ACK", where=lambda m: m.command == command).result
+
+
+def test_autopilot_version_says_what_the_service_does(link):
+    gcs, _ = link
+    assert _command(gcs, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == \
+        mavlink.MAV_RESULT_ACCEPTED
+    caps = gcs.wait("AUTOPILOT_VERSION").capabilities
+    for bit in ("MISSION_INT", "MISSION_FLOAT", "COMMAND_INT", "PARAM_FLOAT", "MAVLINK2"):
+        assert caps & getattr(mavlink, f"MAV_PROTOCOL_CAPABILITY_{bit}"), bit
+    for bit in ("FTP", "MISSION_FENCE", "MISSION_RALLY", "SET_POSITION_TARGET_LOCAL_NED", "TERRAIN"):
+        assert not caps & getattr(mavlink, f"MAV_PROTOCOL_CAPABILITY_{bit}"), bit
+    assert _command(gcs, mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1) == mavlink.MAV_RESULT_ACCEPTED
+    assert gcs.wait("AUTOPILOT_VERSION").capabilities == caps
+
+
+def test_sys_status_reports_arming_readiness_and_no_fence_breach(link):
+    gcs, _ = link
+    st = gcs.wait("SYS_STATUS", 3.0)
+    prearm, fence = mavlink.MAV_SYS_STATUS_PREARM_CHECK, mavlink.MAV_SYS_STATUS_GEOFENCE
+    assert st.onboard_control_sensors_present & prearm and st.onboard_control_sensors_health & prearm  # armed
+    assert st.onboard_control_sensors_health & fence and st.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_AHRS
+
+
+def _rate(gcs, kind, seconds):
+    got = gcs.receive(seconds)
+    return sum(1 for m in got if m.get_type() == kind and m.get_srcComponent() == 191) / seconds
+
+
+def test_message_intervals_are_set_read_and_switched_off(link):
+    gcs, _ = link
+    mid = mavlink.MAVLINK_MSG_ID_MISSION_CURRENT
+    assert _command(gcs, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mid, 200_000) == mavlink.MAV_RESULT_ACCEPTED
+    assert _command(gcs, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, mid) == mavlink.MAV_RESULT_ACCEPTED
+    assert gcs.wait("MESSAGE_INTERVAL").interval_us == 200_000
+    assert 3.5 <= _rate(gcs, "MISSION_CURRENT", 3.0) <= 6.5  # 5 Hz
+    assert _command(gcs, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mid, -1) == mavlink.MAV_RESULT_ACCEPTED
+    gcs.receive(0.3)
+    assert _rate(gcs, "MISSION_CURRENT", 2.5) == 0.0
+    assert _command(gcs, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mid, 0) == mavlink.MAV_RESULT_ACCEPTED  # its default
+    _command(gcs, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, mid)
+    assert gcs.wait("MESSAGE_INTERVAL").interval_us == 1_000_000
+    assert _command(gcs, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, 1e5) == \
+        mavlink.MAV_RESULT_UNSUPPORTED  # the service does not stream it (the vehicle does)
+
+
+def test_reposition_moves_the_hold_point_and_is_refused_outside_loiter(link):
+    gcs, _ = link
+    lat, lon, alt = ned_to_global(2100.0, 2100.0, -18930.0, HOME)
+    x = (int(round(lat * 1e7)), int(round(lon * 1e7)), alt - HOME.alt_m)
+    # in AUTO without the CHANGE_MODE flag: denied, and said why
+    assert _command(gcs, mavlink.MAV_CMD_DO_REPOSITION, -1, 0, 0, NAN, x=x) == mavlink.MAV_RESULT_DENIED
+    assert "not in LOITER" in gcs.wait("STATUSTEXT", where=lambda m: "Reposition" in m.text).text
+    far = ned_to_global(90_000.0, 0.0, -18930.0, HOME)
+    assert _command(gcs, mavlink.MAV_CMD_DO_REPOSITION, -1, mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, NAN,
+                    x=(int(far[0] * 1e7), int(far[1] * 1e7), 18930.0)) == mavlink.MAV_RESULT_DENIED
+    assert _command(gcs, mavlink.MAV_CMD_DO_REPOSITION, -1, mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, NAN,
+                    x=x) == mavlink.MAV_RESULT_ACCEPTED
+    assert gcs.wait("HEARTBEAT", where=lambda m: m.custom_mode == 3).custom_mode == 3  # LOITER (Blimp's number)
+    assert _command(gcs, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 5) == \
+        mavlink.MAV_RESULT_ACCEPTED  # back to AUTO for the other tests
+
+
+def test_standard_modes_are_listed_reported_and_set(link):
+    gcs, _ = link
+    assert _command(gcs, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AVAILABLE_MODES, 0) == \
+        mavlink.MAV_RESULT_ACCEPTED
+    modes = [gcs.wait("AVAILABLE_MODES", where=lambda m, i=i: m.mode_index == i) for i in range(1, 5)]
+    assert [(m.number_modes, m.custom_mode, m.mode_name) for m in modes] == \
+        [(4, 1, "MANUAL"), (4, 3, "LOITER"), (4, 5, "AUTO"), (4, 6, "HOLD")]  # Blimp's numbers and names
+    assert [m.standard_mode for m in modes] == [mavlink.MAV_STANDARD_MODE_NON_STANDARD,
+                                                mavlink.MAV_STANDARD_MODE_POSITION_HOLD,
+                                                mavlink.MAV_STANDARD_MODE_MISSION, mavlink.MAV_STANDARD_MODE_NON_STANDARD]
+    assert [bool(m.properties & mavlink.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE) for m in modes] == \
+        [False, False, False, True]  # the failsafe is entered, not chosen
+    assert _command(gcs, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_CURRENT_MODE) == \
+        mavlink.MAV_RESULT_ACCEPTED
+    now = gcs.wait("CURRENT_MODE")
+    assert (now.custom_mode, now.standard_mode, now.intended_custom_mode) == (5, mavlink.MAV_STANDARD_MODE_MISSION, 5)
+    assert _command(gcs, mavlink.MAV_CMD_DO_SET_STANDARD_MODE, mavlink.MAV_STANDARD_MODE_POSITION_HOLD) == \
+        mavlink.MAV_RESULT_ACCEPTED
+    assert gcs.wait("CURRENT_MODE", where=lambda m: m.custom_mode == 3).standard_mode == \
+        mavlink.MAV_STANDARD_MODE_POSITION_HOLD  # sent on the change, not only at 0.5 Hz
+    assert _command(gcs, mavlink.MAV_CMD_DO_SET_STANDARD_MODE, mavlink.MAV_STANDARD_MODE_ALTITUDE_HOLD) == \
+        mavlink.MAV_RESULT_UNSUPPORTED
+    assert _command(gcs, mavlink.MAV_CMD_DO_SET_STANDARD_MODE, mavlink.MAV_STANDARD_MODE_MISSION) == \
+        mavlink.MAV_RESULT_ACCEPTED
+    assert gcs.wait("CURRENT_MODE", where=lambda m: m.custom_mode == 5)
+
+
+def test_a_repositioned_airship_flies_there_and_holds(tmp_path):
+    """Lockstep at 10 Hz (a flight of minutes in seconds): DO_REPOSITION with CHANGE_MODE, then
+    a guided item (current = 2, MAVProxy's ``guided``): the truth comes to rest on each point."""
+    gcs_port, port = free_port(), free_port()
+    cfg = tmp_path / "fc.toml"
+    cfg.write_text("[service]\nmission_speed_m_s = 5.0\nmission_accel_m_s2 = 0.5\nmission_yaw_rate_deg_s = 10.0\n"
+                   "mission_yaw_accel_deg_s2 = 5.0\n")
+    sitl = start_sitl(port, "--lockstep", "--rate", "10", "--out", f"udpout:{LOOPBACK}:{gcs_port}", "--duration", "3000")
+    fc = start_service(port, "--lockstep", "--rate", "10", "--duration", "2900", "--no-telemetry", "--config", str(cfg))
+    gcs = Gcs(255, 190, port=gcs_port)
+    try:
+        gcs.wait("HEARTBEAT", 20.0)
+        gcs.receive(10.0, until=lambda m: m.get_type() == "HOME_POSITION")
+        gcs.wait("HEARTBEAT", 5.0)
+        for target in ((2100.0, 2100.0, -18950.0), (2050.0, 2150.0, -18940.0)):
+            lat, lon, alt = ned_to_global(*target, HOME)
+            if target[0] == 2100.0:
+                result = _command(gcs, mavlink.MAV_CMD_DO_REPOSITION, -1, mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE,
+                                  0, NAN, x=(int(round(lat * 1e7)), int(round(lon * 1e7)), alt - HOME.alt_m))
+                assert result == mavlink.MAV_RESULT_ACCEPTED
+            else:
+                guided = mavlink.MAVLink_mission_item_int_message(
+                    *FC, 0, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_NAV_WAYPOINT, 2, 0, 0, 0, 0, NAN,
+                    int(round(lat * 1e7)), int(round(lon * 1e7)), alt - HOME.alt_m, 0)
+                gcs.send(guided)
+                assert gcs.wait("MISSION_ACK").type == mavlink.MAV_MISSION_ACCEPTED
+
+            def settled(m, target=target):
+                return (m.get_type() == "AIRSHIP_STATE" and math.dist(m.position_ned, target) < 1.0
+                        and math.hypot(*m.velocity_frd) < 0.05)
+
+            got = gcs.receive(120.0, until=settled)
+            assert got and settled(got[-1]), f"never at rest on {target}"
+    finally:
+        gcs.close()
+        fc.terminate()
+        rc, out, err = finish(fc)
+        sitl.terminate()
+        finish(sitl)
+    s = summary(out)
+    assert s["mode"] == "loiter" and s["failsafe_events"] == []
+
+
 def test_the_summary_counts_what_the_transfers_did(link):
     gcs, fc = link
     fc.terminate()
@@ -186,4 +328,4 @@ def test_the_summary_counts_what_the_transfers_did(link):
     assert rc == 0, err
     m = summary(out)["mission"]
     assert m["uploads"] >= 3 and m["uploads_rejected"] >= 6 and m["upload_timeouts"] >= 1
-    assert m["requests_resent"] >= 6 and m["items_dropped"] >= 2 and m["downloads"] >= 3
+    assert m["requests_resent"] >= 6 and m["items_dropped"] >= 2 and m["downloads"] >= 3  # the last test of the module's service: it stops it

@@ -5,7 +5,7 @@
      Frames: positions local NED (m) about the vehicle's origin, velocities, rates and
      wrenches body FRD (MAV_FRAME_BODY_FRD); angles rad; times us. docs/mavlink.md. -->
 <mavlink>
-  <include>common.xml</include>
+  <include>development.xml</include>
   <version>3</version>
   <dialect>44</dialect>
   <enums>

@@ -1,6 +1,8 @@
 """The airship MAVLink dialect: XML source, generated Python module, and how to regenerate it.
 
-``airship.xml`` (beside this file) includes pymavlink's ``common.xml``; ``airship_dialect.py``
+``airship.xml`` (beside this file) includes pymavlink's ``development.xml`` (``common.xml`` plus
+what is still in development there, of which the service uses the standard modes protocol:
+AVAILABLE_MODES, CURRENT_MODE, MAV_CMD_DO_SET_STANDARD_MODE); ``airship_dialect.py``
 is what pymavlink's mavgen generates from it (MAVLink 2, Python). The generated file is
 committed; ``tests/test_mavlink_dialect.py`` regenerates it and checks it is identical, so
 the two cannot drift apart. ``python -m airship_fc.mavlink.dialect [--install]`` regenerates
@@ -31,7 +33,7 @@ def generate(output: Path) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         # mavgen resolves <include> next to the including file: put ours beside common.xml's copy
         src = Path(v20.__file__).parent
-        for name in ("common.xml", "standard.xml", "minimal.xml"):
+        for name in ("development.xml", "common.xml", "standard.xml", "minimal.xml"):
             shutil.copy(src / name, Path(tmp) / name)
         xml = Path(tmp) / f"{DIALECT_NAME}.xml"
         shutil.copy(XML, xml)

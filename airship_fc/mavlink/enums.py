@@ -76,6 +76,20 @@ MAV_TYPE_AIRSHIP = mavlink.MAV_TYPE_AIRSHIP
 MAV_MODE_FLAG_SAFETY_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 MAV_RESULT_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 MAV_RESULT_FAILED = mavlink.MAV_RESULT_FAILED
+MAV_RESULT_DENIED = mavlink.MAV_RESULT_DENIED
+
+
+class MESSAGE_IDS:  # noqa: N801 (a namespace of protocol numbers)
+    """Message ids, frames, commands and results the service names outside the adapter."""
+
+    AIRSHIP_CONTROL_STATUS = mavlink.MAVLINK_MSG_ID_AIRSHIP_CONTROL_STATUS
+    MISSION_CURRENT = mavlink.MAVLINK_MSG_ID_MISSION_CURRENT
+    SYS_STATUS = mavlink.MAVLINK_MSG_ID_SYS_STATUS
+    CURRENT_MODE = mavlink.MAVLINK_MSG_ID_CURRENT_MODE
+    FRAME_GLOBAL = mavlink.MAV_FRAME_GLOBAL
+    NAV_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
+    MISSION_ACCEPTED = mavlink.MAV_MISSION_ACCEPTED
+    MISSION_DENIED = mavlink.MAV_MISSION_DENIED
 
 
 def mav_type_name(mav_type: int) -> str:

@@ -242,3 +242,67 @@ def home_position(home: Home):
     return mavlink.MAVLink_home_position_message(int(round(home.lat_deg * 1e7)), int(round(home.lon_deg * 1e7)),
                                                  int(round(home.alt_m * 1e3)), 0.0, 0.0, 0.0,
                                                  [float("nan"), 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+
+
+# -- what the service says of itself ---------------------------------------------------------
+#: AUTOPILOT_VERSION.capabilities of the service: what it really does — missions as MISSION_ITEM
+#: and MISSION_ITEM_INT, COMMAND_INT, float parameters encoded by C cast (as ArduPilot), MAVLink 2.
+#: Not FTP (answered "no such file" only), not fence or rally, no attitude or position targets.
+SERVICE_CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                        | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                        | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+
+
+def autopilot_version(version: str):
+    """AUTOPILOT_VERSION: the capabilities above; ``version`` "major.minor.patch" packed as
+    ArduPilot and PX4 pack flight_sw_version (major << 24 | minor << 16 | patch << 8 | type,
+    type FIRMWARE_VERSION_TYPE_DEV); no board, vendor, product or uid."""
+    major, minor, patch = (int(v) for v in version.split(".")[:3])
+    sw = major << 24 | minor << 16 | patch << 8 | mavlink.FIRMWARE_VERSION_TYPE_DEV
+    return mavlink.MAVLink_autopilot_version_message(SERVICE_CAPABILITIES, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+                                                     0, 0, 0)
+
+
+def service_sys_status(prearm_ok: bool, state_ok: bool):
+    """SYS_STATUS of the service: its pre-arm checks (QGroundControl reads arming readiness from
+    the MAV_SYS_STATUS_PREARM_CHECK health bit) and its state estimate (AHRS: a fresh valid
+    state) present and enabled, healthy when they are; the geofence healthy (none to breach),
+    as the SITL's; no battery, load or link measures."""
+    present = mavlink.MAV_SYS_STATUS_PREARM_CHECK | mavlink.MAV_SYS_STATUS_AHRS
+    health = mavlink.MAV_SYS_STATUS_GEOFENCE | (mavlink.MAV_SYS_STATUS_PREARM_CHECK if prearm_ok else 0) \
+        | (mavlink.MAV_SYS_STATUS_AHRS if state_ok else 0)
+    return mavlink.MAVLink_sys_status_message(present, present, health, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0)
+
+
+def message_interval(message_id: int, interval_us: int):
+    return mavlink.MAVLink_message_interval_message(message_id, interval_us)
+
+
+# -- the standard modes protocol (mavlink.io/en/services/standard_modes.html) ---------------------
+#: every mode of the service: (AIRSHIP_MODE, MAV_STANDARD_MODE, its name, operator-selectable).
+#: LOITER is the standard POSITION_HOLD and AUTO the standard MISSION; MANUAL (standby: not
+#: commanding) and HOLD (the failsafe, entered on its own) have no standard equivalent.
+MODES = ((Mode.STANDBY, mavlink.MAV_STANDARD_MODE_NON_STANDARD, "MANUAL", True),
+         (Mode.LOITER, mavlink.MAV_STANDARD_MODE_POSITION_HOLD, "LOITER", True),
+         (Mode.TRACKING, mavlink.MAV_STANDARD_MODE_MISSION, "AUTO", True),
+         (Mode.FAILSAFE, mavlink.MAV_STANDARD_MODE_NON_STANDARD, "HOLD", False))
+
+
+def available_modes(index: int):
+    """AVAILABLE_MODES of the ``index``-th mode (from 1) of :data:`MODES`; the name is sent for
+    every mode (the Blimp names MAVProxy and QGroundControl show)."""
+    mode, standard, name, selectable = MODES[index - 1]
+    props = 0 if selectable else mavlink.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE
+    return mavlink.MAVLink_available_modes_message(len(MODES), index, standard, int(mode), props, name.encode())
+
+
+def current_mode(mode: Mode, requested: Mode):
+    """CURRENT_MODE: the mode now, and the one the operator asked for (they differ in failsafe)."""
+    standard = next(s for m, s, _, _ in MODES if m == mode)
+    return mavlink.MAVLink_current_mode_message(standard, int(mode), int(requested))
+
+
+def mode_of_standard(standard: int) -> Mode | None:
+    """The selectable mode for a MAV_STANDARD_MODE (MAV_CMD_DO_SET_STANDARD_MODE), or None."""
+    return next((m for m, s, _, sel in MODES if s == standard and sel and s != mavlink.MAV_STANDARD_MODE_NON_STANDARD),
+                None)

@@ -92,7 +92,7 @@ class MissionRules:
     default_radius_m: float = 5.0
 
 
-def _position(item: Item, home: Home) -> tuple[float, float, float]:
+def item_position(item: Item, home: Home) -> tuple[float, float, float]:
     """NED metres from home of an item's position; raises :class:`Rejected` naming the field."""
     if item.frame in GLOBAL_FRAMES:
         lat, lon = item.x * 1e-7, item.y * 1e-7
@@ -143,7 +143,7 @@ def check_item(item: Item, home: Home | None, rules: MissionRules) -> None:
         raise Rejected(mavlink.MAV_MISSION_INVALID_PARAM4, f"yaw {p4} deg")
     if home is None:
         raise Rejected(mavlink.MAV_MISSION_ERROR, "no home position yet")
-    n, e, d = _position(item, home)
+    n, e, d = item_position(item, home)
     dist = math.hypot(n, e)
     if dist > rules.max_distance_m:
         raise Rejected(mavlink.MAV_MISSION_INVALID, f"{dist / 1e3:.1f} km from home (max {rules.max_distance_m / 1e3:g} km)")
@@ -168,7 +168,7 @@ def legs_of(items: list[Item], home: Home | None, rules: MissionRules, rtl_down_
         if c == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             legs.append(Leg(item.seq, "loiter", (0.0, 0.0, down), rules.default_radius_m, math.inf))
             continue
-        target = _position(item, home)
+        target = item_position(item, home)
         down = target[2]
         yaw = None if math.isnan(item.param4) else math.radians(item.param4)
         if c == mavlink.MAV_CMD_NAV_WAYPOINT:
@@ -194,10 +194,13 @@ class MissionProtocol:
     """
 
     def __init__(self, system_id: int, component_id: int, send: Callable, home: Callable, rules: MissionRules,
-                 accept: Callable, set_current: Callable, say: Callable[[str], None]):
+                 accept: Callable, set_current: Callable, say: Callable[[str], None], guided: Callable | None = None):
         self.system_id, self.component_id = system_id, component_id
         self.send, self.home, self.rules = send, home, rules
         self.accept, self.on_set_current, self.say = accept, set_current, say
+        #: ``guided(item) -> MAV_MISSION_RESULT``: an item with ``current = 2`` outside an upload,
+        #: ArduPilot's "fly there now" (MAVProxy's ``guided LAT LON ALT``)
+        self.on_guided = guided
         self.items: list[Item] = []
         self.opaque_id = 0
         self._upload: dict | None = None  # partner, count, items, deadline, retries
@@ -273,6 +276,10 @@ class MissionProtocol:
 
     def _on_item(self, partner, msg, now_s: float) -> None:
         up = self._upload
+        if msg.current == 2 and (up is None or up["partner"] != partner) and self.on_guided is not None:
+            item = item_of(msg)
+            self._ack(partner, mavlink.MAV_MISSION_INVALID_PARAM5_X if item is None else self.on_guided(item))
+            return
         if up is None or up["partner"] != partner:
             self.dropped += 1  # no upload from this partner: nothing asked for it
             return
@@ -362,6 +369,14 @@ class MissionFlight:
         #: a mission was cleared (or replaced by an empty one) while flown: hold station from
         #: then on rather than jump to the scenario's reference, until a new mission comes
         self.hold = False
+        #: where LOITER holds (DO_REPOSITION, a guided item): (NED m, yaw rad or None), None:
+        #: where the airship is when the mode begins; ``replan_hold`` a new one waits
+        self.hold_target = None
+        self.replan_hold = False
+
+    def reposition(self, target_ned_m, yaw_rad: float | None) -> None:
+        self.hold_target = (tuple(target_ned_m), yaw_rad)
+        self.replan_hold = True
 
     def load(self, legs: list[Leg], n_items: int) -> None:
         if not legs and self.flying:
@@ -398,9 +413,17 @@ class MissionFlight:
         return mavlink.MISSION_STATE_ACTIVE if self.flying else mavlink.MISSION_STATE_PAUSED
 
     def reference(self, loiter: bool, t: float, pos_ned_m, vel_ned_m_s, yaw_rad: float):
+        if loiter:  # (a mission that changed meanwhile stays pending for AUTO)
+            self.flying = False
+            traj = MissionTrajectory(t, pos_ned_m, vel_ned_m_s, yaw_rad, self.limits())
+            if self.hold_target is not None:
+                target, yaw = self.hold_target
+                traj.go_to(t, target, self.limits(), yaw)
+            self.replan_hold = False
+            return traj
         finished = self.runner is not None and self.runner.done and not self.changed
         self.changed = False
-        if loiter or finished or self.hold:  # a finished mission, restarted (failsafe), or cleared: hold there
+        if finished or self.hold:  # a finished mission restarted (after a failsafe), or cleared: hold there
             self.flying = False
             return MissionTrajectory(t, pos_ned_m, vel_ned_m_s, yaw_rad, self.limits())
         if not self.legs:

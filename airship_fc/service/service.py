@@ -30,11 +30,13 @@ from airship_fc.errors import ConfigError, InvalidStateError, LinkError
 from airship_fc.mavlink import messages
 from airship_fc.mavlink.enums import ALL_AXES_VALID, MAV_TYPE_AIRSHIP, Law, Mode, mav_type_name
 from airship_fc.mavlink.enums import MAV_RESULT_ACCEPTED as ACCEPTED
+from airship_fc.mavlink.enums import MAV_RESULT_DENIED as DENIED
 from airship_fc.mavlink.enums import MAV_RESULT_FAILED as FAILED
+from airship_fc.mavlink.enums import MESSAGE_IDS as mavlink_ids
 from airship_fc.mavlink.link import parse_url
 from airship_fc.mavlink.messages import axes_mask
 from airship_fc.mavlink.signing import signing_counters
-from airship_fc.mavlink.state import Home, VehicleState
+from airship_fc.mavlink.state import Home, VehicleState, ned_to_global
 from airship_fc.runtime.realtime import GcMonitor, prepare_loop
 from airship_fc.runtime.stats import DurationStats
 from airship_fc.scenario import build_controller, build_estimator, load_scenario
@@ -42,7 +44,16 @@ from airship_fc.service.cli import config_from_args
 from airship_fc.service.clocks import LockstepClock, RealtimeClock
 from airship_fc.service.config import ServiceConfig
 from airship_fc.service.estimation import EstimatedState
-from airship_fc.service.missions import MissionFlight, MissionProtocol, MissionRules, legs_of
+from airship_fc.service.missions import (
+    Item,
+    MissionFlight,
+    MissionProtocol,
+    MissionRules,
+    Rejected,
+    check_item,
+    item_position,
+    legs_of,
+)
 from airship_fc.service.modes import Event, ModeMachine, StepOutcome
 from airship_fc.service.parameters import (
     BOUND_FIELDS,
@@ -135,7 +146,8 @@ class ControlService:
         self.mission_flight = MissionFlight(self._motion_limits)
         self.mission = MissionProtocol(config.system_id, config.component_id, self.link.endpoint.send, self.home,
                                        self._mission_rules(), self._accept_mission, self._set_mission_current,
-                                       lambda text: self.link.send_statustext(text[:50]))
+                                       lambda text: self.link.send_statustext(text[:50]), self._guided_item)
+        self.link.on_reposition = self._on_reposition
         self.link.mission, self.link.home, self.link.mission_current = self.mission, self.home, self._mission_current
         self._param_values: dict[str, float] = {}  # what was set over MAVLink (persisted)
         self.parameters = self._parameter_table()
@@ -146,7 +158,14 @@ class ControlService:
         self.jitter, self.latency, self.compute = DurationStats(), DurationStats(), DurationStats()
         self.record = FlightRecord() if config.record else None
         self.telemetry: TelemetryOut | None = None  # opened in run()
-        self.status_every = max(1, round(1.0 / (config.status_rate_hz * self.dt)))
+        # what is streamed every so many periods, each changeable by SET_MESSAGE_INTERVAL:
+        # message id -> [interval s (None: off), default s]
+        self.link.streams = {mavlink_ids.AIRSHIP_CONTROL_STATUS: [1.0 / config.status_rate_hz] * 2,
+                             mavlink_ids.MISSION_CURRENT: [1.0, 1.0], mavlink_ids.SYS_STATUS: [1.0, 1.0],
+                             mavlink_ids.CURRENT_MODE: [2.0, 2.0]}  # 0.5 Hz, and on every change
+        self.link.current_mode = lambda: messages.current_mode(self.modes.mode, self.modes.requested)
+        self._mode_sent = None
+        self.link.config_period_s = self.dt
         self.n_steps = None if config.duration_s is None else int(math.floor(config.duration_s / self.dt + 1e-9))
         self.steps_done = 0
         self.scheduling = None
@@ -293,6 +312,43 @@ class ControlService:
             self._publish_events([Event("mission_current", f"item {seq} (command)")])
             self.link.endpoint.send(self._mission_current())
         return why
+
+    def _on_reposition(self, lat: float, lon: float, alt: float, frame: int, yaw: float | None,
+                       change_mode: bool) -> tuple[int, str | None]:
+        """DO_REPOSITION: LOITER's hold point moved to (lat, lon, alt in ``frame``), checked as
+        a mission item is; NaN latitude/longitude: where the airship is, NaN altitude: its own."""
+        if self.modes.refused is not None:
+            return FAILED, "airship_fc: refused: not an airship"
+        if self.modes.mode != Mode.LOITER and not change_mode:
+            return DENIED, "Reposition: not in LOITER (or set CHANGE_MODE)"
+        home, st = self.home(), self.state
+        if home is None or st is None:
+            return FAILED, "Reposition: no home or no state yet"
+        here = ned_to_global(*st.y[:3].tolist(), home)
+        lat, lon = (here[0], here[1]) if math.isnan(lat) or math.isnan(lon) else (lat, lon)
+        if math.isnan(alt):
+            alt, frame = here[2], mavlink_ids.FRAME_GLOBAL
+        item = Item(1, frame, mavlink_ids.NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0, math.nan, int(round(lat * 1e7)),
+                    int(round(lon * 1e7)), float(alt))
+        try:
+            check_item(item, home, self.mission.rules)
+        except Rejected as exc:
+            return DENIED, f"Reposition refused: {exc}"
+        target = item_position(item, home)
+        if self.modes.mode != Mode.LOITER:
+            self._on_set_mode(Mode.LOITER)
+        self.mission_flight.reposition(target, yaw)
+        self._publish_events([Event("reposition", "to NED " + " ".join(f"{v:.1f}" for v in target) + " m")])
+        return ACCEPTED, "Reposition to {:.0f} {:.0f} {:.0f} m NED".format(*target)
+
+    def _guided_item(self, item) -> int:
+        """A mission item with current = 2 (ArduPilot's guided waypoint, MAVProxy's ``guided``):
+        a reposition that switches to LOITER; the MAV_MISSION_RESULT of its check."""
+        lat, lon = item.x * 1e-7, item.y * 1e-7
+        result, text = self._on_reposition(lat, lon, item.z, item.frame, None, True)
+        if text:
+            self.link.send_statustext(text[:50])
+        return mavlink_ids.MISSION_ACCEPTED if result == ACCEPTED else mavlink_ids.MISSION_DENIED
 
     def _mission_current(self):
         mf = self.mission_flight
@@ -463,6 +519,8 @@ class ControlService:
         self._publish_events(self.modes.state_rejected())
 
     def _on_set_mode(self, mode: Mode) -> None:
+        if mode == Mode.LOITER and self.modes.mode != Mode.LOITER:
+            self.mission_flight.hold_target = None  # LOITER holds where the airship is when it begins
         self._publish_events(self.modes.command(mode))
         if mode == Mode.STANDBY and self.controller.limiter is not None:
             self.controller.limiter.reset()  # no setpoints in standby: the vehicle goes to zero
@@ -519,7 +577,8 @@ class ControlService:
             self._choose_reference(k_ref, state)
             ctrl.start_tracking(k_ref, state.y)
             self.modes.tracking_started()
-        elif self.mission_flight.changed and self.modes.mode == Mode.TRACKING:  # a new mission, or item, in flight
+        elif (self.mission_flight.changed and self.modes.mode == Mode.TRACKING) or \
+                (self.mission_flight.replan_hold and self.modes.mode == Mode.LOITER):  # new mission, item, hold point
             self._choose_reference(k_ref, state)
             e1 = state.y - ctrl.reference.evaluate(k_ref * self.dt)[0]
             e1[3:] = wrap_angle(e1[3:])
@@ -569,8 +628,12 @@ class ControlService:
 
     def _after_step(self, step: int) -> None:
         self.steps_done += 1
-        if self.steps_done % self.status_every == 0:
-            self._send_status(step)
+        if self.modes.mode != self._mode_sent:
+            self._mode_sent = self.modes.mode
+            self.link.endpoint.send(self.link.current_mode())
+        for mid, (interval, _) in self.link.streams.items():
+            if interval is not None and self.steps_done % max(1, round(interval / self.dt)) == 0:
+                self._send_stream(mid, step)
         if self.telemetry is not None:
             ctrl, sp = self.controller, self.last_setpoint
             act = None
@@ -584,6 +647,18 @@ class ControlService:
             self._stop.set()
 
     # -- what it reports -------------------------------------------------------------------
+    def _send_stream(self, mid: int, step: int) -> None:
+        if mid == mavlink_ids.AIRSHIP_CONTROL_STATUS:
+            self._send_status(step)
+        elif mid == mavlink_ids.MISSION_CURRENT:
+            self.link.endpoint.send(self._mission_current())
+        elif mid == mavlink_ids.CURRENT_MODE:
+            self.link.endpoint.send(self.link.current_mode())
+        else:  # SYS_STATUS: arming readiness (QGroundControl's), the state estimate's health
+            st = self.state
+            fresh = st is not None and (self.config.lockstep or time.monotonic() - st.received_s <= self.stale_after_s)
+            self.link.endpoint.send(messages.service_sys_status(not self.arming_checks(), fresh))
+
     def _send_status(self, step: int) -> None:
         ctx, ctrl = self.controller.ctx, self.controller
         have = self.modes.mode.flying and getattr(ctx, "e1", None) is not None
@@ -680,7 +755,6 @@ class ControlService:
     async def _heartbeat_loop(self) -> None:
         while not self._stop.is_set():
             self.link.send_heartbeat(self.modes.mode, self.modes.armed)
-            self.link.endpoint.send(self._mission_current())  # streamed at 1 Hz, as ArduPilot does
             self.mission.tick(time.monotonic())  # transfers time out even while no period is served
             try:
                 await asyncio.wait_for(self._stop.wait(), 1.0)

@@ -15,6 +15,7 @@ import time
 from collections import Counter
 from typing import Callable
 
+from airship_fc import __version__
 from airship_fc.mavlink import messages
 from airship_fc.mavlink.enums import ALL_AXES_VALID, COMP_ID_AUTOPILOT, NON_VEHICLE_TYPES, Mode
 from airship_fc.mavlink.link import MavlinkEndpoint, mavlink
@@ -28,6 +29,7 @@ from airship_fc.service.modes import REQUESTABLE
 STATE_MESSAGES = frozenset({"AIRSHIP_STATE", "ODOMETRY", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"})
 
 
+INT32_MAX = 2**31 - 1
 PARAM_MESSAGES = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"})
 #: MAVLink FTP opcodes and error codes (mavlink.io/en/services/ftp.html, "Payload")
 FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS, FTP_ACK, FTP_NAK = 1, 2, 128, 129
@@ -76,12 +78,18 @@ class VehicleLink:
         self.vehicle_component_id = COMP_ID_AUTOPILOT
         self.rejected: Counter = Counter()  # what this side refused (wrong system, unlisted command source)
         self.heard = asyncio.Event()  # the vehicle's heartbeat or a valid state arrived
-        #: command id -> handler(msg) -> MAV_RESULT; a command not here is answered UNSUPPORTED
+        #: command id -> handler(msg) -> MAV_RESULT, or (MAV_RESULT, messages sent after the ACK);
+        #: a command not here is answered UNSUPPORTED
         self.commands = {mavlink.MAV_CMD_DO_SET_MODE: self._do_set_mode,
                          mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
                          mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: self._do_set_mission_current,
                          mavlink.MAV_CMD_GET_HOME_POSITION: self._get_home_position,
-                         mavlink.MAV_CMD_REQUEST_MESSAGE: self._request_message}
+                         mavlink.MAV_CMD_REQUEST_MESSAGE: self._request_message,
+                         mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._autopilot_capabilities,
+                         mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: self._set_message_interval,
+                         mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_message_interval,
+                         mavlink.MAV_CMD_DO_REPOSITION: self._do_reposition,
+                         mavlink.MAV_CMD_DO_SET_STANDARD_MODE: self._do_set_standard_mode}
         #: ``on_arm(arm, force) -> (MAV_RESULT, STATUSTEXT or None)`` (the service sets it)
         self.on_arm = None
         #: the mission microservice (:class:`~airship_fc.service.missions.MissionProtocol`,
@@ -90,6 +98,13 @@ class VehicleLink:
         self.mission = None
         self.home = lambda: None
         self.mission_current = None
+        #: ``on_reposition(lat_deg, lon_deg, alt_m, frame, yaw_rad | None, change_mode) -> (MAV_RESULT,
+        #: STATUSTEXT)``; ``streams``: message id -> [interval s or None (off), default s]; the
+        #: service's periodic messages, SET_MESSAGE_INTERVAL changes them (the service sets both)
+        self.on_reposition = None
+        self.current_mode = None  # () -> CURRENT_MODE (the service sets it)
+        self.streams: dict[int, list] = {}
+        self.config_period_s = 0.0  # the control period: the shortest interval a stream can have
         #: the vehicle's own HOME_POSITION (the origin of the NED state it sends), or None
         self.vehicle_home: Home | None = None
 
@@ -108,7 +123,7 @@ class VehicleLink:
                         self.on_vehicle_type(msg.type)
                 self.heard.set()
             return
-        if name == "COMMAND_LONG":
+        if name in ("COMMAND_LONG", "COMMAND_INT"):
             self._on_command(msg)
             return
         if name in PARAM_MESSAGES:
@@ -257,7 +272,12 @@ class VehicleLink:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         handler = self.commands.get(msg.command)
         result = mavlink.MAV_RESULT_UNSUPPORTED if handler is None else handler(msg)
+        then = ()
+        if isinstance(result, tuple):  # (result, messages to send after the ACK: what was requested)
+            result, then = result
         self.endpoint.send(messages.command_ack(msg.command, result, *src))
+        for m in then:
+            self.endpoint.send(m)
 
     def _do_set_mode(self, msg) -> int:
         """param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = AIRSHIP_MODE (standby, tracking or loiter)."""
@@ -286,6 +306,19 @@ class VehicleLink:
             self.send_statustext(text)
         return result
 
+    def _do_set_standard_mode(self, msg) -> int:
+        """MAV_CMD_DO_SET_STANDARD_MODE, param1 = MAV_STANDARD_MODE: POSITION_HOLD is LOITER,
+        MISSION is AUTO (tracking); the others are not modes of this vehicle (UNSUPPORTED)."""
+        mode = messages.mode_of_standard(int(msg.param1)) if math.isfinite(msg.param1) else None
+        if mode is None:
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        try:
+            self.on_set_mode(mode)
+        except PermissionError as exc:
+            self.send_statustext(f"airship_fc: refused: {exc}"[:50])
+            return mavlink.MAV_RESULT_DENIED
+        return mavlink.MAV_RESULT_ACCEPTED
+
     def _do_set_mission_current(self, msg) -> int:
         """param1 = the item to fly next (MAV_CMD_DO_SET_MISSION_CURRENT; -1: unchanged)."""
         if self.mission is None or not math.isfinite(msg.param1):
@@ -299,25 +332,87 @@ class VehicleLink:
             return mavlink.MAV_RESULT_DENIED
         return mavlink.MAV_RESULT_ACCEPTED
 
-    def _get_home_position(self, msg) -> int:
+    def _get_home_position(self, msg):
         """MAV_CMD_GET_HOME_POSITION (what MAVProxy asks every 2 s until it has one): the home
         position is sent, or FAILED while it is not known."""
         home = self.home()
         if home is None:
             return mavlink.MAV_RESULT_FAILED
-        self.endpoint.send(messages.home_position(home))
-        return mavlink.MAV_RESULT_ACCEPTED
+        return mavlink.MAV_RESULT_ACCEPTED, [messages.home_position(home)]
 
-    def _request_message(self, msg) -> int:
-        """MAV_CMD_REQUEST_MESSAGE, param1 = the message id: HOME_POSITION and MISSION_CURRENT
-        are sent once (after the ACK's result is decided); others are UNSUPPORTED."""
+    def _request_message(self, msg):
+        """MAV_CMD_REQUEST_MESSAGE, param1 = the message id: HOME_POSITION, MISSION_CURRENT,
+        AUTOPILOT_VERSION, AVAILABLE_MODES (param2 0: all) and CURRENT_MODE are sent once, after
+        the ACK; others are UNSUPPORTED."""
         mid = int(msg.param1) if math.isfinite(msg.param1) else -1
         if mid == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
             return self._get_home_position(msg)
         if mid == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT and self.mission_current is not None:
-            self.endpoint.send(self.mission_current())
-            return mavlink.MAV_RESULT_ACCEPTED
+            return mavlink.MAV_RESULT_ACCEPTED, [self.mission_current()]
+        if mid == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return mavlink.MAV_RESULT_ACCEPTED, [messages.autopilot_version(__version__)]
+        if mid == mavlink.MAVLINK_MSG_ID_AVAILABLE_MODES:  # param2: 0 all, else the mode's index (from 1)
+            n = len(messages.MODES)
+            which = int(msg.param2) if math.isfinite(msg.param2) else -1
+            if not 0 <= which <= n:
+                return mavlink.MAV_RESULT_DENIED
+            return mavlink.MAV_RESULT_ACCEPTED, [messages.available_modes(i) for i in
+                                                 (range(1, n + 1) if which == 0 else (which,))]
+        if mid == mavlink.MAVLINK_MSG_ID_CURRENT_MODE and self.current_mode is not None:
+            return mavlink.MAV_RESULT_ACCEPTED, [self.current_mode()]
         return mavlink.MAV_RESULT_UNSUPPORTED
+
+    def _autopilot_capabilities(self, msg):
+        """MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES (param1 = 1): AUTOPILOT_VERSION."""
+        if msg.param1 != 1.0:
+            return mavlink.MAV_RESULT_DENIED
+        return mavlink.MAV_RESULT_ACCEPTED, [messages.autopilot_version(__version__)]
+
+    def _set_message_interval(self, msg) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: param1 the message id (one of ``streams``, else
+        UNSUPPORTED), param2 the interval in µs (-1: off, 0: its default; > 0: at most the
+        control rate, what the service's loop can send)."""
+        mid, us = msg.param1, msg.param2
+        if not (math.isfinite(mid) and math.isfinite(us)) or int(mid) not in self.streams:
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        stream = self.streams[int(mid)]
+        if us == -1:
+            stream[0] = None
+        elif us == 0:
+            stream[0] = stream[1]
+        elif us > 0:
+            stream[0] = max(us * 1e-6, self.config_period_s)
+        else:
+            return mavlink.MAV_RESULT_DENIED
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _get_message_interval(self, msg):
+        """MAV_CMD_GET_MESSAGE_INTERVAL: MESSAGE_INTERVAL (µs; -1 off, 0 not streamed)."""
+        mid = int(msg.param1) if math.isfinite(msg.param1) else -1
+        stream = self.streams.get(mid)
+        us = 0 if stream is None else (-1 if stream[0] is None else int(round(stream[0] * 1e6)))
+        return mavlink.MAV_RESULT_ACCEPTED, [messages.message_interval(max(0, mid), us)]
+
+    def _do_reposition(self, msg):
+        """MAV_CMD_DO_REPOSITION: fly to a position and hold there (LOITER). COMMAND_INT: x, y
+        in 1e-7 degrees, z in its frame's altitude; COMMAND_LONG (no frame): param5/6 degrees,
+        param7 metres AMSL. INT32_MAX (or NaN) latitude and longitude: stay where it is
+        horizontally; NaN altitude: keep it. param2 bit 0 (MAV_DO_REPOSITION_FLAGS_CHANGE_MODE)
+        switches to LOITER; without it the command is DENIED outside LOITER. param4 the
+        heading to hold, degrees (NaN: as it comes)."""
+        if self.on_reposition is None:
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        if msg.get_type() == "COMMAND_INT":
+            keep = msg.x == INT32_MAX or msg.y == INT32_MAX
+            lat, lon, alt, frame = (math.nan if keep else msg.x * 1e-7), (math.nan if keep else msg.y * 1e-7), msg.z, \
+                msg.frame
+        else:
+            lat, lon, alt, frame = msg.param5, msg.param6, msg.param7, mavlink.MAV_FRAME_GLOBAL
+        flags = msg.param2 if math.isfinite(msg.param2) else 0.0
+        yaw = None if math.isnan(msg.param4) else math.radians(msg.param4)
+        result, text = self.on_reposition(lat, lon, alt, frame, yaw,
+                                          bool(int(flags) & mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE))
+        return result, [messages.statustext(text[:50])] if text else []
 
     def _on_vehicle_home(self, msg) -> None:
         lat, lon, alt = msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3
