@@ -14,7 +14,15 @@ import pytest
 
 from airship_fc.mavlink.state import Home, ned_to_global
 from airship_fc.service.parameters import load_parm
-from tests.mavlink_peer import LOOPBACK, finish, free_port, start_service, start_sitl, summary, zenoh_endpoint
+from tests.mavlink_peer import (
+    LOOPBACK,
+    finish,
+    free_port,
+    start_service,
+    start_sitl,
+    summary,
+    zenoh_endpoint,
+)
 from tests.test_telemetry import Listener
 
 #: installed with this interpreter's scripts (pip install --no-deps MAVProxy, the README's test command)
@@ -147,29 +155,37 @@ def _wpl_file(path: Path, points_ned, home: Home) -> None:
 
 
 def test_mavproxy_loads_a_waypoint_file_that_is_then_flown_item_by_item(tmp_path):
-    """``wp load`` of a QGC WPL 110 file: uploaded over the mission protocol, flown (lockstep,
-    so the flight takes seconds), a MISSION_ITEM_REACHED and "Reached waypoint #n" per item,
-    then station keeping; ``wp list`` downloads it back."""
+    """``wp load`` of a QGC WPL 110 file: uploaded over the mission protocol and flown in real
+    time (10 Hz, an airship at rest holding station at its start, fast mission limits set by
+    ``param set``), a MISSION_ITEM_REACHED and "Reached waypoint #n" per item, then station
+    keeping; ``wp list`` downloads it back; ``guided`` moves the hold point (LOITER)."""
     home = Home(47.397742, 8.545594, 0.0)  # the SITL's
-    points = [(2100.0, 2150.0, -18950.0), (2150.0, 2150.0, -18950.0), (2150.0, 2100.0, -18960.0)]
+    points = [(1990.0, 2050.0, -18930.0), (1990.0, 2070.0, -18930.0), (1975.0, 2070.0, -18935.0)]
     _wpl_file(tmp_path / "mission.txt", points, home)
+    scenario = str(Path(__file__).parent / "data" / "at_rest.toml")
     mp_port, port = free_port(), free_port()
-    sitl = start_sitl(port, "--lockstep", "--rate", "10", "--out", f"udpout:{LOOPBACK}:{mp_port}", "--duration", "4000")
-    fc = start_service(port, "--lockstep", "--rate", "10", "--duration", "3900", "--no-telemetry")
+    sitl = start_sitl(port, "--scenario", scenario, "--rate", "10", "--out", f"udpout:{LOOPBACK}:{mp_port}",
+                      "--duration", "400")
+    fc = start_service(port, "--scenario", scenario, "--rate", "10", "--mode", "loiter", "--duration", "380",
+                       "--no-telemetry")
     mp = MavProxy(mp_port, tmp_path / "mavproxy", modules="link,param,mode,arm,ftp,wp")
     try:
         mp.expect(r"Detected vehicle 1:191")
         mp.send("param fetch")
         mp.expect(r"Received 90 parameters")
-        for name, value in (("MIS_SPEED", 5), ("MIS_ACCEL", 0.5), ("MIS_YAW_RATE", 10), ("MIS_YAW_ACCEL", 5)):
+        for name, value in (("MIS_SPEED", 5), ("MIS_ACCEL", 1), ("MIS_YAW_RATE", 30), ("MIS_YAW_ACCEL", 30)):
             mp.send(f"param set {name} {value}")
             mp.expect(rf"AP: {name} = {value}")
+        mp.expect_mode("LOITER")  # holding station at its start
         mp.send(f"wp load {tmp_path / 'mission.txt'}")
         mp.expect(r"Loaded 4 waypoints")
         mp.expect(r"Sent all 4 waypoints")
+        mp.expect(r"MISSION_ACK: TYPE_MISSION: ACCEPTED")
+        mp.send("mode AUTO")
+        mp.expect(r"DO_SET_MODE: ACCEPTED")
         for seq in (1, 2, 3):
-            mp.expect(rf"AP: Reached waypoint #{seq}", timeout_s=120.0)
-        mp.expect(r"AP: Mission complete", timeout_s=60.0)
+            mp.expect(rf"AP: Reached waypoint #{seq}", timeout_s=90.0)
+        mp.expect(r"AP: Mission complete", timeout_s=30.0)
         mp.send("wp list")
         mp.expect(r"Requesting 4 waypoints")
         saved = Path(mp.expect(r"Saved 4 waypoints to (\S+)").group(1))
@@ -180,6 +196,10 @@ def test_mavproxy_loads_a_waypoint_file_that_is_then_flown_item_by_item(tmp_path
             [(r[2], r[3], float(r[4]), float(r[10])) for r in rows]
         for a, b in zip(back, rows):  # MAVProxy writes 6 decimals of a degree (0.1 m)
             assert (float(a[8]), float(a[9])) == pytest.approx((float(b[8]), float(b[9])), abs=1e-6)
+        # "fly there and hold": MAVProxy's guided (ArduPilot's guided item), into LOITER
+        lat, lon, alt = ned_to_global(1980.0, 2060.0, -18930.0, home)
+        mp.send(f"guided {lat:.7f} {lon:.7f} {alt:.1f}")
+        mp.expect_mode("LOITER")
     finally:
         mp.close()
         fc.terminate()
@@ -187,6 +207,7 @@ def test_mavproxy_loads_a_waypoint_file_that_is_then_flown_item_by_item(tmp_path
         sitl.terminate()
         finish(sitl)
     s = summary(out)
-    assert s["mission"]["reached"] == [1, 2, 3] and s["mission"]["uploads"] == 1 and s["mission"]["downloads"] == 1
+    assert s["mission"]["reached"] == [1, 2, 3] and s["mission"]["uploads"] == 1 and s["mission"]["downloads"] >= 1
     assert s["mission"]["state"] == 5  # MISSION_STATE_COMPLETE
+    assert s["mode"] == "loiter"
     assert s["failsafe_events"] == []

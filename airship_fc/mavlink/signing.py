@@ -26,7 +26,7 @@ from airship_fc.mavlink import airship_dialect as mavlink
 #: Messages that carry telemetry only (never a command): they may arrive unsigned.
 TELEMETRY_IDS = frozenset(getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in (
     "HEARTBEAT", "SYS_STATUS", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "RADIO_STATUS", "ODOMETRY",
-    "AIRSHIP_STATE", "AIRSHIP_CONTROL_STATUS"))
+    "AIRSHIP_STATE", "AIRSHIP_CONTROL_STATUS", "HOME_POSITION"))
 #: MAVLink 2 signing timestamps count 10 µs units since 2015-01-01 00:00 UTC.
 _EPOCH_2015 = 1420070400
 

@@ -30,7 +30,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--law", "--controller", dest="law", choices=sorted(LAWS), default=None)
     p.add_argument("--observer", choices=sorted(OBSERVERS), default=None)
     p.add_argument("--rate", type=float, default=None, help="control rate in Hz (default: the scenario's)")
-    p.add_argument("--mode", choices=("standby", "tracking"), default=None, help="mode at start (default tracking)")
+    p.add_argument("--mode", choices=("standby", "tracking", "loiter"), default=None, help="mode at start (default tracking)")
     p.add_argument("--lockstep", action="store_true", default=None, help="follow the vehicle's lockstep clock")
     p.add_argument("--setpoint", choices=("actuators", "wrench"), default=None,
                    help="with actuators: send the allocation's commands (default) or the law's wrench")

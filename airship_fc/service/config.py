@@ -63,7 +63,7 @@ class ServiceConfig:
     law: str | None = check(None, _named(LAWS, "law"))  # default: the scenario's
     observer: str | None = check(None, _named(OBSERVERS, "observer"))
     scenario: str | None = check(None, Text(optional=True))
-    mode: str = check("tracking", Text(choices=("standby", "tracking")))  # at start
+    mode: str = check("tracking", Text(choices=("standby", "tracking", "loiter")))  # at start
     lockstep: bool = check(False, Flag())
     #: with a scenario that has actuators: send the allocation's commands (AIRSHIP_ACTUATOR_SETPOINT)
     #: or the law's wrench (AIRSHIP_WRENCH_SETPOINT), which the vehicle then allocates itself

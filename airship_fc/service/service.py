@@ -111,7 +111,7 @@ class ControlService:
                         "use it in lockstep, or --observer accel-free")
         self.controller = build_controller(scenario, self.law, self.observer)
         self.dt = scenario.control_dt
-        self.modes = ModeMachine(Mode.TRACKING if config.mode == "tracking" else Mode.STANDBY,
+        self.modes = ModeMachine({"tracking": Mode.TRACKING, "loiter": Mode.LOITER}.get(config.mode, Mode.STANDBY),
                                  lockstep=config.lockstep, failsafe_periods=config.failsafe_periods,
                                  bound_recovery_periods=config.bound_recovery_periods, armed=False)
         #: arm_at_start: arm at the first period whose arming checks pass (a vehicle far from the
