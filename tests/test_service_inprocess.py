@@ -130,3 +130,48 @@ def test_the_service_in_process_obeys_states_failsafe_and_commands():
     np.testing.assert_array_equal(out["back"], out["back_expected"])
     assert summary["mode"] == "tracking" and summary["steps"] == 53 and summary["lockstep"]
     assert summary["observer"] == "accel-free"  # the default in lockstep too (docs/decisions.md §16)
+
+
+async def _fly_with_a_law_that_raises():
+    vehicle = ScriptedVehicle()
+    await vehicle.endpoint.open()
+    port = vehicle.endpoint.local_address[1]
+    config = ServiceConfig(connection=f"udpout:127.0.0.1:{port}", lockstep=True,
+                           telemetry=TelemetryConfig(enabled=False))
+    service = ControlService(config, SCENARIO)
+    law = service.controller.law
+    healthy = law.command
+
+    def command(ctx, delta_hat):  # fault injection: a bug in the law from step 10 to 14
+        if 10 <= round(ctx.t / DT) < 15:
+            raise ZeroDivisionError("injected")
+        return healthy(ctx, delta_hat)
+
+    law.command = command
+    run = asyncio.create_task(service.run())
+    await vehicle.expect("heartbeat", lambda m: m.get_type() == "HEARTBEAT")
+    vehicle.endpoint.send(messages.vehicle_heartbeat())
+    plant = Plant(AirshipModel(SCENARIO.truth_params), SCENARIO.disturbance, 1.0 / SCENARIO.physics_rate_hz,
+                  np.concatenate([SCENARIO.y0, SCENARIO.x0]))
+    setpoints, modes = [], []
+    for k in range(25):
+        sp = await vehicle.state(k, plant.q[:6].copy(), plant.q[6:].copy())  # every step is answered
+        setpoints.append(sp)
+        modes.append(service.modes.mode)
+        plant.advance(_wrench(sp), SCENARIO.substeps)
+    service.stop()
+    await run
+    vehicle.endpoint.close()
+    return service.summary(), setpoints, modes
+
+
+def test_a_bug_on_the_control_path_fails_safe_and_never_leaves_the_lockstep_vehicle_waiting():
+    summary, setpoints, modes = asyncio.run(_fly_with_a_law_that_raises())
+    assert [sp.step for sp in setpoints] == list(range(25))  # answered every step, none left waiting
+    for k in range(10, 15):  # the safe setpoint in the law's place: zero (no limits in this scenario), all valid
+        assert setpoints[k].valid_mask == ALL_AXES_VALID and not any(_wrench(setpoints[k]))
+        assert modes[k] == Mode.FAILSAFE
+    assert any(_wrench(setpoints[9])) and any(_wrench(setpoints[20]))  # the law before and after
+    assert modes[20] == Mode.TRACKING  # the next step restarted it, as after any failsafe
+    assert summary["internal_errors"] == {"ZeroDivisionError": 5}
+    assert summary["failsafe_events"][:2] == ["enter: internal error ZeroDivisionError: injected", "exit"]

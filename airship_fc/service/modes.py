@@ -18,7 +18,9 @@ each a check -> action on its own:
 - bound: the error at or past its bound sets BOUND_VIOLATION while it is (not latched); after
   ``bound_recovery_periods`` such periods in a row, in a period with authority to spare (no
   axis saturated), the bound is re-armed around the error (docs/decisions.md §13);
-- command fault: a non-finite command was replaced by zero -> COMMAND_FAULT.
+- command fault: a non-finite command was replaced by zero -> COMMAND_FAULT;
+- internal fault: the control path raised (a bug) -> FAILSAFE, COMMAND_FAULT, the safe setpoint
+  sent in its place (the vehicle, in lockstep, is never left waiting).
 """
 
 from __future__ import annotations
@@ -211,6 +213,11 @@ class ModeMachine:
             events.append(Event("bound_violation" if outcome.violation else "bound_recovered",
                                 f"max |e|/bound = {outcome.normalized_error:.4f} at t = {outcome.t_s:.2f} s"))
         return events, rearm
+
+    def internal_fault(self, why: str) -> list[Event]:
+        """The control path raised (a bug): FAILSAFE with COMMAND_FAULT; the next period (a new
+        lockstep step, or a fresh state) restarts observer and law as after any failsafe."""
+        return self._enter(FailsafeFlag.COMMAND_FAULT, why)
 
     def command_fault(self) -> list[Event]:
         """A non-finite setpoint was about to be sent (zero was sent instead)."""

@@ -174,6 +174,7 @@ class ControlService:
         #: first period: an event then, e.g. the first state refused, has no step or t_s)
         self._step: int | None = None
         self.param_refused = 0  # PARAM_SETs refused (the summary counts them)
+        self.internal_errors: dict[str, int] = {}  # exceptions on the control path, by kind
         self._state_intervals: deque = deque(maxlen=32)  # s between valid states received
         #: the vehicle's own state interval: the median of those (robust to a lost frame or a
         #: burst), None before two states
@@ -548,7 +549,10 @@ class ControlService:
             self._try_auto_arm(state)  # None: the checks say why not (no state, stale)
         if send and (self.modes.sends or self.config.lockstep):
             c0 = time.perf_counter()
-            tau, mask = self._output(k_ref, state)
+            try:
+                tau, mask = self._output(k_ref, state)
+            except Exception as exc:  # a bug on the control path: the safe setpoint, failsafe, said loudly
+                tau, mask = self._internal_error(exc)
             self.send_setpoint(k_ref, tau, mask)
             if self.estimation is not None and state is not None:
                 # what the vehicle applies from the state's step on (and δ̂ if the law ran)
@@ -558,6 +562,21 @@ class ControlService:
             if state is not None and self.estimation is None:  # with sensors the state is made per period
                 self.latency.add(time.monotonic() - state.received_s)
         self._after_step(k_ref)
+
+    def _internal_error(self, exc: Exception) -> tuple[np.ndarray, int]:
+        """The control path raised: counted by kind (the summary's ``internal_errors``), logged
+        with its traceback and told the operator once per kind, FAILSAFE (COMMAND_FAULT); what is
+        sent is the failsafe's setpoint — zero, at the slew rate — so a lockstep vehicle is
+        answered and the airship is not left holding the last wrench."""
+        key = type(exc).__name__
+        if key not in self.internal_errors:
+            log.error("internal error on the control path (failsafe; counted as %s)", key, exc_info=exc)
+            self.link.send_statustext(f"airship_fc: internal error {key}: failsafe"[:50])
+        self.internal_errors[key] = self.internal_errors.get(key, 0) + 1
+        self._stepped = False
+        self._publish_events(self.modes.internal_fault(f"internal error {key}: {exc}"[:200]))
+        lim = self.controller.limiter
+        return (np.zeros(6) if lim is None else np.array(lim.apply(_ZERO))), ALL_AXES_VALID
 
     def _output(self, k_ref: int, state: VehicleState | None) -> tuple[np.ndarray, int]:
         """What the current mode sends for reference step ``k_ref``: (wrench, valid mask)."""
@@ -725,6 +744,7 @@ class ControlService:
             "failsafe_events": list(self.modes.history),
             "failsafe_event_steps": list(self.modes.history_steps),
             "bound_rearms": self.modes.rearms,
+            "internal_errors": dict(self.internal_errors),
             "saturated_periods": self.saturated_periods,
             "period_jitter": self.jitter.summary_ms(), "state_to_setpoint_latency": self.latency.summary_ms(),
             "compute": self.compute.summary_ms(),
