@@ -251,6 +251,23 @@ def test_reposition_moves_the_hold_point_and_is_refused_outside_loiter(link):
         mavlink.MAV_RESULT_ACCEPTED  # back to AUTO for the other tests
 
 
+def test_hostile_values_in_mission_messages_and_commands_are_refused_not_raised(link):
+    """Non-finite and out-of-range numbers from an allowed ground station: each answered with
+    a refusal (no internal error, which the summary test below would count)."""
+    gcs, _ = link
+    inf = float("inf")
+    assert _command(gcs, mavlink.MAV_CMD_DO_REPOSITION, -1, 1, 0, NAN, inf, inf, 18930.0) == mavlink.MAV_RESULT_DENIED
+    assert _command(gcs, mavlink.MAV_CMD_DO_REPOSITION, NAN, NAN, NAN, inf, 95.0, 8.5, 18930.0) == \
+        mavlink.MAV_RESULT_DENIED
+    for command in (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_REQUEST_MESSAGE,
+                    mavlink.MAV_CMD_DO_SET_STANDARD_MODE, mavlink.MAV_CMD_DO_SET_MISSION_CURRENT):
+        assert _command(gcs, command, NAN, inf) in (mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED)
+    legacy = mavlink.MAVLink_mission_item_message(*FC, 1, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, 16, 0, 1, 0, 0, 0,
+                                                  NAN, inf, -inf, 18930.0, 0)
+    ack, _ = gcs.upload([home_item(), legacy], answer=lambda req: [home_item() if req.seq == 0 else legacy])
+    assert ack.type == mavlink.MAV_MISSION_INVALID_PARAM5_X
+
+
 def test_standard_modes_are_listed_reported_and_set(link):
     gcs, _ = link
     assert _command(gcs, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AVAILABLE_MODES, 0) == \
@@ -326,6 +343,7 @@ def test_the_summary_counts_what_the_transfers_did(link):
     fc.terminate()
     rc, out, err = finish(fc)
     assert rc == 0, err
+    assert not [k for k in summary(out)["rejected_by_reason"] if k.startswith("internal_error")]
     m = summary(out)["mission"]
     assert m["uploads"] >= 3 and m["uploads_rejected"] >= 6 and m["upload_timeouts"] >= 1
     assert m["requests_resent"] >= 6 and m["items_dropped"] >= 2 and m["downloads"] >= 3  # the last test of the module's service: it stops it

@@ -298,8 +298,10 @@ def test_ardupilot_log_streamed_to_the_service(tmp_path):
     rc, out, err = finish(fc)
     vehicle.close()
     s = summary(out)
-    # all 176 no-fix frames are counted; UDP may drop a few on a loaded machine
-    assert s["rejected_by_reason"]["no_fix:GLOBAL_POSITION_INT"] >= 150
+    # every no-fix frame that arrived is counted as one (at 20x the log's pace UDP may drop some
+    # of the 176 on a loaded machine: the property is that none that came is lost uncounted)
+    received = s["frames_received_by_type"]["GLOBAL_POSITION_INT"]
+    assert 0 < received <= 176 and s["rejected_by_reason"]["no_fix:GLOBAL_POSITION_INT"] == received
     assert s["armed"] is False and s["state_source"] is None and not _setpoints(got)
     assert s["failsafe_events"] == []  # disarmed: nothing is commanded, so there is nothing to fail safe
     texts = [m.text for m in got if m.get_type() == "STATUSTEXT"]

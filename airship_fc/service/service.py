@@ -329,6 +329,10 @@ class ControlService:
         lat, lon = (here[0], here[1]) if math.isnan(lat) or math.isnan(lon) else (lat, lon)
         if math.isnan(alt):
             alt, frame = here[2], mavlink_ids.FRAME_GLOBAL
+        if not all(map(math.isfinite, (lat, lon, alt))):
+            return DENIED, "Reposition refused: position not finite"
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            return DENIED, f"Reposition refused: lat {lat:g} lon {lon:g}"
         item = Item(1, frame, mavlink_ids.NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0, math.nan, int(round(lat * 1e7)),
                     int(round(lon * 1e7)), float(alt))
         try:
@@ -737,6 +741,7 @@ class ControlService:
                         "items_dropped": self.mission.dropped, "downloads": self.mission.downloads,
                         "reached": list(self.mission_flight.reached), "current": self.mission_flight.seq,
                         "state": self.mission_flight.state()},
+            "frames_received_by_type": dict(sorted(self.link.endpoint.received.items())),
             "frames_rejected": self.link.frames_rejected,
             "rejected_by_reason": self.link.rejected_by_reason(),
             "unknown_messages": sum(ep.unknown.values()),  # well-formed, of ids this dialect lacks
