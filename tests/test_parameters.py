@@ -16,6 +16,7 @@ from airship_fc.scenario import load_scenario, paper_scenario
 from airship_fc.service.config import ServiceConfig
 from airship_fc.service.parameters import MAX_NAME, ParamRefused, load_parm, save_parm
 from airship_fc.service.service import ControlService
+from airship_fc.service.telemetry_out import TelemetryOut
 from tests.mavlink_peer import LOOPBACK, Peer, finish, free_port, mavlink, start_service, start_sitl, summary
 
 WIND = "airship_fc/data/stratosphere_wind.toml"
@@ -155,7 +156,7 @@ def test_a_ground_station_lists_reads_and_sets_parameters_through_the_sitl(tmp_p
         got = gcs.receive(10.0, until=lambda m: m.get_type() == "PARAM_VALUE" and m.param_index == m.param_count - 1)
         vals = _values(got)
         count = vals[0].param_count
-        assert count == 90 and sorted(v.param_index for v in vals) == list(range(count))
+        assert count == 96 and sorted(v.param_index for v in vals) == list(range(count))
         by_name = {v.param_id: v for v in vals}
         assert by_name["FS_PERIODS"].param_type == mavlink.MAV_PARAM_TYPE_INT32
         assert by_name["FTSS_ALPHA1"].param_type == mavlink.MAV_PARAM_TYPE_REAL32
@@ -213,3 +214,16 @@ def test_the_parameter_reference_in_the_docs_is_the_one_the_code_makes():
 
     doc = (Path(__file__).resolve().parent.parent / "docs" / "parameters.md").read_text()
     assert doc == HEADER + reference_table(_table()), "run: python -m airship_fc.service.parameters"
+
+
+def test_telemetry_rates_are_parameters_applied_from_the_next_period():
+    service = ControlService(ServiceConfig(), paper_scenario())
+    service.telemetry = TelemetryOut(None, service.config.telemetry.rates_hz, service.dt, "accel-free")  # no session
+    assert service.telemetry.every["state"] == 4  # 25 Hz of 100
+    assert service.parameters.set("TEL_STATE", 10.0) == 10.0
+    assert service.telemetry.every["state"] == 10 and service.config.telemetry.rates_hz["state"] == 10.0
+    service.parameters.set("TEL_WRENCH", 0.0)  # off
+    assert not any(service.telemetry._due("wrench", n) for n in range(200))
+    with pytest.raises(ParamRefused, match="telemetry.rates_hz.status"):
+        service.parameters.set("TEL_STATUS", -1.0)
+    assert service.config.telemetry.rates_hz["status"] == 2.0

@@ -27,12 +27,15 @@ from pathlib import Path
 from typing import Callable
 
 from airship_fc.errors import ConfigError
+from airship_fc.telemetry.config import DEFAULT_RATES_HZ
+from airship_fc.validate import Number, check, check_fields
 
 AXES = ("N", "E", "D", "R", "P", "Y")  # north, east, down; roll, pitch, yaw
 _SHORT = {"nns_epsilon": "NNS_EPS", "anti_windup_rate": "AW_RATE", "decay_rate_per_s": "LAM", "initial": "W0",
           "final": "WT", "failsafe_periods": "PERIODS", "bound_recovery_periods": "RECOV_PER",
           "mission_speed_m_s": "SPEED", "mission_accel_m_s2": "ACCEL", "mission_radius_m": "RADIUS",
           "mission_yaw_rate_deg_s": "YAW_RATE", "mission_yaw_accel_deg_s2": "YAW_ACCEL",
+          "reference": "REF", "observer": "OBS",
           "mission_max_distance_m": "MAX_DIST"}
 MAX_NAME = 16
 
@@ -116,6 +119,33 @@ MISSION_FIELDS = {"mission_speed_m_s": ("m/s", "peak speed of a mission's refere
                                                          "the actuators' authority)"),
                   "mission_radius_m": ("m", "acceptance radius of an item that gives none"),
                   "mission_max_distance_m": ("m", "how far from home a mission item may be")}
+
+
+@dataclass(frozen=True)
+class TelemetryRates:
+    """The Zenoh telemetry rates per topic (``[telemetry] rates_hz``) as one parameter group:
+    Hz, 0 off, validated as the config file's table is (>= 0; at most 100 Hz)."""
+
+    state: float = check(DEFAULT_RATES_HZ["state"], Number(ge=0, le=100))
+    reference: float = check(DEFAULT_RATES_HZ["reference"], Number(ge=0, le=100))
+    errors: float = check(DEFAULT_RATES_HZ["errors"], Number(ge=0, le=100))
+    observer: float = check(DEFAULT_RATES_HZ["observer"], Number(ge=0, le=100))
+    wrench: float = check(DEFAULT_RATES_HZ["wrench"], Number(ge=0, le=100))
+    status: float = check(DEFAULT_RATES_HZ["status"], Number(ge=0, le=100))
+
+    def __post_init__(self) -> None:
+        check_fields(self, "telemetry.rates_hz.")
+
+    @classmethod
+    def of(cls, rates_hz: dict) -> "TelemetryRates":
+        return cls(**{k: float(v) for k, v in rates_hz.items()})
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+TELEMETRY_FIELDS = {name: ("Hz", f"Zenoh telemetry rate of the {name} topic (0: off)")
+                    for name in DEFAULT_RATES_HZ}
 
 
 def gains_fields(name: str, gains) -> dict:

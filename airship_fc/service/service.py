@@ -11,6 +11,7 @@ lockstep). A setpoint with NaN or inf is never sent.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 import logging
 import math
@@ -61,9 +62,11 @@ from airship_fc.service.parameters import (
     MISSION_FIELDS,
     OBSERVER_PREFIXES,
     SERVICE_FIELDS,
+    TELEMETRY_FIELDS,
     Group,
     ParameterTable,
     ParamRefused,
+    TelemetryRates,
     gains_fields,
     load_parm,
     save_parm,
@@ -419,6 +422,15 @@ class ControlService:
 
         groups.append(Group("service", "FS", lambda: self.config, set_service, SERVICE_FIELDS))
         groups.append(Group("mission", "MIS", lambda: self.config, set_service, MISSION_FIELDS))
+
+        def set_rates(new: TelemetryRates):
+            self.config = dataclasses.replace(self.config, telemetry=dataclasses.replace(
+                self.config.telemetry, rates_hz=new.as_dict()))
+            if self.telemetry is not None:
+                self.telemetry.set_rates(new.as_dict())
+
+        groups.append(Group("telemetry", "TEL", lambda: TelemetryRates.of(self.config.telemetry.rates_hz), set_rates,
+                            TELEMETRY_FIELDS))
         return ParameterTable(groups)
 
     def _load_parameters(self) -> None:

@@ -14,10 +14,14 @@ class TelemetryOut:
     """The service's telemetry at control period ``dt``: ``rates_hz`` per topic (0: off)."""
 
     def __init__(self, publisher: TelemetryPublisher, rates_hz: dict, dt: float, observer: str):
-        rate = 1.0 / dt
         self.publisher = publisher
         self.dt = dt
         self.observer = observer
+        self.set_rates(rates_hz)
+
+    def set_rates(self, rates_hz: dict) -> None:
+        """Per topic, Hz (0: off; at most the control rate): from the next period on."""
+        rate = 1.0 / self.dt
         self.every = {t: (max(1, round(rate / r)) if r > 0 else 0) for t, r in rates_hz.items()}
 
     def _due(self, topic: str, n: int) -> bool:
