@@ -125,6 +125,8 @@ def test_sitl_restart_and_service_restart_mid_flight(tmp_path):
     s1 = summary(out)
     ev = _events(tel1)
     assert [e for _, e, _ in ev if e.startswith("failsafe")] == ["failsafe_enter", "failsafe_exit"], ev
+    texts = [m.text for m in messages_in(proxy.up_datagrams, "STATUSTEXT")]  # what a ground station reads
+    assert "Failsafe: state stale" in texts and any(t.startswith("Failsafe cleared: ") for t in texts), texts
     assert s1["mode"] == "tracking" and s1["steps"] >= 880
     n_first = len(_setpoints(proxy.up_datagrams))
     # now the service restarts (the vehicle keeps flying): a new process finds it and tracks again,

@@ -79,6 +79,14 @@ MAV_RESULT_FAILED = mavlink.MAV_RESULT_FAILED
 MAV_RESULT_DENIED = mavlink.MAV_RESULT_DENIED
 
 
+class SEVERITY:  # noqa: N801 (a namespace of protocol numbers)
+    """MAV_SEVERITY of a STATUSTEXT."""
+
+    CRITICAL = mavlink.MAV_SEVERITY_CRITICAL
+    WARNING = mavlink.MAV_SEVERITY_WARNING
+    INFO = mavlink.MAV_SEVERITY_INFO
+
+
 class MESSAGE_IDS:  # noqa: N801 (a namespace of protocol numbers)
     """Message ids, frames, commands and results the service names outside the adapter."""
 

@@ -34,6 +34,7 @@ from airship_fc.mavlink.enums import MAV_RESULT_ACCEPTED as ACCEPTED
 from airship_fc.mavlink.enums import MAV_RESULT_DENIED as DENIED
 from airship_fc.mavlink.enums import MAV_RESULT_FAILED as FAILED
 from airship_fc.mavlink.enums import MESSAGE_IDS as mavlink_ids
+from airship_fc.mavlink.enums import SEVERITY as mav_severity
 from airship_fc.mavlink.link import parse_url
 from airship_fc.mavlink.messages import axes_mask
 from airship_fc.mavlink.signing import signing_counters
@@ -88,6 +89,12 @@ STALE_INTERVALS = 3.0
 ARM_MAX_BOUNDS = 4.0
 MAX_STALE_S = 2.0
 _ZERO = (0.0,) * 6
+
+
+#: events a ground station is told as STATUSTEXT: (prefix, MAV_SEVERITY)
+STATUSTEXT_EVENTS = {"failsafe_enter": ("Failsafe: ", mav_severity.CRITICAL),
+                     "failsafe_exit": ("Failsafe cleared: ", mav_severity.INFO),
+                     "bound_rearmed": ("Bound re-armed: ", mav_severity.WARNING)}
 
 
 def _prearm_text(failing: list[str]) -> str:
@@ -178,6 +185,7 @@ class ControlService:
         self._step: int | None = None
         self.param_refused = 0  # PARAM_SETs refused (the summary counts them)
         self.internal_errors: dict[str, int] = {}  # exceptions on the control path, by kind
+        self._event_said: dict[str, float] = {}  # event name -> monotonic time of its last STATUSTEXT
         self._state_intervals: deque = deque(maxlen=32)  # s between valid states received
         #: the vehicle's own state interval: the median of those (robust to a lost frame or a
         #: burst), None before two states
@@ -543,8 +551,18 @@ class ControlService:
             self.controller.limiter.reset()  # no setpoints in standby: the vehicle goes to zero
 
     def _publish_events(self, events: list[Event]) -> None:
+        """Events to the telemetry; failsafes and bound re-arms also to the ground station as
+        STATUSTEXT (as ArduPilot's "Failsafe: ..."), at most one per kind a second."""
         if self.telemetry is not None and events:
             self.telemetry.events(self._step, events)
+        for e in events:
+            said = STATUSTEXT_EVENTS.get(e.name)
+            if said is None:
+                continue
+            now = time.monotonic()
+            if now - self._event_said.get(e.name, -1e9) >= 1.0:
+                self._event_said[e.name] = now
+                self.link.send_statustext(f"{said[0]}{e.detail}"[:50], said[1])
 
     # -- one control period ----------------------------------------------------------------
     @property

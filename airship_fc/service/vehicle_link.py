@@ -430,8 +430,8 @@ class VehicleLink:
         self.endpoint.send(messages.actuator_setpoint(step, dt_s, self.vehicle_system_id or 0,
                                                       self.vehicle_component_id, commands, unmet_mask))
 
-    def send_statustext(self, text: str) -> None:
-        self.endpoint.send(messages.statustext(text))
+    def send_statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        self.endpoint.send(messages.statustext(text, severity))
 
     def send_heartbeat(self, mode: Mode, armed: bool = True) -> None:
         self.endpoint.send(messages.service_heartbeat(mode, armed))
