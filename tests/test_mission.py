@@ -6,7 +6,16 @@ import math
 import numpy as np
 import pytest
 
-from airship_fc.core.mission import Leg, MissionRunner, MissionTrajectory, Motion, MotionLimits, authority_limits
+from airship_fc.core.mission import (
+    Leg,
+    MissionRunner,
+    MissionTrajectory,
+    Motion,
+    MotionLimits,
+    authority_limits,
+    planned,
+)
+from airship_fc.scenario import build_controller, load_scenario
 
 LIMITS = MotionLimits(speed_m_s=3.0, accel_m_s2=0.05, yaw_rate_rad_s=math.radians(2.0),
                       yaw_accel_rad_s2=math.radians(0.2))
@@ -115,3 +124,25 @@ def test_accelerations_are_capped_by_what_the_actuators_give_the_mass():
     assert lim.accel_m_s2 == pytest.approx(0.5 * 600.0 / 3.0e5)
     assert lim.yaw_accel_rad_s2 == pytest.approx(min(LIMITS.yaw_accel_rad_s2, 0.5 * 2.0e6 / 2.0e9))
     assert authority_limits(LIMITS, M, None, 0.5) == LIMITS
+
+
+def test_in_wind_the_heading_follows_the_relative_wind_and_a_mission_can_be_checked():
+    wind = [0.0, -8.0, 0.0]  # easterly 8 m/s: blowing toward the west
+    legs = [Leg(1, "goto", (300.0, 0.0, -18998.0)), Leg(2, "goto", (300.0, 300.0, -18998.0))]
+    traj, times = planned(legs, [0.0, 0.0, -18998.0], 0.0, LIMITS, wind_ned_m_s=wind)
+    h = 1e-3
+    for t in times[::25]:
+        ref = traj.evaluate(t)
+        v = ref[1, :3]
+        assert ref[0, 5] == pytest.approx(math.atan2(v[1] - wind[1], v[0] - wind[0]), abs=1e-12)  # nose into it
+        if 0 < t < times[-1]:  # ψ̇ is the derivative of ψ
+            fd = math.remainder(traj.evaluate(t + h)[0, 5] - traj.evaluate(t - h)[0, 5], 2 * math.pi) / (2 * h)
+            assert ref[1, 5] == pytest.approx(fd, abs=1e-6)
+    assert traj.evaluate(0.0)[0, 5] == pytest.approx(math.pi / 2)  # at rest: facing east, into the easterly
+    # the stratosphere airship's actuators: fits in this wind, not in a 25 m/s one
+    ctrl = build_controller(load_scenario("airship_fc/data/stratosphere_wind.toml"))
+    assert ctrl.check_reference(traj, times, wind).feasible
+    strong = [0.0, -25.0, 0.0]
+    traj, times = planned(legs, [0.0, 0.0, -18998.0], 0.0, LIMITS, wind_ned_m_s=strong)
+    check = ctrl.check_reference(traj, times, strong)
+    assert not check.feasible and "needs more than the actuators give" in check.describe()

@@ -338,6 +338,39 @@ def test_a_repositioned_airship_flies_there_and_holds(tmp_path):
     assert s["mode"] == "loiter" and s["failsafe_events"] == []
 
 
+def test_an_uploaded_mission_is_checked_against_the_actuators_and_flown_into_the_wind(tmp_path):
+    """With actuators (the stratosphere scenario: wind, sensors, propellers and fins), each
+    accepted mission is walked along by inverse dynamics in a worker thread, in the estimated
+    wind, and the operator is told the verdict; then it is flown, nose into the relative wind
+    (tests/test_mission.py has the one that does not fit)."""
+    gcs_port, port = free_port(), free_port()
+    scenario = "airship_fc/data/stratosphere_wind.toml"
+    sitl = start_sitl(port, "--scenario", scenario, "--lockstep", "--out", f"udpout:{LOOPBACK}:{gcs_port}",
+                      "--duration", "3000")
+    fc = start_service(port, "--scenario", scenario, "--lockstep", "--duration", "2900", "--no-telemetry")
+    gcs = Gcs(255, 190, port=gcs_port)
+    mission = [home_item(), item(1, 60.0, -3.0, -18998.0, p2=10.0), item(2, 60.0, 50.0, -18998.0, p2=10.0)]
+    try:
+        gcs.wait("HEARTBEAT", 20.0)
+        gcs.receive(20.0, until=lambda m: m.get_type() == "HOME_POSITION")
+        gcs.wait("HEARTBEAT", 5.0)
+        assert gcs.upload(mission)[0].type == mavlink.MAV_MISSION_ACCEPTED
+        verdict = gcs.wait("STATUSTEXT", 60.0, where=lambda m: m.text.startswith("Mission "))
+        assert verdict.text == "Mission fits the actuators" and verdict.severity == mavlink.MAV_SEVERITY_INFO
+        for seq in (1, 2):
+            gcs.wait("MISSION_ITEM_REACHED", 600.0, where=lambda m, s=seq: m.seq == s)
+    finally:
+        gcs.close()
+        fc.terminate()
+        rc, out, err = finish(fc)
+        sitl.terminate()
+        finish(sitl)
+    s = summary(out)
+    check = s["mission"]["check"]
+    assert check["feasible"] is True and "fits the actuators" in check["detail"] and check["duration_s"] > 30.0
+    assert s["mission"]["reached"] == [1, 2]
+
+
 def test_the_summary_counts_what_the_transfers_did(link):
     gcs, fc = link
     fc.terminate()

@@ -169,15 +169,20 @@ class Controller:
         further disturbance, allocated with the failed actuators held
         (:func:`~airship_fc.core.feasibility.check_wrenches`). Returns the
         :class:`~airship_fc.core.feasibility.WrenchCheck` (None without actuators)."""
-        if self.actuation is None:
-            return None
         t0 = k * self.dt
         end = getattr(self.reference, "t1", t0 + 600.0)
-        times = np.arange(t0, end + 1e-9, sample_s)
+        return self.check_reference(self.reference, np.arange(t0, end + 1e-9, sample_s), wind_ned, margin)
+
+    def check_reference(self, reference: Trajectory, times, wind_ned=None, margin: float = 0.8):
+        """Whether ``reference`` sampled at ``times`` fits what the actuators (the failed ones
+        held) can give, in the air mass ``wind_ned``, with δ̂ expected: a WrenchCheck, or None
+        without actuators."""
+        if self.actuation is None:
+            return None
         air = None if wind_ned is None else (list(wind_ned), [0.0, 0.0, 0.0])
         taus, speeds = [], []
         for t in times:
-            tau, va = reference_wrench(self.model, self.reference, t, air, self.delta_hat)
+            tau, va = reference_wrench(self.model, reference, t, air, self.delta_hat)
             taus.append(tau)
             speeds.append(va)
         probe = Allocator(self.actuation.actuators)

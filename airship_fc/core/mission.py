@@ -25,12 +25,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from airship_fc.core.reference import heading_derivatives
+
 #: the rest-to-rest quintic ``s(τ) = 10τ³ − 15τ⁴ + 6τ⁵``: its largest slope and curvature
 PEAK_RATE = 15.0 / 8.0
 PEAK_CURVATURE = 10.0 / math.sqrt(3.0)
 #: a horizontal move shorter than this keeps the heading (no turn to its bearing)
 MIN_TURN_DISTANCE_M = 1.0
 MIN_MOTION_S = 1.0
+#: below this horizontal wind (m/s) the heading is planned (turns on the spot), above it it
+#: follows the relative wind
+MIN_WEATHERVANE_WIND_M_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -112,6 +117,14 @@ class Motion:
         a = 2 * c[2] + tau * (6 * c[3] + tau * (12 * c[4] + tau * 20 * c[5]))
         return p, v, a
 
+    def jerk(self, t: float) -> np.ndarray:
+        """Third derivative at ``t`` (zero outside the interval)."""
+        c = self.c
+        if not self.t0 <= t < self.t1:
+            return np.zeros(c.shape[1])
+        tau = t - self.t0
+        return 6 * c[3] + tau * (24 * c[4] + tau * 60 * c[5])
+
 
 def rest_to_rest_duration(distance: float, peak_rate: float, peak_accel: float) -> float:
     """The shortest rest-to-rest quintic move over ``distance`` within both peaks."""
@@ -132,10 +145,19 @@ def capture_duration(v0, limits: MotionLimits) -> float:
 class MissionTrajectory:
     """The reference a mission flies: position and yaw motions appended one after the other
     from ``(t0, p0, v0, yaw0)`` (the vehicle's state when the mission starts). Between and
-    after motions the reference rests where the last one ended."""
+    after motions the reference rests where the last one ended.
 
-    def __init__(self, t0: float, p0_ned_m, v0_ned_m_s, yaw0_rad: float, limits: MotionLimits):
+    With ``wind_ned_m_s`` (the wind estimate when the mission is planned, NED m/s; at least
+    0.5 m/s horizontally) the heading is not planned but follows the relative wind, nose into
+    it — ``ψ = atan2(ė − W_e, ṅ − W_n)``, with ψ̇, ψ̈ from the path's acceleration and jerk —
+    as an airship weathervanes: at rest it points into the wind, on a leg across the wind it
+    crabs. Flying a leg nose-on to its bearing across a crosswind costs side force the fins and
+    propellers of a stratospheric airship do not have (docs/decisions.md §20)."""
+
+    def __init__(self, t0: float, p0_ned_m, v0_ned_m_s, yaw0_rad: float, limits: MotionLimits, wind_ned_m_s=None):
         self.limits = limits
+        w = None if wind_ned_m_s is None else [float(a) for a in wind_ned_m_s]
+        self.wind = w if w is not None and math.hypot(w[0], w[1]) >= MIN_WEATHERVANE_WIND_M_S else None
         v0 = [float(a) for a in v0_ned_m_s]
         p0 = [float(a) for a in p0_ned_m]
         T = capture_duration(v0, limits) if any(v0) else 0.0
@@ -143,6 +165,7 @@ class MissionTrajectory:
         self._pos = [Motion(t0, max(T, MIN_MOTION_S), p0, v0, stop)]
         self._yaw = [Motion(t0, MIN_MOTION_S, [float(yaw0_rad)], [0.0], [float(yaw0_rad)])]
         self.end_s = float(t0) + T  # when the last planned motion ends
+        self._last_psi = float(yaw0_rad)
 
     @property
     def rest_ned_m(self) -> list[float]:
@@ -161,7 +184,7 @@ class MissionTrajectory:
         p0 = np.array(self.rest_ned_m)
         p1 = np.array([float(a) for a in target_ned_m])
         d = p1 - p0
-        if math.hypot(d[0], d[1]) >= MIN_TURN_DISTANCE_M:
+        if self.wind is None and math.hypot(d[0], d[1]) >= MIN_TURN_DISTANCE_M:
             t = self._turn(t, math.atan2(d[1], d[0]), limits)
         dist = float(np.linalg.norm(d))
         if dist > 0.0:
@@ -169,7 +192,7 @@ class MissionTrajectory:
             self._pos.append(Motion(t, T, p0, np.zeros(3), p1))
             self._yaw.append(Motion(t, T, [self.rest_yaw_rad], [0.0], [self.rest_yaw_rad]))
             t += T
-        if yaw_rad is not None:
+        if yaw_rad is not None and self.wind is None:  # in wind the heading is the wind's
             t = self._turn(t, yaw_rad, limits)
         self.end_s = t
         return t
@@ -194,7 +217,21 @@ class MissionTrajectory:
         return motions[0]
 
     def evaluate(self, t: float) -> np.ndarray:
-        p, v, a = self._current(self._pos, t).at(t)
+        motion = self._current(self._pos, t)
+        p, v, a = motion.at(t)
+        if self.wind is not None:
+            j = motion.jerk(t)
+            hx, hy = v[0] - self.wind[0], v[1] - self.wind[1]
+            hh = hx * hx + hy * hy
+            if hh < 0.01:  # the reference moving with the wind at its speed: hold the last heading
+                return np.array([[p[0], p[1], p[2], 0.0, 0.0, self._last_psi], [v[0], v[1], v[2], 0.0, 0.0, 0.0],
+                                 [a[0], a[1], a[2], 0.0, 0.0, 0.0]])
+            psi, psi_dot, psi_ddot = heading_derivatives(hx, hy, a[0], a[1], j[0], j[1], hh)
+            # nose into the relative wind: the air comes from ahead, so the heading is that of
+            # the air-relative velocity (v - W)
+            self._last_psi = psi
+            return np.array([[p[0], p[1], p[2], 0.0, 0.0, psi], [v[0], v[1], v[2], 0.0, 0.0, psi_dot],
+                             [a[0], a[1], a[2], 0.0, 0.0, psi_ddot]])
         y, yd, ydd = self._current(self._yaw, t).at(t)
         return np.array([[p[0], p[1], p[2], 0.0, 0.0, y[0]], [v[0], v[1], v[2], 0.0, 0.0, yd[0]],
                          [a[0], a[1], a[2], 0.0, 0.0, ydd[0]]])
@@ -209,13 +246,13 @@ class MissionRunner:
     reference then holds where it ended: station keeping)."""
 
     def __init__(self, legs: list[Leg], t0: float, p0_ned_m, v0_ned_m_s, yaw0_rad: float, limits: MotionLimits,
-                 current: int = 0):
+                 current: int = 0, wind_ned_m_s=None):
         self.legs = list(legs)
         for leg in self.legs[:current]:  # the speed set by items before the one started from
             if leg.kind == "speed":
                 limits = limits.with_speed(leg.speed_m_s)
         self.limits = limits
-        self.trajectory = MissionTrajectory(t0, p0_ned_m, v0_ned_m_s, yaw0_rad, limits)
+        self.trajectory = MissionTrajectory(t0, p0_ned_m, v0_ned_m_s, yaw0_rad, limits, wind_ned_m_s)
         self.index = current  # the leg being flown
         self.arrive_s: float | None = None  # when the reference arrives at this leg's target
         self.reached_s: float | None = None  # when the vehicle reached it
@@ -266,3 +303,22 @@ class MissionRunner:
             events += self._pending
             self._pending = []
         return events
+
+
+def planned(legs: list[Leg], start_ned_m, yaw_rad: float, limits: MotionLimits, max_s: float = 36_000.0,
+            sample_s: float = 1.0, wind_ned_m_s=None) -> tuple[MissionTrajectory, list[float]]:
+    """The reference a mission would fly from rest at ``start_ned_m`` with an ideal vehicle
+    (every item reached as the reference arrives), and its sample times every ``sample_s``
+    until the last leg is done or a loiter for ever begins (at most ``max_s``): what a
+    feasibility check walks along before the mission is flown."""
+    runner = MissionRunner(legs, 0.0, start_ned_m, [0.0, 0.0, 0.0], yaw_rad, limits, wind_ned_m_s=wind_ned_m_s)
+    times, t = [], 0.0
+    while t <= max_s:
+        ref = runner.trajectory.evaluate(t)
+        times.append(t)
+        runner.update(t, ref[0, :3])
+        leg = None if runner.done else runner.legs[runner.index]
+        if runner.done or (leg.kind == "loiter" and runner.arrive_s is not None and t >= runner.arrive_s):
+            break
+        t += sample_s
+    return runner.trajectory, times

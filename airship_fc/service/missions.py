@@ -352,10 +352,11 @@ class MissionFlight:
     """The mission the service flies, beside the transfer protocol: the accepted legs, the
     :class:`~airship_fc.core.mission.MissionRunner` flying them, the item to start from.
 
-    ``reference(mode_is_loiter, t, pos, vel_ned, yaw)`` is called when tracking (re)starts or
-    the mission changed (``changed``): it returns the trajectory to fly from that state — the
-    mission from its current item, a station-keeping hold for LOITER, or None for the
-    scenario's own reference when there is no mission."""
+    ``reference(mode_is_loiter, t, pos, vel_ned, yaw, wind)`` is called when tracking
+    (re)starts or the mission changed (``changed``): it returns the trajectory to fly from that
+    state — the mission from its current item, a station-keeping hold for LOITER, or None for
+    the scenario's own reference when there is no mission; with the wind estimate the heading
+    follows the relative wind (core.mission.MissionTrajectory)."""
 
     def __init__(self, limits: Callable[[], MotionLimits]):
         self.limits = limits
@@ -412,10 +413,10 @@ class MissionFlight:
             return mavlink.MISSION_STATE_COMPLETE
         return mavlink.MISSION_STATE_ACTIVE if self.flying else mavlink.MISSION_STATE_PAUSED
 
-    def reference(self, loiter: bool, t: float, pos_ned_m, vel_ned_m_s, yaw_rad: float):
+    def reference(self, loiter: bool, t: float, pos_ned_m, vel_ned_m_s, yaw_rad: float, wind_ned_m_s=None):
         if loiter:  # (a mission that changed meanwhile stays pending for AUTO)
             self.flying = False
-            traj = MissionTrajectory(t, pos_ned_m, vel_ned_m_s, yaw_rad, self.limits())
+            traj = MissionTrajectory(t, pos_ned_m, vel_ned_m_s, yaw_rad, self.limits(), wind_ned_m_s)
             if self.hold_target is not None:
                 target, yaw = self.hold_target
                 traj.go_to(t, target, self.limits(), yaw)
@@ -425,13 +426,14 @@ class MissionFlight:
         self.changed = False
         if finished or self.hold:  # a finished mission restarted (after a failsafe), or cleared: hold there
             self.flying = False
-            return MissionTrajectory(t, pos_ned_m, vel_ned_m_s, yaw_rad, self.limits())
+            return MissionTrajectory(t, pos_ned_m, vel_ned_m_s, yaw_rad, self.limits(), wind_ned_m_s)
         if not self.legs:
             self.flying, self.runner = False, None
             return None  # no mission: the scenario's reference
         # from the current item (kept by the runner's "current" events: a restart resumes it)
         first = next((i for i, leg in enumerate(self.legs) if leg.seq >= self.start_seq), len(self.legs))
-        self.runner = MissionRunner(self.legs, t, pos_ned_m, vel_ned_m_s, yaw_rad, self.limits(), current=first)
+        self.runner = MissionRunner(self.legs, t, pos_ned_m, vel_ned_m_s, yaw_rad, self.limits(), current=first,
+                                    wind_ned_m_s=wind_ned_m_s)
         self.flying = True
         return self.runner.trajectory
 

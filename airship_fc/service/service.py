@@ -25,7 +25,7 @@ import numpy as np
 from airship_fc.core.estimator import AHRS, GNSS, WindEstimator
 from airship_fc.core.kinematics import frd_to_ned, wrap_angle
 from airship_fc.core.laws import LAWS, gains_from_dict
-from airship_fc.core.mission import MotionLimits, authority_limits
+from airship_fc.core.mission import MotionLimits, authority_limits, planned
 from airship_fc.core.observers import FLIGHT_DEFAULT_OBSERVER, OBSERVERS
 from airship_fc.errors import ConfigError, InvalidStateError, LinkError
 from airship_fc.mavlink import messages
@@ -186,6 +186,7 @@ class ControlService:
         self.param_refused = 0  # PARAM_SETs refused (the summary counts them)
         self.internal_errors: dict[str, int] = {}  # exceptions on the control path, by kind
         self._event_said: dict[str, float] = {}  # event name -> monotonic time of its last STATUSTEXT
+        self.mission_check: dict | None = None  # the last uploaded mission's feasibility check
         self._state_intervals: deque = deque(maxlen=32)  # s between valid states received
         #: the vehicle's own state interval: the median of those (robust to a lost frame or a
         #: burst), None before two states
@@ -316,7 +317,39 @@ class ControlService:
         detail = f"{len(items)} items ({len(legs)} legs)" if items else "cleared"
         log.info("mission %s", "accepted: " + detail if items else detail)
         self._publish_events([Event("mission_uploaded", detail)])
+        if legs and self.actuation is not None and self.state is not None:
+            self._check_mission(legs, self.state.y.tolist())
         self.link.endpoint.send(self._mission_current())
+
+    def _check_mission(self, legs, y: list) -> None:
+        """Inverse dynamics along the mission as planned from the airship's position at rest, in
+        the estimated wind (which the planned heading faces), with δ̂ expected, allocated to
+        the actuators (the failed ones held):
+        in a worker thread (a long mission takes seconds, the control loop must not wait), its
+        verdict told as STATUSTEXT and event ``mission_check`` — a mission that needs more than
+        the actuators give is flown best effort, and the operator knows before it is."""
+        limits, wind = self._motion_limits(), self.wind.wind_ned
+
+        def work():
+            traj, times = planned(legs, y[:3], y[5], limits, wind_ned_m_s=wind)
+            return self.controller.check_reference(traj, times, wind), times[-1]
+
+        def done(future) -> None:
+            try:
+                check, duration = future.result()
+            except Exception as exc:  # a bug in the check must not pass silently, nor stop the flight
+                log.error("mission check failed", exc_info=exc)
+                self.internal_errors["mission_check:" + type(exc).__name__] = 1
+                return
+            self.mission_check = {"feasible": check.feasible, "duration_s": duration, "detail": check.describe()}
+            text = "Mission fits the actuators" if check.feasible else "Mission needs more than actuators give"
+            (log.info if check.feasible else log.warning)("mission check (%.0f s planned): %s", duration,
+                                                          check.describe())
+            self.link.send_statustext(text, mav_severity.INFO if check.feasible else mav_severity.WARNING)
+            self._publish_events([Event("mission_check", check.describe())])
+
+        # an asyncio future: its callback runs on the event loop, as every other handler here
+        asyncio.get_running_loop().run_in_executor(None, work).add_done_callback(done)
 
     def _set_mission_current(self, seq: int) -> str | None:
         why = self.mission_flight.set_current(seq)
@@ -375,7 +408,8 @@ class ControlService:
         a station-keeping hold (LOITER), or the scenario's reference."""
         y = state.y.tolist()
         v_ned = frd_to_ned(y[3], y[4], y[5], state.x[:3].tolist())
-        traj = self.mission_flight.reference(self.modes.mode == Mode.LOITER, k_ref * self.dt, y[:3], v_ned, y[5])
+        traj = self.mission_flight.reference(self.modes.mode == Mode.LOITER, k_ref * self.dt, y[:3], v_ned, y[5],
+                                             self.wind.wind_ned if self.actuation is not None else None)
         self.controller.reference = self._scenario_reference if traj is None else traj
 
     def _mission_events(self, events) -> None:
@@ -766,6 +800,7 @@ class ControlService:
                            "ftp_answered": self.link.ftp_answered,
                            "refused": self.param_refused, "file": self.config.params_file},
             "mission": {"items": len(self.mission.items), "legs": len(self.mission_flight.legs),
+                        "check": self.mission_check,
                         "uploads": self.mission.uploads, "uploads_rejected": self.mission.rejected,
                         "upload_timeouts": self.mission.timeouts, "requests_resent": self.mission.resent,
                         "items_dropped": self.mission.dropped, "downloads": self.mission.downloads,

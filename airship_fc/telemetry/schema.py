@@ -74,7 +74,7 @@ FIELDS: dict[str, dict[str, str]] = {
         "event": "bound_violation | bound_recovered | failsafe_enter | failsafe_exit | mode_change | "
                  "saturation_start | saturation_end | bound_rearmed | actuator_failed | bounds_infeasible | "
                  "vehicle_refused | param_set | param_refused | armed | disarmed | mission_uploaded | mission_current | "
-                 "mission_item_reached | mission_complete",
+                 "mission_item_reached | mission_complete | mission_check | reposition",
         "detail": "text",
     },
 }
