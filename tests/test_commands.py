@@ -155,3 +155,30 @@ def test_arming_checks_refuse_a_vehicle_far_from_the_reference_and_pass_one_near
     home = state(np.zeros(6))
     why = svc.arming_checks(home)
     assert len(why) == 1 and "from the reference" in why[0] and "m from the reference" in why[0], why
+
+
+def test_arming_checks_that_the_reference_fits_the_actuators_left():
+    """Issue 12's bound feasibility at arming: the scenario's reference walked by inverse
+    dynamics against the actuators — fits with all of them; with the main propellers failed
+    it does not, and arming is refused saying so."""
+    import time
+
+    import numpy as np
+
+    from airship_fc.mavlink.state import VehicleState
+    from airship_fc.scenario import load_scenario
+    from airship_fc.service.config import ServiceConfig
+    from airship_fc.service.service import ControlService
+
+    svc = ControlService(ServiceConfig(lockstep=True), load_scenario("airship_fc/data/stratosphere_wind.toml"))
+    svc.link.heard.set()
+    at_start = VehicleState(y=svc.controller.reference.evaluate(0.0)[0], x=np.zeros(6), source="AIRSHIP_STATE",
+                            time_s=0.0, received_s=time.monotonic())
+    assert svc.arming_checks(at_start) == []
+    fit = svc._reference_fit()
+    assert fit.feasible and svc._reference_fit() is fit  # computed once, not every period
+    for name in ("port", "starboard", "stern"):
+        svc.actuation.failed[name] = "lost"
+        idx = svc.actuation.actuators.command_index(name)
+        svc.actuation.predicted.positions[idx] = 0.0
+    assert svc.arming_checks(at_start) == ["reference needs more than the actuators give"]

@@ -187,6 +187,7 @@ class ControlService:
         self.internal_errors: dict[str, int] = {}  # exceptions on the control path, by kind
         self._event_said: dict[str, float] = {}  # event name -> monotonic time of its last STATUSTEXT
         self.mission_check: dict | None = None  # the last uploaded mission's feasibility check
+        self._fit_cache: dict = {}  # failed actuators -> the scenario reference's WrenchCheck (pre-arm)
         self._state_intervals: deque = deque(maxlen=32)  # s between valid states received
         #: the vehicle's own state interval: the median of those (robust to a lost frame or a
         #: burst), None before two states
@@ -536,7 +537,31 @@ class ControlService:
             if far.any():
                 why.append(f"vehicle {', '.join(f'{abs(v):.0f} m' for v in e1[:3][far])} from the reference "
                            f"(> {ARM_MAX_BOUNDS:g} x its initial bound)")
+            fit = self._reference_fit()
+            if fit is not None and not fit.feasible:
+                why.append("reference needs more than the actuators give")
         return why
+
+    def _reference_fit(self):
+        """Whether the scenario's reference from now on fits the actuators (inverse dynamics,
+        the wind estimate, δ̂; core.feasibility) — the necessary condition for its bound schedule
+        that can be checked at arming (the full one, flying the schedule, is `airship-fc
+        check-bounds`). Computed once per set of failed actuators (~0.3 s for the stratosphere
+        scenario's 1000 s), not every period; None without actuators."""
+        act = self.actuation
+        if act is None:
+            return None
+        key = tuple(sorted(act.failed))
+        if key not in self._fit_cache:
+            t0 = (self._step or 0) * self.dt
+            end = getattr(self._scenario_reference, "t1", t0 + 600.0)
+            # the wind estimate, else the forecast the reference was made for (a spline flown
+            # into a forecast wind crabs, and does not fit, in still air)
+            wind = self.wind.wind_ned or getattr(self._scenario_reference, "wind", None)
+            self._fit_cache[key] = self.controller.check_reference(
+                self._scenario_reference, np.arange(t0, end + 1e-9, 1.0), wind)
+            log.info("pre-arm: %s", self._fit_cache[key].describe())
+        return self._fit_cache[key]
 
     def _try_auto_arm(self, state: VehicleState | None) -> None:
         failing = self.arming_checks(state)
