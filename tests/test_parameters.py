@@ -227,3 +227,17 @@ def test_telemetry_rates_are_parameters_applied_from_the_next_period():
     with pytest.raises(ParamRefused, match="telemetry.rates_hz.status"):
         service.parameters.set("TEL_STATUS", -1.0)
     assert service.config.telemetry.rates_hz["status"] == 2.0
+
+
+def test_wrench_limits_are_parameters_of_a_scenario_that_has_them_and_not_while_tracking():
+    table = _table(load_scenario("airship_fc/data/gust_saturation.toml"))
+    names = [p.name for p in table.params]
+    assert len(table) == 108 and names[-12:] == [f"LIM_{k}_{a}" for k in ("MAG", "RATE")
+                                                 for a in ("FX", "FY", "FZ", "MX", "MY", "MZ")]
+    assert table.value("LIM_MAG_FX") == 1e5  # the scenario's [limits] force_n
+    with pytest.raises(ParamRefused, match="cannot change while tracking"):
+        table.set("LIM_MAG_FX", 5e4, tracking=True)
+    with pytest.raises(ParamRefused, match="limits.magnitude"):
+        table.set("LIM_MAG_FX", -1.0)
+    assert table.set("LIM_MAG_FX", 5e4) == 5e4 and table.value("LIM_MAG_FY") == 1e5
+    assert len(_table()) == 96 and not any(p.name.startswith("LIM_") for p in _table().params)  # none: no [limits]

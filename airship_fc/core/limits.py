@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from airship_fc.errors import ParameterError
 from airship_fc.validate import known_keys, numbers
 
 INF = math.inf
@@ -41,6 +42,11 @@ class WrenchLimits:
         known_keys(table, known, section)
         get = {k: _axes(table.get(k), f"{section}.{k}") for k in known}
         return cls(get["force_n"] + get["torque_n_m"], get["force_rate_n_s"] + get["torque_rate_n_m_s"])
+
+    def __post_init__(self):
+        for name, values in (("magnitude", self.magnitude), ("rate_per_s", self.rate_per_s)):
+            if len(values) != 6 or not all(isinstance(v, (int, float)) and v > 0 for v in values):
+                raise ParameterError(f"expected 6 numbers > 0 (or inf), got {values!r}", key=f"limits.{name}")
 
     @property
     def unlimited(self) -> bool:

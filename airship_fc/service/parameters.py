@@ -31,11 +31,12 @@ from airship_fc.telemetry.config import DEFAULT_RATES_HZ
 from airship_fc.validate import Number, check, check_fields
 
 AXES = ("N", "E", "D", "R", "P", "Y")  # north, east, down; roll, pitch, yaw
+BODY_AXES = ("FX", "FY", "FZ", "MX", "MY", "MZ")  # body FRD force and torque
 _SHORT = {"nns_epsilon": "NNS_EPS", "anti_windup_rate": "AW_RATE", "decay_rate_per_s": "LAM", "initial": "W0",
           "final": "WT", "failsafe_periods": "PERIODS", "bound_recovery_periods": "RECOV_PER",
           "mission_speed_m_s": "SPEED", "mission_accel_m_s2": "ACCEL", "mission_radius_m": "RADIUS",
           "mission_yaw_rate_deg_s": "YAW_RATE", "mission_yaw_accel_deg_s2": "YAW_ACCEL",
-          "reference": "REF", "observer": "OBS",
+          "reference": "REF", "observer": "OBS", "magnitude": "MAG", "rate_per_s": "RATE",
           "mission_max_distance_m": "MAX_DIST"}
 MAX_NAME = 16
 
@@ -68,6 +69,7 @@ class Group:
     apply: Callable[[object], None]
     fields: dict  # field -> (unit, description)
     in_flight: bool = True
+    axes: tuple = AXES  # the names of a 6-vector's elements (NED/attitude; body wrench axes: BODY_AXES)
 
 
 class ParamRefused(ConfigError):
@@ -144,6 +146,8 @@ class TelemetryRates:
         return dataclasses.asdict(self)
 
 
+LIMIT_FIELDS = {"magnitude": ("N, N·m", "[limits] largest |force| / |torque| the actuators deliver, body axis"),
+                "rate_per_s": ("N/s, N·m/s", "[limits] largest change of force / torque per second, body axis")}
 TELEMETRY_FIELDS = {name: ("Hz", f"Zenoh telemetry rate of the {name} topic (0: off)")
                     for name in DEFAULT_RATES_HZ}
 
@@ -154,9 +158,9 @@ def gains_fields(name: str, gains) -> dict:
     return {f.name: _GAIN_TEXT.get((name, f.name), ("", f"gain {f.name}")) for f in dataclasses.fields(gains)}
 
 
-def _name(prefix: str, field: str, axis: int | None) -> str:
+def _name(prefix: str, field: str, axis: int | None, axes=AXES) -> str:
     base = _SHORT.get(field, field.upper())
-    name = f"{prefix}_{base}" + (f"_{AXES[axis]}" if axis is not None else "")
+    name = f"{prefix}_{base}" + (f"_{axes[axis]}" if axis is not None else "")
     if len(name) > MAX_NAME:
         raise ValueError(f"parameter name {name!r} is longer than {MAX_NAME} characters: add it to _SHORT")
     return name
@@ -176,8 +180,8 @@ class ParameterTable:
                 integer = isinstance(v, int) and not isinstance(v, bool)
                 axes = range(6) if isinstance(v, tuple) else (None,)
                 for a in axes:
-                    self.params.append(Param(_name(g.prefix, field, a), g.key, field, a, unit,
-                                             text + ("" if a is None else f" ({AXES[a]})"), integer, g.in_flight))
+                    self.params.append(Param(_name(g.prefix, field, a, g.axes), g.key, field, a, unit,
+                                             text + ("" if a is None else f" ({g.axes[a]})"), integer, g.in_flight))
         self.by_name = {p.name: p for p in self.params}
         if len(self.by_name) != len(self.params):
             raise ValueError("two parameters share a name")
@@ -292,6 +296,12 @@ A value is validated exactly as the same key in a scenario file is; "in flight: 
 service refuses it while tracking (switch to standby first). Integer parameters are sent as
 MAV_PARAM_TYPE_INT32 with C-cast encoding (the value as a float, as ArduPilot does), the rest
 as REAL32. Axes: N, E, D (m), R, P, Y (roll, pitch, yaw; rad).
+
+A scenario with `[limits]` (the wrench limiter) has twelve more, after these: `LIM_MAG_FX` …
+`LIM_MAG_MZ` (largest |force| N / |torque| N·m per body FRD axis) and `LIM_RATE_FX` …
+`LIM_RATE_MZ` (per second), not in flight. The actuator set's own limits (propeller thrust,
+tilt and fin ranges) and the estimator's noise settings are not parameters yet: they are built
+into the allocator and the filter at start; change them in the scenario file.
 
 """
 

@@ -25,6 +25,7 @@ import numpy as np
 from airship_fc.core.estimator import AHRS, GNSS, WindEstimator
 from airship_fc.core.kinematics import frd_to_ned, wrap_angle
 from airship_fc.core.laws import LAWS, gains_from_dict
+from airship_fc.core.limits import WrenchLimiter
 from airship_fc.core.mission import MotionLimits, authority_limits, planned
 from airship_fc.core.observers import FLIGHT_DEFAULT_OBSERVER, OBSERVERS
 from airship_fc.errors import ConfigError, InvalidStateError, LinkError
@@ -58,8 +59,10 @@ from airship_fc.service.missions import (
 )
 from airship_fc.service.modes import Event, ModeMachine, StepOutcome
 from airship_fc.service.parameters import (
+    BODY_AXES,
     BOUND_FIELDS,
     LAW_PREFIXES,
+    LIMIT_FIELDS,
     MISSION_FIELDS,
     OBSERVER_PREFIXES,
     SERVICE_FIELDS,
@@ -474,6 +477,12 @@ class ControlService:
 
         groups.append(Group("telemetry", "TEL", lambda: TelemetryRates.of(self.config.telemetry.rates_hz), set_rates,
                             TELEMETRY_FIELDS))
+        if ctrl.limiter is not None:  # a scenario with [limits]: its wrench limits (not while tracking)
+            def set_limits(new):
+                ctrl.limiter = WrenchLimiter(new, self.dt)
+
+            groups.append(Group("limits", "LIM", lambda: ctrl.limiter.limits, set_limits, LIMIT_FIELDS,
+                                in_flight=False, axes=BODY_AXES))
         return ParameterTable(groups)
 
     def _load_parameters(self) -> None:
