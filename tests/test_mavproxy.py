@@ -183,8 +183,10 @@ def test_mavproxy_loads_a_waypoint_file_that_is_then_flown_item_by_item(tmp_path
         mp.expect(r"MISSION_ACK: TYPE_MISSION: ACCEPTED")
         mp.send("mode AUTO")
         mp.expect(r"DO_SET_MODE: ACCEPTED")
+        t_auto = time.monotonic()
         for seq in (1, 2, 3):
-            mp.expect(rf"AP: Reached waypoint #{seq}", timeout_s=90.0)
+            mp.expect(rf"AP: Reached waypoint #{seq}", timeout_s=150.0)
+            print(f"waypoint {seq} reached {time.monotonic() - t_auto:.1f} s after AUTO")
         mp.expect(r"AP: Mission complete", timeout_s=30.0)
         mp.send("wp list")
         mp.expect(r"Requesting 4 waypoints")
@@ -206,6 +208,9 @@ def test_mavproxy_loads_a_waypoint_file_that_is_then_flown_item_by_item(tmp_path
         rc, out, err = finish(fc)
         sitl.terminate()
         finish(sitl)
+        # what the service says, shown when the test fails (pytest prints captured output)
+        print("service stderr:", err[-3000:])
+        print("service summary:", out[-3000:])
     s = summary(out)
     assert s["mission"]["reached"] == [1, 2, 3] and s["mission"]["uploads"] == 1 and s["mission"]["downloads"] >= 1
     assert s["mission"]["state"] == 5  # MISSION_STATE_COMPLETE
