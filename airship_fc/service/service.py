@@ -191,6 +191,9 @@ class ControlService:
         self._event_said: dict[str, float] = {}  # event name -> monotonic time of its last STATUSTEXT
         self.mission_check: dict | None = None  # the last uploaded mission's feasibility check
         self._fit_cache: dict = {}  # failed actuators -> the scenario reference's WrenchCheck (pre-arm)
+        # made now, before the loop runs: ~0.3 s in the first period stalled a lockstep vehicle
+        # past its resend timeout (it sent the step's outputs again)
+        self._reference_fit()
         self._state_intervals: deque = deque(maxlen=32)  # s between valid states received
         #: the vehicle's own state interval: the median of those (robust to a lost frame or a
         #: burst), None before two states
