@@ -65,6 +65,29 @@ class Peer:
                     return out
         return out
 
+    def wait_service_home(self, timeout_s=20.0, service=(1, 191)):
+        """Until the service knows home (it answers MAV_CMD_GET_HOME_POSITION ACCEPTED, FAILED
+        while it does not: it takes the vehicle's HOME_POSITION, 1 Hz, once it has identified
+        the vehicle); asked again at each HOME_POSITION from another component. Returns the
+        service's HOME_POSITION."""
+        def from_service(m, kind):
+            return m.get_type() == kind and (m.get_srcSystem(), m.get_srcComponent()) == service
+
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            self.send(mavlink.MAVLink_command_long_message(*service, mavlink.MAV_CMD_GET_HOME_POSITION, 0,
+                                                           0, 0, 0, 0, 0, 0, 0))
+            got = self.receive(5.0, until=lambda m: from_service(m, "COMMAND_ACK")
+                               and m.command == mavlink.MAV_CMD_GET_HOME_POSITION)
+            assert got and from_service(got[-1], "COMMAND_ACK"), "no COMMAND_ACK for GET_HOME_POSITION in 5 s"
+            if got[-1].result == mavlink.MAV_RESULT_ACCEPTED:
+                got = self.receive(5.0, until=lambda m: from_service(m, "HOME_POSITION"))
+                assert got and from_service(got[-1], "HOME_POSITION"), "ACCEPTED, but no HOME_POSITION in 5 s"
+                return got[-1]
+            self.receive(max(0.0, end - time.monotonic()), until=lambda m: m.get_type() == "HOME_POSITION"
+                         and (m.get_srcSystem(), m.get_srcComponent()) != service)
+        raise AssertionError(f"the service did not know home within {timeout_s} s")
+
     def close(self):
         self.sock.close()
 

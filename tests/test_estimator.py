@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from airship_fc.core.estimator import EstimatorSpec, ModelEkf, RawEstimator
+from airship_fc.core.estimator import EstimatorSpec, ModelEkf, RawEstimator, WindEstimator
 from airship_fc.core.model import AirshipModel
 from airship_fc.scenario import build_controller, build_plant, paper_scenario
 from airship_fc.sim.sensors import AhrsSpec, GnssSpec, Measurement, SensorSpec
@@ -253,3 +253,27 @@ def test_the_model_flies_in_the_estimated_wind():
     (issue 11: 11 m on stratosphere_wind.toml's survey leg, where the airship crabs)."""
     told = _drift_in_wind(True)
     assert told.max() < 0.6, told  # m (GNSS white 0.3 / 0.3 / 0.5 m, 1-σ); in still air 1.4 m east
+
+
+def test_the_wind_estimate_is_settled_after_one_time_constant_and_converges_to_the_air_mass():
+    """Air data 10 Hz on an airship heading 30° at 2 m/s through a wind of (1, -8, 0) m/s NED,
+    the first sample off by 3 m/s (a velocity estimate not yet converged): unsettled for the first
+    time constant (a planner must not trust it), settled after; the error decays as e^(-t/T)."""
+    est = WindEstimator(time_constant_s=10.0)
+    wind, yaw = np.array([1.0, -8.0, 0.0]), math.radians(30.0)
+    y = [0.0, 0.0, 0.0, 0.0, 0.0, yaw]
+    c, s = math.cos(yaw), math.sin(yaw)
+    wind_frd = np.array([c * wind[0] + s * wind[1], -s * wind[0] + c * wind[1], wind[2]])
+    x = [2.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    air = np.array(x[:3]) - wind_frd  # v − v_wind in body axes
+    settled = []
+    for k in range(201):
+        a = air + (np.array([3.0, 0.0, 0.0]) if k == 0 else 0.0)
+        est.add(100 * k, y, x, a.tolist())
+        settled.append(est.settled)
+        if k == 0:
+            first = np.array(est.wind_ned)
+    assert not any(settled[:100]) and all(settled[100:])  # 10 s of filtering: one time constant
+    assert np.linalg.norm(first - wind) == pytest.approx(3.0)  # the bad first sample, taken as it is
+    # after 20 s (two time constants) e^-2 of the first error is left
+    assert np.linalg.norm(np.array(est.wind_ned) - wind) == pytest.approx(3.0 * math.exp(-2.0), rel=1e-6)

@@ -16,6 +16,7 @@ from airship_fc.mavlink.state import Home, ned_to_global
 from airship_fc.service.parameters import load_parm
 from tests.mavlink_peer import (
     LOOPBACK,
+    Peer,
     finish,
     free_port,
     start_service,
@@ -164,12 +165,17 @@ def test_mavproxy_loads_a_waypoint_file_that_is_then_flown_item_by_item(tmp_path
     _wpl_file(tmp_path / "mission.txt", points, home)
     scenario = str(Path(__file__).parent / "data" / "at_rest.toml")
     mp_port, port = free_port(), free_port()
+    observer = Peer(255, 195)  # the test's own link, for what MAVProxy does not print
     sitl = start_sitl(port, "--scenario", scenario, "--rate", "10", "--out", f"udpout:{LOOPBACK}:{mp_port}",
-                      "--duration", "400")
+                      "--out", f"udpout:{LOOPBACK}:{observer.port}", "--duration", "400")
     fc = start_service(port, "--scenario", scenario, "--rate", "10", "--mode", "loiter", "--duration", "380",
                        "--no-telemetry")
     mp = MavProxy(mp_port, tmp_path / "mavproxy", modules="link,param,mode,arm,ftp,wp")
     try:
+        # the service places a mission about home and refuses one before it knows it (MAVProxy
+        # hides GET_HOME_POSITION's ACK): uploaded right at connection, it would be refused
+        observer.receive(20.0, until=lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 191)
+        observer.wait_service_home()
         mp.expect(r"Detected vehicle 1:191")
         mp.send("param fetch")
         mp.expect(r"Received 96 parameters")
@@ -185,7 +191,7 @@ def test_mavproxy_loads_a_waypoint_file_that_is_then_flown_item_by_item(tmp_path
         mp.expect(r"DO_SET_MODE: ACCEPTED")
         t_auto = time.monotonic()
         for seq in (1, 2, 3):
-            mp.expect(rf"AP: Reached waypoint #{seq}", timeout_s=150.0)
+            mp.expect(rf"AP: Reached waypoint #{seq}", timeout_s=90.0)
             print(f"waypoint {seq} reached {time.monotonic() - t_auto:.1f} s after AUTO")
         mp.expect(r"AP: Mission complete", timeout_s=30.0)
         mp.send("wp list")
@@ -204,6 +210,7 @@ def test_mavproxy_loads_a_waypoint_file_that_is_then_flown_item_by_item(tmp_path
         mp.expect_mode("LOITER")
     finally:
         mp.close()
+        observer.close()
         fc.terminate()
         rc, out, err = finish(fc)
         sitl.terminate()

@@ -9,6 +9,7 @@ MAV_MISSION_RESULT and the mission in force is untouched; download; clear; set c
 
 import math
 import time
+from contextlib import contextmanager
 
 import pytest
 
@@ -75,22 +76,35 @@ class Gcs(Peer):
         return got
 
 
-@pytest.fixture(scope="module")
-def link():
+@contextmanager
+def _flight(sitl_args=(), fc_args=()):
+    """The SITL (its ground-station output to a pymavlink GCS) and the service behind it, until
+    the service knows home; yields (gcs, fc, result): ``result["out"]`` is the service's
+    stdout (its summary) once the block is left (both processes stopped)."""
     gcs_port, port = free_port(), free_port()
-    sitl = start_sitl(port, "--out", f"udpout:{LOOPBACK}:{gcs_port}", "--duration", "600")
-    fc = start_service(port, "--duration", "550", "--no-telemetry")
+    sitl = start_sitl(port, "--out", f"udpout:{LOOPBACK}:{gcs_port}", *sitl_args)
+    fc = start_service(port, "--no-telemetry", *fc_args)
     gcs = Gcs(255, 190, port=gcs_port)
+    result = {}
     try:
         gcs.wait("HEARTBEAT", 20.0)
-        gcs.receive(10.0, until=lambda m: m.get_type() == "HOME_POSITION")  # the service knows home from it
-        gcs.wait("HEARTBEAT", 3.0)  # the service has heard the SITL's HOME_POSITION too (both sent at 1 Hz)
-        yield gcs, fc
+        gcs.wait_service_home()
+        yield gcs, fc, result
     finally:
         gcs.close()
-        fc.terminate()
+        if fc.returncode is None:  # not stopped and read by the test itself
+            fc.terminate()
+            rc, out, err = finish(fc)
+            print("service stderr:", err[-3000:])  # shown when the test fails
+            result["out"] = out
         sitl.terminate()
         finish(sitl)
+
+
+@pytest.fixture(scope="module")
+def link():
+    with _flight(("--duration", "600"), ("--duration", "550")) as (gcs, fc, _):
+        yield gcs, fc
 
 
 def _same(a, b) -> bool:
@@ -298,17 +312,11 @@ def test_standard_modes_are_listed_reported_and_set(link):
 def test_a_repositioned_airship_flies_there_and_holds(tmp_path):
     """Lockstep at 10 Hz (a flight of minutes in seconds): DO_REPOSITION with CHANGE_MODE, then
     a guided item (current = 2, MAVProxy's ``guided``): the truth comes to rest on each point."""
-    gcs_port, port = free_port(), free_port()
     cfg = tmp_path / "fc.toml"
     cfg.write_text("[service]\nmission_speed_m_s = 5.0\nmission_accel_m_s2 = 0.5\nmission_yaw_rate_deg_s = 10.0\n"
                    "mission_yaw_accel_deg_s2 = 5.0\n")
-    sitl = start_sitl(port, "--lockstep", "--rate", "10", "--out", f"udpout:{LOOPBACK}:{gcs_port}", "--duration", "3000")
-    fc = start_service(port, "--lockstep", "--rate", "10", "--duration", "2900", "--no-telemetry", "--config", str(cfg))
-    gcs = Gcs(255, 190, port=gcs_port)
-    try:
-        gcs.wait("HEARTBEAT", 20.0)
-        gcs.receive(10.0, until=lambda m: m.get_type() == "HOME_POSITION")
-        gcs.wait("HEARTBEAT", 5.0)
+    with _flight(("--lockstep", "--rate", "10", "--duration", "3000"),
+                 ("--lockstep", "--rate", "10", "--duration", "2900", "--config", str(cfg))) as (gcs, fc, flight):
         for target in ((2100.0, 2100.0, -18950.0), (2050.0, 2150.0, -18940.0)):
             lat, lon, alt = ned_to_global(*target, HOME)
             if target[0] == 2100.0:
@@ -328,13 +336,7 @@ def test_a_repositioned_airship_flies_there_and_holds(tmp_path):
 
             got = gcs.receive(120.0, until=settled)
             assert got and settled(got[-1]), f"never at rest on {target}"
-    finally:
-        gcs.close()
-        fc.terminate()
-        rc, out, err = finish(fc)
-        sitl.terminate()
-        finish(sitl)
-    s = summary(out)
+    s = summary(flight["out"])
     assert s["mode"] == "loiter" and s["failsafe_events"] == []
 
 
@@ -343,29 +345,16 @@ def test_an_uploaded_mission_is_checked_against_the_actuators_and_flown_into_the
     accepted mission is walked along by inverse dynamics in a worker thread, in the estimated
     wind, and the operator is told the verdict; then it is flown, nose into the relative wind
     (tests/test_mission.py has the one that does not fit)."""
-    gcs_port, port = free_port(), free_port()
     scenario = "airship_fc/data/stratosphere_wind.toml"
-    sitl = start_sitl(port, "--scenario", scenario, "--lockstep", "--out", f"udpout:{LOOPBACK}:{gcs_port}",
-                      "--duration", "3000")
-    fc = start_service(port, "--scenario", scenario, "--lockstep", "--duration", "2900", "--no-telemetry")
-    gcs = Gcs(255, 190, port=gcs_port)
     mission = [home_item(), item(1, 60.0, -3.0, -18998.0, p2=10.0), item(2, 60.0, 50.0, -18998.0, p2=10.0)]
-    try:
-        gcs.wait("HEARTBEAT", 20.0)
-        gcs.receive(20.0, until=lambda m: m.get_type() == "HOME_POSITION")
-        gcs.wait("HEARTBEAT", 5.0)
+    with _flight(("--scenario", scenario, "--lockstep", "--duration", "3000"),
+                 ("--scenario", scenario, "--lockstep", "--duration", "2900")) as (gcs, fc, flight):
         assert gcs.upload(mission)[0].type == mavlink.MAV_MISSION_ACCEPTED
         verdict = gcs.wait("STATUSTEXT", 60.0, where=lambda m: m.text.startswith("Mission "))
         assert verdict.text == "Mission fits the actuators" and verdict.severity == mavlink.MAV_SEVERITY_INFO
         for seq in (1, 2):
             gcs.wait("MISSION_ITEM_REACHED", 600.0, where=lambda m, s=seq: m.seq == s)
-    finally:
-        gcs.close()
-        fc.terminate()
-        rc, out, err = finish(fc)
-        sitl.terminate()
-        finish(sitl)
-    s = summary(out)
+    s = summary(flight["out"])
     check = s["mission"]["check"]
     assert check["feasible"] is True and "fits the actuators" in check["detail"] and check["duration_s"] > 30.0
     assert s["mission"]["reached"] == [1, 2]

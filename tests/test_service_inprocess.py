@@ -11,6 +11,7 @@ from airship_fc.core.model import AirshipModel
 from airship_fc.mavlink import messages
 from airship_fc.mavlink.enums import ALL_AXES_VALID, COMP_ID_ONBOARD_COMPUTER, GCS_SYSTEM_ID, Mode
 from airship_fc.mavlink.link import MavlinkEndpoint, mavlink
+from airship_fc.mavlink.state import Home, ned_to_global
 from airship_fc.scenario import build_controller, paper_scenario
 from airship_fc.service.config import ServiceConfig
 from airship_fc.service.service import ControlService
@@ -175,3 +176,59 @@ def test_a_bug_on_the_control_path_fails_safe_and_never_leaves_the_lockstep_vehi
     assert modes[20] == Mode.TRACKING  # the next step restarted it, as after any failsafe
     assert summary["internal_errors"] == {"ZeroDivisionError": 5}
     assert summary["failsafe_events"][:2] == ["enter: internal error ZeroDivisionError: injected", "exit"]
+
+
+async def _upload(vehicle, items):
+    """A ground station's upload, routed through the vehicle: the MISSION_ACK that ends it."""
+    def send(msg):
+        vehicle.endpoint.forward(msg.pack(vehicle.gcs))
+
+    send(mavlink.MAVLink_mission_count_message(1, COMP_ID_ONBOARD_COMPUTER, len(items), 0))
+    while True:
+        m = await vehicle.expect("MISSION_REQUEST_INT or MISSION_ACK",
+                                 lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_ACK"))
+        if m.get_type() == "MISSION_ACK":
+            return m
+        send(items[m.seq])
+
+
+async def _upload_before_and_after_home():
+    """A vehicle streaming local states (AIRSHIP_STATE) and GLOBAL_POSITION_INT 2 km from its
+    NED origin, its HOME_POSITION not yet sent: a mission uploaded then has no home to be placed
+    about; once HOME_POSITION came, the same upload is placed about it."""
+    vehicle = ScriptedVehicle()
+    await vehicle.endpoint.open()
+    port = vehicle.endpoint.local_address[1]
+    config = ServiceConfig(connection=f"udpout:127.0.0.1:{port}", lockstep=True,
+                           telemetry=TelemetryConfig(enabled=False))
+    service = ControlService(config, SCENARIO)
+    run = asyncio.create_task(service.run())
+    await vehicle.expect("heartbeat", lambda m: m.get_type() == "HEARTBEAT")
+    vehicle.endpoint.send(messages.vehicle_heartbeat())
+    origin = Home(47.397742, 8.545594, 0.0)
+    y, x = SCENARIO.y0.copy(), SCENARIO.x0.copy()  # the paper's start, ~2.8 km from the origin
+    vehicle.endpoint.send(messages.global_position_int(0, y, [0.0, 0.0, 0.0], origin))  # the first fix: here
+    await vehicle.state(0, y, x)
+    target_ned_m = (1990.0, 2050.0, -18930.0)
+    lat, lon, alt = ned_to_global(*target_ned_m, origin)
+    items = [mavlink.MAVLink_mission_item_int_message(1, COMP_ID_ONBOARD_COMPUTER, seq, frame,
+                                                      mavlink.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0,
+                                                      round(lat * 1e7), round(lon * 1e7), alt, 0)
+             for seq, frame in ((0, mavlink.MAV_FRAME_GLOBAL), (1, mavlink.MAV_FRAME_GLOBAL))]
+    before = (await _upload(vehicle, items)).type
+    legs_before = list(service.mission_flight.legs)
+    vehicle.endpoint.send(messages.home_position(origin))
+    await vehicle.state(1, y, x)  # the HOME_POSITION was handled before this state (one socket, in order)
+    after = (await _upload(vehicle, items)).type
+    service.stop()
+    await run
+    vehicle.endpoint.close()
+    return before, legs_before, after, list(service.mission_flight.legs)
+
+
+def test_a_mission_is_refused_until_home_is_known_and_then_placed_about_the_vehicle_origin():
+    before, legs_before, after, legs = asyncio.run(_upload_before_and_after_home())
+    # the first fix is where the airship is, not the origin of its local states: not a home
+    assert before == mavlink.MAV_MISSION_ERROR and legs_before == []
+    assert after == mavlink.MAV_MISSION_ACCEPTED
+    np.testing.assert_allclose(legs[0].target_ned_m, (1990.0, 2050.0, -18930.0), atol=0.02)  # 1e-7 deg ~ 1 cm

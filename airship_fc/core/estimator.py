@@ -330,6 +330,13 @@ class WindEstimator:
         self.time_constant_s = float(time_constant_s)
         self.wind_ned: list | None = None
         self._last_ms: int | None = None
+        self.span_s = 0.0  # the time the estimate has been filtered over
+
+    @property
+    def settled(self) -> bool:
+        """Filtered over one time constant at least: before that the estimate is one noisy
+        sample or little more (at the first output, the velocity estimate's error in full)."""
+        return self.wind_ned is not None and self.span_s >= self.time_constant_s * (1.0 - 1e-9)  # a sum of dt
 
     def add(self, time_ms: int, y, x, air_frd) -> None:
         """One air-data output (measured at ``time_ms``, vehicle clock) with the state estimate
@@ -343,6 +350,7 @@ class WindEstimator:
         if self.wind_ned is None:
             self.wind_ned = w
         else:
+            self.span_s += dt
             a = 1.0 - math.exp(-dt / self.time_constant_s)
             self.wind_ned = [p + a * (v - p) for p, v in zip(self.wind_ned, w)]
 

@@ -190,6 +190,7 @@ class ControlService:
         self.internal_errors: dict[str, int] = {}  # exceptions on the control path, by kind
         self._event_said: dict[str, float] = {}  # event name -> monotonic time of its last STATUSTEXT
         self.mission_check: dict | None = None  # the last uploaded mission's feasibility check
+        self._unchecked_legs = None  # an accepted mission not yet checked: no state when it came
         self._fit_cache: dict = {}  # failed actuators -> the scenario reference's WrenchCheck (pre-arm)
         # made now, before the loop runs: ~0.3 s in the first period stalled a lockstep vehicle
         # past its resend timeout (it sent the step's outputs again)
@@ -292,13 +293,15 @@ class ControlService:
         positions are placed. States from global positions are NED about the assembler's home
         (configured, or the vehicle's first fix); local ones (AIRSHIP_STATE, ODOMETRY,
         LOCAL_POSITION_NED) about the vehicle's own origin: configured, or its HOME_POSITION.
-        None while unknown."""
+        None while unknown — never the first fix for a local state: that is where the airship
+        was, not the origin of its frame (a mission uploaded then would be placed about the
+        wrong point; it is refused "no home position yet" instead)."""
         st, assembled = self.state, self.link.assembler.home
         if st is not None and st.source.startswith("GLOBAL_POSITION_INT") and assembled is not None:
             return assembled
         if self.config.home is not None:
             return Home(*self.config.home)
-        return self.link.vehicle_home or assembled
+        return self.link.vehicle_home
 
     def _mission_rules(self) -> MissionRules:
         c = self.config
@@ -324,9 +327,17 @@ class ControlService:
         detail = f"{len(items)} items ({len(legs)} legs)" if items else "cleared"
         log.info("mission %s", "accepted: " + detail if items else detail)
         self._publish_events([Event("mission_uploaded", detail)])
-        if legs and self.actuation is not None and self.state is not None:
-            self._check_mission(legs, self.state.y.tolist())
+        self.mission_check = None
+        self._unchecked_legs = legs if legs and self.actuation is not None else None
+        self._check_pending_mission()
         self.link.endpoint.send(self._mission_current())
+
+    def _check_pending_mission(self) -> None:
+        """The check of an accepted mission starts from the airship's position: at once, or in
+        the first period with a state (an upload before any state is checked then, not never)."""
+        if self._unchecked_legs is not None and self.state is not None:
+            legs, self._unchecked_legs = self._unchecked_legs, None
+            self._check_mission(legs, self.state.y.tolist())
 
     def _check_mission(self, legs, y: list) -> None:
         """Inverse dynamics along the mission as planned from the airship's position at rest, in
@@ -335,7 +346,7 @@ class ControlService:
         in a worker thread (a long mission takes seconds, the control loop must not wait), its
         verdict told as STATUSTEXT and event ``mission_check`` — a mission that needs more than
         the actuators give is flown best effort, and the operator knows before it is."""
-        limits, wind = self._motion_limits(), self.wind.wind_ned
+        limits, wind = self._motion_limits(), self._planning_wind()
 
         def work():
             traj, times = planned(legs, y[:3], y[5], limits, wind_ned_m_s=wind)
@@ -410,13 +421,24 @@ class ControlService:
         mf = self.mission_flight
         return messages.mission_current(mf.seq, mf.total, mf.state(), self.modes.mode == Mode.TRACKING)
 
+    def _planning_wind(self):
+        """The wind a reference is planned for (a mission's heading faces it): the estimate once
+        settled, else — early in a flight — the forecast the scenario's reference was made for
+        (``heading_into_wind_ned_m_s``), else the estimate as it is. Planned for still air, or for
+        the first noisy air-data sample, a mission started then turns broadside to the real
+        wind and is blown away (seen: the stratosphere mission test, upload before the first state)."""
+        est, forecast = self.wind.wind_ned, getattr(self._scenario_reference, "wind", None)
+        if est is not None and (self.wind.settled or forecast is None):
+            return est
+        return forecast if forecast is not None else est
+
     def _choose_reference(self, k_ref: int, state: VehicleState) -> None:
         """At a tracking (re)start or a mission change: the mission from the vehicle's state,
         a station-keeping hold (LOITER), or the scenario's reference."""
         y = state.y.tolist()
         v_ned = frd_to_ned(y[3], y[4], y[5], state.x[:3].tolist())
         traj = self.mission_flight.reference(self.modes.mode == Mode.LOITER, k_ref * self.dt, y[:3], v_ned, y[5],
-                                             self.wind.wind_ned if self.actuation is not None else None)
+                                             self._planning_wind() if self.actuation is not None else None)
         self.controller.reference = self._scenario_reference if traj is None else traj
 
     def _mission_events(self, events) -> None:
@@ -569,7 +591,7 @@ class ControlService:
             end = getattr(self._scenario_reference, "t1", t0 + 600.0)
             # the wind estimate, else the forecast the reference was made for (a spline flown
             # into a forecast wind crabs, and does not fit, in still air)
-            wind = self.wind.wind_ned or getattr(self._scenario_reference, "wind", None)
+            wind = self._planning_wind()
             self._fit_cache[key] = self.controller.check_reference(
                 self._scenario_reference, np.arange(t0, end + 1e-9, 1.0), wind)
             log.info("pre-arm: %s", self._fit_cache[key].describe())
@@ -650,6 +672,8 @@ class ControlService:
         self._step = self.modes.period_step = k_ref
         self._publish_events(events)
         self.mission.tick(time.monotonic())
+        if self._unchecked_legs is not None:
+            self._check_pending_mission()
         if not self.modes.armed and self._auto_arm:
             self._try_auto_arm(state)  # None: the checks say why not (no state, stale)
         if send and (self.modes.sends or self.config.lockstep):
