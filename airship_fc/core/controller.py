@@ -162,16 +162,18 @@ class Controller:
         if self.governor is not None:
             self.governor.reset()
 
-    def recheck(self, k: int, wind_ned=None, sample_s: float = 1.0, margin: float = 0.8):
-        """After an actuator failure: can the actuators left still fly the rest of the
-        reference? Inverse dynamics along it from step ``k`` in the air mass ``wind_ned`` (the
-        wind estimate, NED m/s; None: still air) with the observer's δ̂ as the expected
-        further disturbance, allocated with the failed actuators held
+    def recheck(self, k: int, wind_ned=None, sample_s: float = 1.0, margin: float = 0.8, reference=None):
+        """After an actuator failure (or before arming): can the actuators left still fly the
+        rest of the reference (``reference``, default the one flown)? Inverse dynamics along it
+        from step ``k``, every ``sample_s``, to its end (or 600 s on), in the air mass
+        ``wind_ned`` (the wind estimate, NED m/s; None: still air) with the observer's δ̂ as the
+        expected further disturbance, allocated with the failed actuators held
         (:func:`~airship_fc.core.feasibility.check_wrenches`). Returns the
         :class:`~airship_fc.core.feasibility.WrenchCheck` (None without actuators)."""
+        reference = self.reference if reference is None else reference
         t0 = k * self.dt
-        end = getattr(self.reference, "t1", t0 + 600.0)
-        return self.check_reference(self.reference, np.arange(t0, end + 1e-9, sample_s), wind_ned, margin)
+        end = getattr(reference, "t1", t0 + 600.0)
+        return self.check_reference(reference, np.arange(t0, end + 1e-9, sample_s), wind_ned, margin)
 
     def check_reference(self, reference: Trajectory, times, wind_ned=None, margin: float = 0.8):
         """Whether ``reference`` sampled at ``times`` fits what the actuators (the failed ones

@@ -587,13 +587,10 @@ class ControlService:
             return None
         key = tuple(sorted(act.failed))
         if key not in self._fit_cache:
-            t0 = (self._step or 0) * self.dt
-            end = getattr(self._scenario_reference, "t1", t0 + 600.0)
             # the wind estimate, else the forecast the reference was made for (a spline flown
             # into a forecast wind crabs, and does not fit, in still air)
-            wind = self._planning_wind()
-            self._fit_cache[key] = self.controller.check_reference(
-                self._scenario_reference, np.arange(t0, end + 1e-9, 1.0), wind)
+            self._fit_cache[key] = self.controller.recheck(self._step or 0, self._planning_wind(),
+                                                           reference=self._scenario_reference)
             log.info("pre-arm: %s", self._fit_cache[key].describe())
         return self._fit_cache[key]
 
