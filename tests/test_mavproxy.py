@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from airship_fc.mavlink.state import Home, ned_to_global
+from airship_fc.mavlink.tlog import read_tlog
 from airship_fc.service.parameters import load_parm
 from tests.mavlink_peer import (
     LOOPBACK,
@@ -218,6 +219,10 @@ def test_mavproxy_loads_a_waypoint_file_that_is_then_flown_item_by_item(tmp_path
         # what the service says, shown when the test fails (pytest prints captured output)
         print("service stderr:", err[-3000:])
         print("service summary:", out[-3000:])
+    # what the ground station received (MAVProxy only reads MISSION_ITEM_REACHED): its own tlog
+    reached = [m.seq for _, m in read_tlog(tmp_path / "mavproxy" / "mav.tlog")
+               if m.get_type() == "MISSION_ITEM_REACHED" and (m.get_srcSystem(), m.get_srcComponent()) == (1, 191)]
+    assert reached == [1, 2, 3]
     s = summary(out)
     assert s["mission"]["reached"] == [1, 2, 3] and s["mission"]["uploads"] == 1 and s["mission"]["downloads"] >= 1
     assert s["mission"]["state"] == 5  # MISSION_STATE_COMPLETE
