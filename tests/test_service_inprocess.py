@@ -68,16 +68,26 @@ def _wrench(m):
     return np.array(list(m.force) + list(m.torque))
 
 
-async def _fly():
-    vehicle = ScriptedVehicle()
+async def _service_on(vehicle, **config):
+    """The service (lockstep, no telemetry) towards ``vehicle``'s socket; not yet running."""
     await vehicle.endpoint.open()
     port = vehicle.endpoint.local_address[1]
-    config = ServiceConfig(connection=f"udpout:127.0.0.1:{port}", lockstep=True, failsafe_periods=5,
-                           telemetry=TelemetryConfig(enabled=False))
-    service = ControlService(config, SCENARIO)
+    return ControlService(ServiceConfig(connection=f"udpout:127.0.0.1:{port}", lockstep=True,
+                                        telemetry=TelemetryConfig(enabled=False), **config), SCENARIO)
+
+
+async def _run(vehicle, service):
+    """Start ``service``; once its heartbeat came (the vehicle learns its address), the vehicle's."""
     run = asyncio.create_task(service.run())
-    await vehicle.expect("heartbeat", lambda m: m.get_type() == "HEARTBEAT")  # the vehicle learns its address
+    await vehicle.expect("heartbeat", lambda m: m.get_type() == "HEARTBEAT")
     vehicle.endpoint.send(messages.vehicle_heartbeat())
+    return run
+
+
+async def _fly():
+    vehicle = ScriptedVehicle()
+    service = await _service_on(vehicle, failsafe_periods=5)
+    run = await _run(vehicle, service)
     plant = Plant(AirshipModel(SCENARIO.truth_params), SCENARIO.disturbance, 1.0 / SCENARIO.physics_rate_hz,
                   np.concatenate([SCENARIO.y0, SCENARIO.x0]))
     ref = build_controller(SCENARIO, observer=service.observer)  # the service's default: accel-free
@@ -135,11 +145,7 @@ def test_the_service_in_process_obeys_states_failsafe_and_commands():
 
 async def _fly_with_a_law_that_raises():
     vehicle = ScriptedVehicle()
-    await vehicle.endpoint.open()
-    port = vehicle.endpoint.local_address[1]
-    config = ServiceConfig(connection=f"udpout:127.0.0.1:{port}", lockstep=True,
-                           telemetry=TelemetryConfig(enabled=False))
-    service = ControlService(config, SCENARIO)
+    service = await _service_on(vehicle)
     law = service.controller.law
     healthy = law.command
 
@@ -149,9 +155,7 @@ async def _fly_with_a_law_that_raises():
         return healthy(ctx, delta_hat)
 
     law.command = command
-    run = asyncio.create_task(service.run())
-    await vehicle.expect("heartbeat", lambda m: m.get_type() == "HEARTBEAT")
-    vehicle.endpoint.send(messages.vehicle_heartbeat())
+    run = await _run(vehicle, service)
     plant = Plant(AirshipModel(SCENARIO.truth_params), SCENARIO.disturbance, 1.0 / SCENARIO.physics_rate_hz,
                   np.concatenate([SCENARIO.y0, SCENARIO.x0]))
     setpoints, modes = [], []
@@ -197,14 +201,8 @@ async def _upload_before_and_after_home():
     NED origin, its HOME_POSITION not yet sent: a mission uploaded then has no home to be placed
     about; once HOME_POSITION came, the same upload is placed about it."""
     vehicle = ScriptedVehicle()
-    await vehicle.endpoint.open()
-    port = vehicle.endpoint.local_address[1]
-    config = ServiceConfig(connection=f"udpout:127.0.0.1:{port}", lockstep=True,
-                           telemetry=TelemetryConfig(enabled=False))
-    service = ControlService(config, SCENARIO)
-    run = asyncio.create_task(service.run())
-    await vehicle.expect("heartbeat", lambda m: m.get_type() == "HEARTBEAT")
-    vehicle.endpoint.send(messages.vehicle_heartbeat())
+    service = await _service_on(vehicle)
+    run = await _run(vehicle, service)
     origin = Home(47.397742, 8.545594, 0.0)
     y, x = SCENARIO.y0.copy(), SCENARIO.x0.copy()  # the paper's start, ~2.8 km from the origin
     vehicle.endpoint.send(messages.global_position_int(0, y, [0.0, 0.0, 0.0], origin))  # the first fix: here
