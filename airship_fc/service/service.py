@@ -428,9 +428,7 @@ class ControlService:
         the first noisy air-data sample, a mission started then turns broadside to the real
         wind and is blown away (seen: the stratosphere mission test, upload before the first state)."""
         est, forecast = self.wind.wind_ned, getattr(self._scenario_reference, "wind", None)
-        if est is not None and (self.wind.settled or forecast is None):
-            return est
-        return forecast if forecast is not None else est
+        return est if forecast is None or self.wind.settled else forecast
 
     def _choose_reference(self, k_ref: int, state: VehicleState) -> None:
         """At a tracking (re)start or a mission change: the mission from the vehicle's state,
