@@ -1,5 +1,6 @@
 """The ``airship-fc`` command: ``simulate`` one law, ``reproduce`` the paper's Section 5,
-``run`` the control service, ``demo`` the whole product, ``plot`` a recorded flight.
+``run`` the control service, ``demo`` the whole product, ``plot`` a recorded flight,
+``campaign`` many seeded flights.
 
 Errors the user can fix (bad file, bad key, bad value) print one line naming the problem
 and exit with status 2; they never print a traceback. ``-v`` / ``--quiet`` set how much the
@@ -72,6 +73,17 @@ def _parser() -> argparse.ArgumentParser:
     add_verbosity_arguments(d, "no progress bar; warnings and errors only")
     d.add_argument("--zenoh-listen", default="tcp/127.0.0.1:7447",
                    help="Zenoh endpoint of the service's telemetry (airship-gcs connects here)")
+    c = sub.add_parser("campaign", help="many seeded flights of a spec's distributions, every law; resumable; "
+                                         "local processes or a Dask cluster (docs/campaigns.md)")
+    c.add_argument("spec", type=Path, help="campaign spec TOML (e.g. airship_fc/data/campaign_example.toml)")
+    c.add_argument("--out", type=Path, required=True,
+                   help="output folder; run the same command again to continue a campaign stopped part-way")
+    c.add_argument("--runs", type=int, default=None, help="draws (default: the spec's [campaign] runs)")
+    c.add_argument("--workers", type=int, default=None, help="local worker processes (default: the cores)")
+    c.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="fly on this Dask scheduler's workers instead of local processes")
+    c.add_argument("--batch", type=int, default=1, help="runs per task (default 1)")
+    add_verbosity_arguments(c, "no progress bar; warnings and errors only")
     cb = sub.add_parser("check-bounds", help="is the scenario's bound schedule achievable with its actuators? "
                                              "(exit 0 yes, 1 another is proposed, 2 no)")
     cb.add_argument("--scenario", type=Path, required=True)
@@ -98,6 +110,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"note: {n}")
             print(f"wrote {len(figures)} figures to {args.out}")
             return 1 if damage else 0  # as airship-replay: done, but only up to the damage
+        if args.command == "campaign":
+            return _campaign(args)
         if args.command == "check-bounds":
             from airship_fc.feasibility import main_check  # here: it flies simulations, the others need not
 
@@ -118,6 +132,24 @@ def _load(args):
     if args.duration is not None:
         scenario = scenario.with_overrides(duration_s=args.duration)
     return scenario
+
+
+def _campaign(args) -> int:
+    from airship_fc.campaign import run_campaign  # here: pyarrow and tomli-w load only for campaigns
+
+    for name in ("runs", "workers", "batch"):
+        v = getattr(args, name)
+        if v is not None and v < 1:
+            raise AirshipFcError(f"--{name} must be >= 1, got {v}")
+    doc = run_campaign(args.spec, args.out, args.runs, args.workers, args.scheduler, args.batch, args.quiet)
+    print(f"wrote {args.out / 'results.parquet'}, {args.out / 'campaign.json'} and {args.out / 'report.md'}: "
+          f"{doc['runs_stored']} runs, {doc['failed']} failed, {doc['crashed']} crashed, aggregate real-time factor "
+          f"{doc['aggregate_realtime_factor'] or 0:.0f}")
+    if doc["crashed"]:
+        print(f"airship-fc campaign: {doc['crashed']} runs crashed (a bug): their tracebacks are in "
+              f"{args.out / 'rows.jsonl'}", file=sys.stderr)
+        return 1
+    return 0
 
 
 def _simulate(args) -> int:

@@ -34,6 +34,11 @@ class ScenarioError(ConfigError):
     """A scenario is wrong (unknown key, initial error outside its bound, bad rates...)."""
 
 
+class CampaignError(ConfigError):
+    """A campaign spec is wrong (unknown key, a distribution that does not fit its scenario key)
+    or its output folder holds another campaign."""
+
+
 class InvalidStateError(AirshipFcError, ValueError):
     """A vehicle state handed to the controller is not usable (NaN, inf, wrong shape)."""
 

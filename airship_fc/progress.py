@@ -13,10 +13,11 @@ class Progress:
     """A callable ``progress(done, total=None)`` with absolute counts, as the simulation
     reports them; ``close()`` ends the bar."""
 
-    def __init__(self, label: str, total: int, unit: str = "step", disable: bool = False, stream=None):
+    def __init__(self, label: str, total: int, unit: str = "step", disable: bool = False, stream=None,
+                 unit_scale: bool = True):
         stream = stream or sys.stderr
         tty = hasattr(stream, "isatty") and stream.isatty()
-        self.bar = tqdm(total=max(1, int(total)), desc=label, unit=unit, unit_scale=True, disable=disable,
+        self.bar = tqdm(total=max(1, int(total)), desc=label, unit=unit, unit_scale=unit_scale, disable=disable,
                         file=stream, mininterval=0.2 if tty else 10.0, dynamic_ncols=tty, leave=True)
 
     def __call__(self, done: int, total: int | None = None) -> None:

@@ -29,8 +29,9 @@ ALLOWED = {
     "analysis": {"core", "simulation", "scenario", "mavlink", "telemetry", "errors", "validate"},
     "service": {"core", "scenario", "mavlink", "telemetry", "runtime", "errors", "validate"},
     "demo": {"analysis", "mavlink", "progress", "runtime", "scenario", "simulation", "errors"},
-    "cli": {"analysis", "console", "core", "demo", "errors", "feasibility", "progress", "scenario", "service",
-            "simulation"},
+    "campaign": {"analysis", "core", "errors", "progress", "scenario", "simulation", "validate"},
+    "cli": {"analysis", "campaign", "console", "core", "demo", "errors", "feasibility", "progress", "scenario",
+            "service", "simulation"},
 }
 
 

@@ -16,7 +16,7 @@ A sweep takes hours: each run is appended to ``rows.jsonl`` the moment it ends (
 flushed and fsynced; the first line names the sweep's settings). ``--resume`` continues an
 interrupted sweep in the same ``--out``, flying only the runs not in it (a torn last line is
 dropped and counted); it refuses a sweep begun with another scenario file, other settings or
-other flight code (:data:`FLIGHT_SOURCES`, hashed). Without it an existing ``rows.jsonl`` is
+other flight code (``airship_fc.campaign.journal.FLIGHT_SOURCES``, hashed). Without it an existing ``rows.jsonl`` is
 refused rather than overwritten.
 """
 
@@ -27,7 +27,6 @@ import dataclasses
 import hashlib
 import json
 import math
-import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -36,9 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
-import airship_fc
 from airship_fc.analysis.metrics import compute_metrics, json_safe
 from airship_fc.analysis.plots import write_sweep_figure
+from airship_fc.campaign.journal import append, flight_code_sha256, read_journal
 from airship_fc.console import add_verbosity_arguments, fail, setup_logging
 from airship_fc.errors import AirshipFcError
 from airship_fc.progress import Progress
@@ -91,23 +90,6 @@ def _fly(path: str, law: str, seed: int | None, offset_m: float, offset_deg: flo
 ROWS = "rows.jsonl"
 
 
-#: the sources a flight's numbers depend on: a sweep resumes only if they are what it began with
-FLIGHT_SOURCES = ("core", "sim", "data", "simulation.py", "scenario.py", "validate.py", "params.py",
-                  "analysis/metrics.py")
-
-
-def flight_code_sha256() -> str:
-    """One hash over :data:`FLIGHT_SOURCES` (file names and bytes, in a fixed order)."""
-    root = Path(airship_fc.__file__).parent
-    h = hashlib.sha256()
-    for entry in FLIGHT_SOURCES:
-        p = root / entry
-        for f in sorted(p.rglob("*")) if p.is_dir() else [p]:
-            if f.is_file() and f.suffix in (".py", ".toml", ".csv"):
-                h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes())
-    return h.hexdigest()
-
-
 def _settings(args) -> dict:
     """What makes two sweeps the same one: the scenario (its file's name and content), the
     flight code, the seeds, the offsets and the duration (the laws may grow: --resume with more
@@ -116,38 +98,6 @@ def _settings(args) -> dict:
     return {"sweep": "tools.seed_sweep", "scenario": path.name,
             "scenario_sha256": hashlib.sha256(path.read_bytes()).hexdigest(), "code_sha256": flight_code_sha256(),
             "seeds": args.seeds, "offset_m": args.offset_m, "offset_deg": args.offset_deg, "duration": args.duration}
-
-
-def read_rows(path: Path, settings: dict) -> tuple[list[dict], int]:
-    """The runs already in ``path`` (a sweep's ``rows.jsonl``) and the number of lines dropped
-    (a line torn by a crash). Refused when its settings are not ``settings``. A last line a crash
-    left without its newline is cut from the file, so that appending starts clean."""
-    data = path.read_bytes()
-    if data and not data.endswith(b"\n"):
-        with open(path, "r+b") as fh:
-            fh.truncate(data.rfind(b"\n") + 1)
-    lines = data.decode().splitlines()
-    if not lines:
-        return [], 0
-    try:
-        head = json.loads(lines[0])
-    except json.JSONDecodeError:
-        head = None
-    if head != settings:
-        raise AirshipFcError(f"{path} is a sweep with other settings or flight code ({head}); use another --out")
-    rows, torn = [], 0
-    for line in lines[1:]:
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
-            torn += 1
-    return rows, torn
-
-
-def _append(fh, doc) -> None:
-    fh.write(json.dumps(json_safe(doc)) + "\n")
-    fh.flush()
-    os.fsync(fh.fileno())
 
 
 def _median_scalar(rows, key):
@@ -278,7 +228,7 @@ def main(argv=None) -> int:
         if rows_path.exists() and rows_path.stat().st_size > 0:
             if not args.resume:
                 raise AirshipFcError(f"{rows_path} exists: --resume continues that sweep, or choose another --out")
-            rows, torn = read_rows(rows_path, settings)
+            rows, torn = read_journal(rows_path, settings, "sweep")
             done = {(r["law"], r["seed"]) for r in rows}
             wanted = set(jobs)
             rows = [r for r in rows if (r["law"], r["seed"]) in wanted]  # other laws stay in the file
@@ -289,12 +239,12 @@ def main(argv=None) -> int:
         with open(rows_path, "a") as fh, ProcessPoolExecutor(max_workers=args.jobs,
                                                               mp_context=get_context("spawn")) as pool:
             if fh.tell() == 0:
-                _append(fh, settings)
+                append(fh, settings)
             futures = [pool.submit(_fly, args.scenario, law, seed, args.offset_m, args.offset_deg, args.duration)
                        for law, seed in jobs]
             for f in as_completed(futures):
                 rows.append(f.result())
-                _append(fh, rows[-1])
+                append(fh, rows[-1])
                 bar(len(rows))
         bar.close()
         rows.sort(key=lambda r: (r["law"], -1 if r["seed"] is None else r["seed"]))

@@ -1,0 +1,41 @@
+"""``airship-fc campaign``: thousands of seeded flights of one scenario, its keys drawn from
+distributions and swept, every law on the same draws (docs/campaigns.md)."""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+from airship_fc.campaign.execute import execute
+from airship_fc.campaign.report import (
+    RESULTS,
+    campaign_json,
+    summarize,
+    table_rows,
+    write_figures,
+    write_parquet,
+    write_report,
+)
+from airship_fc.campaign.spec import load_spec
+
+__all__ = ["run_campaign", "load_spec"]
+log = logging.getLogger(__name__)
+
+
+def run_campaign(spec_path, out: Path, runs: int | None = None, workers: int | None = None,
+                 scheduler: str | None = None, batch: int = 1, quiet: bool = False) -> dict:
+    """Fly (or continue) the campaign of ``spec_path`` into ``out`` and write its results;
+    returns campaign.json's document."""
+    spec = load_spec(spec_path, runs)
+    rows, found = execute(spec, out, workers, scheduler, batch, quiet)
+    t0 = time.perf_counter()
+    table = table_rows(spec, rows)
+    write_parquet(table, out / RESULTS)
+    summary = summarize(table, spec.laws)
+    figures = write_figures(spec, table, out)
+    doc = campaign_json(spec, table, found, summary, out)
+    write_report(spec, table, summary, doc, out, str(out), figures)
+    log.info("%d of %d runs in %s (results and figures in %.1f s)", doc["runs_stored"], doc["runs_planned"], out,
+             time.perf_counter() - t0)
+    return doc

@@ -1,0 +1,140 @@
+"""Running a campaign's plan: the journal in ``DIR/rows.jsonl`` (resumable at any moment), the
+runs' documents in ``DIR/runs/``, the flights on a local process pool or a Dask cluster.
+
+Local: a ``ProcessPoolExecutor`` of spawned processes (``--workers``, default the machine's
+cores). Dask: ``--scheduler tcp://HOST:PORT`` connects a ``distributed.Client`` to a running
+scheduler; its workers fly the runs (they need airship_fc installed, the same version: the
+journal's header holds the flight code's hash, and each row is checked against it). Either
+way a run's row is appended to the journal the moment it is back, so a campaign killed at any
+point continues, when the same command is run again, with exactly the runs not yet stored.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+
+import tomli_w
+
+from airship_fc.campaign.fly import fly_batch
+from airship_fc.campaign.journal import append, flight_code_sha256, read_journal
+from airship_fc.campaign.spec import CampaignSpec, Run
+from airship_fc.errors import AirshipFcError
+from airship_fc.progress import Progress
+
+JOURNAL = "rows.jsonl"
+log = logging.getLogger(__name__)
+
+
+def header(spec: CampaignSpec) -> dict:
+    return {"journal": "airship_fc.campaign/1", "campaign": spec.identity(), "code_sha256": flight_code_sha256()}
+
+
+def write_documents(spec: CampaignSpec, plan: list[Run], out: Path) -> dict[str, dict]:
+    """Each run's scenario as ``out/runs/<id>.toml`` (written once, atomically); id -> document."""
+    folder = out / "runs"
+    folder.mkdir(parents=True, exist_ok=True)
+    docs = {}
+    for run in plan:
+        doc = spec.document(run)
+        docs[run.id] = doc
+        path = folder / f"{run.id}.toml"
+        if not path.exists():
+            tmp = path.with_suffix(".toml.tmp")
+            tmp.write_text(f"# campaign {spec.name}, run {run.id}: draw {run.sample} (seed {run.seed}), "
+                           f"sweep cell {run.cell}, law {run.law}\n" + tomli_w.dumps(doc))
+            os.replace(tmp, path)
+    return docs
+
+
+def stored_rows(spec: CampaignSpec, out: Path) -> tuple[list[dict], dict]:
+    """The runs in the journal (first of each id) and what reading it found (torn lines,
+    duplicates, sessions)."""
+    path = out / JOURNAL
+    if not path.exists() or path.stat().st_size == 0:
+        return [], {"torn": 0, "duplicates": 0, "sessions": []}
+    lines, torn = read_journal(path, header(spec), "campaign")
+    rows, seen, dup, sessions = [], set(), 0, []
+    for line in lines:
+        if "session" in line:
+            sessions.append(line["session"])
+        elif line.get("id") in seen:
+            dup += 1
+        else:
+            seen.add(line.get("id"))
+            rows.append(line)
+    return rows, {"torn": torn, "duplicates": dup, "sessions": sessions}
+
+
+def execute(spec: CampaignSpec, out: Path, workers: int | None = None, scheduler: str | None = None,
+            batch: int = 1, quiet: bool = False) -> tuple[list[dict], dict]:
+    """Fly the runs of the plan not yet in ``out``'s journal; returns (every stored row of the
+    plan, in plan order; what happened: counts and this session's record)."""
+    t0 = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
+    plan = spec.plan()
+    rows, found = stored_rows(spec, out)
+    done = {r["id"] for r in rows}
+    todo = [r for r in plan if r.id not in done]
+    docs = write_documents(spec, plan, out)
+    if done:
+        log.info("continuing %s: %d runs stored in %s, %d to fly%s", spec.name, len(done), out / JOURNAL, len(todo),
+                 f" ({found['torn']} torn line dropped)" if found["torn"] else "")
+    batches = [[(r.id, docs[r.id]) for r in todo[i:i + batch]] for i in range(0, len(todo), batch)]
+    where = scheduler or f"local, {workers or os.cpu_count()} workers"
+    bar = Progress(f"campaign {spec.name}", len(plan), unit="run", disable=quiet, unit_scale=False)
+    bar(len(rows))
+    sim_s = 0.0
+    with open(out / JOURNAL, "a") as fh:
+        if fh.tell() == 0:
+            append(fh, header(spec))
+        code = header(spec)["code_sha256"]
+        for worker_code, result in (_dask(batches, scheduler) if scheduler else _local(batches, workers)):
+            if worker_code != code:
+                raise AirshipFcError(f"a worker flies other flight code ({worker_code[:12]}, here {code[:12]}): "
+                                     "install the same airship_fc on every worker")
+            for row in result:
+                append(fh, row)
+                rows.append(row)
+                sim_s += row.get("duration_s") or 0.0
+            bar(len(rows))
+        wall = time.perf_counter() - t0
+        session = {"where": where, "batch": batch, "flown": len(todo), "simulated_s": sim_s, "wall_s": wall}
+        if todo:
+            append(fh, {"session": session})
+            found["sessions"].append(session)
+    bar.close()
+    order = {r.id: i for i, r in enumerate(plan)}
+    rows = sorted((r for r in rows if r["id"] in order), key=lambda r: order[r["id"]])
+    return rows, {**found, "this_session": session, "stored_outside_plan": len(done - set(order))}
+
+
+def _local(batches, workers):
+    if not batches:
+        return
+    with ProcessPoolExecutor(max_workers=workers or os.cpu_count(), mp_context=get_context("spawn")) as pool:
+        for f in as_completed([pool.submit(fly_batch, b) for b in batches]):
+            yield f.result()
+
+
+def _dask(batches, address: str):
+    try:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+    except ImportError:
+        raise AirshipFcError("--scheduler needs Dask's distributed: pip install 'airship_fc[dask]'") from None
+    if not batches:
+        return
+    try:
+        client = Client(address, timeout="10s")
+    except (OSError, TimeoutError) as exc:
+        raise AirshipFcError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+    with client:
+        futures = client.map(fly_batch, batches, pure=False)
+        for f in dask_completed(futures):
+            yield f.result()
+            f.release()

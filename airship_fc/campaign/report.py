@@ -1,0 +1,262 @@
+"""A campaign's results: ``results.parquet`` (one row per run: its parameters and metrics),
+``campaign.json`` (totals, per-law summary, ``aggregate_realtime_factor``), ``report.md`` and
+the figures (per-law distributions; the probability of leaving the bound schedule against
+each varied parameter)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from airship_fc.analysis.metrics import json_safe
+from airship_fc.campaign.spec import CampaignSpec
+
+RESULTS = "results.parquet"
+FIGURES = ("distributions.png", "violation_vs_parameters.png")
+
+
+def table_rows(spec: CampaignSpec, rows: list[dict]) -> list[dict]:
+    """The journal's rows with their run's identity and the values it flew (``param.<key>``)."""
+    runs = {r.id: r for r in spec.plan()}
+    out = []
+    for row in rows:
+        run = runs[row["id"]]
+        out.append({"id": run.id, "cell": run.cell, "sample": run.sample, "law": run.law, "seed": run.seed,
+                    **{f"param.{k}": v for k, v in run.values.items()},
+                    **{k: v for k, v in row.items() if k != "id"}})
+    return out
+
+
+def write_parquet(rows: list[dict], path: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    names = list(dict.fromkeys(k for r in rows for k in r))  # every column, first-seen order
+    table = pa.Table.from_pylist([{k: r.get(k) for k in names} for r in rows])
+    tmp = path.with_suffix(".parquet.tmp")
+    pq.write_table(table, tmp, compression="zstd")
+    os.replace(tmp, path)
+
+
+def read_parquet(path: Path) -> list[dict]:
+    import pyarrow.parquet as pq
+
+    return pq.read_table(path).to_pylist()
+
+
+def _values(rows, key):
+    return np.array([r[key] for r in rows if r.get(key) is not None], dtype=float)
+
+
+def _quantiles(v: np.ndarray) -> dict:
+    return {q: (float(np.percentile(v, p)) if v.size else None)
+            for q, p in (("min", 0), ("median", 50), ("p90", 90), ("max", 100))}
+
+
+def summarize(rows: list[dict], laws) -> dict:
+    """Per law: runs, failures, the fraction that held the bound schedule against the truth
+    (a failed run did not), and the distributions the report shows."""
+    out = {}
+    for law in laws:
+        mine = [r for r in rows if r["law"] == law]
+        ok = [r for r in mine if "failed" not in r and "crashed" not in r]
+        held = sum(bool(r.get("schedule_held")) for r in ok)
+        energy = _values(ok, "electric_energy_j")
+        out[law] = {
+            "runs": len(mine), "failed": sum("failed" in r for r in mine), "crashed": sum("crashed" in r for r in mine),
+            "schedule_held_fraction": held / len(mine) if mine else None,
+            "schedule_max_normalized_error": _quantiles(_values(ok, "schedule_max_normalized_error")),
+            "convergence_time_s": _quantiles(_values(ok, "convergence_time_s")),
+            "unconverged": sum(r.get("convergence_time_s") is None for r in ok),
+            "settle_spread": _quantiles(_values(ok, "settle_spread")),
+            "unsettled": sum(r.get("settle_spread") is None for r in ok),
+            "electric_energy_mj_median": float(np.median(energy)) / 1e6 if energy.size else None,
+            "control_rms_median": (np.median(np.array([r["control_rms"] for r in ok]), axis=0).tolist()
+                                   if ok else None),
+        }
+    return out
+
+
+def varied_components(spec: CampaignSpec, rows: list[dict]) -> list[tuple[str, str, int | None]]:
+    """(label, column, component) of every numeric parameter component that differs between runs."""
+    out = []
+    for key in [v.key for v in spec.vary] + [k for k, _ in spec.sweep]:
+        col = f"param.{key}"
+        vals = [r.get(col) for r in rows]
+        if not vals or any(v is None or isinstance(v, (str, bool)) for v in vals):
+            continue
+        arr = np.array(vals, dtype=float)
+        arr = arr[:, None] if arr.ndim == 1 else arr
+        for i in range(arr.shape[1]):
+            if np.ptp(arr[:, i]) > 0:
+                out.append((key if arr.shape[1] == 1 else f"{key}[{i}]", col, None if arr.shape[1] == 1 else i))
+    return out
+
+
+def worst(rows: list[dict], n: int = 10) -> list[dict]:
+    """The ``n`` worst runs: failed and crashed first, then by the largest normalized truth
+    error against the schedule."""
+    def badness(r):
+        if "failed" in r or "crashed" in r:
+            return math.inf
+        v = r.get("schedule_max_normalized_error")
+        return -math.inf if v is None else v
+
+    return sorted(rows, key=badness, reverse=True)[:n]
+
+
+def campaign_json(spec: CampaignSpec, rows: list[dict], found: dict, summary: dict, out: Path) -> dict:
+    sessions = found["sessions"]
+    sim = sum(s["simulated_s"] for s in sessions)
+    wall = sum(s["wall_s"] for s in sessions)
+    doc = {
+        "campaign": spec.name, "spec": spec.source, "laws": list(spec.laws), "draws": spec.runs,
+        "sweep_cells": len(spec.cells), "runs_planned": len(spec.plan()), "runs_stored": len(rows),
+        "failed": sum("failed" in r for r in rows), "crashed": sum("crashed" in r for r in rows),
+        "simulated_s": float(sum(r.get("duration_s") or 0.0 for r in rows)),
+        # over the sessions that ended; a session killed part-way leaves its runs but not its wall time
+        "aggregate_realtime_factor": sim / wall if wall > 0 else None,
+        "sessions": sessions,
+        "runs_from_killed_sessions": len(rows) - sum(s["flown"] for s in sessions),
+        "journal": {"torn_lines_dropped": found["torn"], "duplicates_dropped": found["duplicates"],
+                    "stored_outside_plan": found["stored_outside_plan"]},
+        "summary": summary,
+    }
+    (out / "campaign.json").write_text(json.dumps(json_safe(doc), indent=1) + "\n")
+    return doc
+
+
+def write_report(spec: CampaignSpec, rows: list[dict], summary: dict, doc: dict, out: Path, out_label: str,
+                 figures: list[str]) -> Path:
+    def fmt(v, f=".3f"):
+        return "—" if v is None else format(v, f)
+
+    lines = [f"# Campaign `{spec.name}`", "",
+             f"Spec `{spec.source}`: {spec.runs} draws × {len(spec.cells)} sweep cell(s) × "
+             f"{len(spec.laws)} laws = {doc['runs_planned']} runs; {doc['runs_stored']} stored, "
+             f"{doc['failed']} failed, {doc['crashed']} crashed. Master seed {spec.seed}; every law flies the "
+             f"same draws. Judged against the truth (docs/metrics.md).", ""]
+    if spec.vary or spec.sweep:
+        lines += ["| key | varied as |", "|---|---|"]
+        for v in spec.vary:
+            lines.append(f"| `{v.key}` | {v.kind} {json.dumps(json_safe(_listed(v.args)))}"
+                         f"{'' if v.mode == 'set' else f' ({v.mode})'} |")
+        for key, vals in spec.sweep:
+            lines.append(f"| `{key}` | sweep {json.dumps(json_safe(list(vals)))} |")
+        lines.append("")
+    laws = list(summary)
+    lines += ["| | " + " | ".join(laws) + " |", "|---|" + "---|" * len(laws)]
+
+    def row(name, fn):
+        lines.append(f"| {name} | " + " | ".join(fn(summary[law]) for law in laws) + " |")
+
+    row("runs (failed, crashed)", lambda s: f"{s['runs']} ({s['failed']}, {s['crashed']})")
+    row("held the bound schedule (no truth sample past it)",
+        lambda s: "—" if s["schedule_held_fraction"] is None else f"{100 * s['schedule_held_fraction']:.0f} %")
+    for q in ("median", "p90", "max"):
+        row(f"max normalized truth error against the schedule, {q}",
+            lambda s, q=q: fmt(s["schedule_max_normalized_error"][q]))
+    row("convergence time s, median (runs unconverged)",
+        lambda s: f"{fmt(s['convergence_time_s']['median'], '.0f')} ({s['unconverged']})")
+    row("settle spread, median (runs unsettled)", lambda s: f"{fmt(s['settle_spread']['median'])} ({s['unsettled']})")
+    row("electric energy MJ, median", lambda s: fmt(s["electric_energy_mj_median"], ".1f"))
+    lines += ["", "## Worst runs", "",
+              "Failed and crashed runs first, then by the largest normalized truth error against the schedule. "
+              "Each re-flies alone with its command.", "",
+              "| run | law | max error / schedule | outcome | re-fly |", "|---|---|---|---|---|"]
+    for r in worst(rows):
+        outcome = ("failed: " + r["failed"][:80]) if "failed" in r else ("crashed" if "crashed" in r else
+                                                                         ("held" if r.get("schedule_held") else
+                                                                          "left the schedule"))
+        lines.append(f"| {r['id']} | {r['law']} | {fmt(r.get('schedule_max_normalized_error'))} | {outcome} | "
+                     f"`airship-fc simulate --scenario {out_label}/runs/{r['id']}.toml --out {out_label}/refly/{r['id']}`"
+                     " |")
+    rtf = doc["aggregate_realtime_factor"]
+    lines += ["", f"Simulated {doc['simulated_s'] / 3600:.1f} h; aggregate real-time factor "
+              f"{fmt(rtf, '.0f')} (simulated seconds / wall seconds of the sessions that flew them).", ""]
+    lines += [f"![{f}]({f})" for f in figures] + [""]
+    path = out / "report.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def _listed(args):
+    return [a.tolist() if isinstance(a, np.ndarray) else a for a in args]
+
+
+def write_figures(spec: CampaignSpec, rows: list[dict], out: Path) -> list[str]:
+    """The two figures (matplotlib, Agg); none without matplotlib (the report says so)."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return []
+    laws = list(spec.laws)
+    ok = [r for r in rows if "failed" not in r and "crashed" not in r]
+    panels = [("schedule_max_normalized_error", "max |e|/ϖ against the schedule (truth)", True, 1.0),
+              ("convergence_time_s", "convergence time s (slowest axis)", False, None),
+              ("settle_spread", "settle spread (|e|/ϖ ≤ 0.5)", False, None)]
+    energy = any(r.get("electric_energy_j") is not None for r in ok)
+    panels.append(("electric_energy_j", "electric energy MJ", False, None) if energy else
+                  ("control_rms", "|control RMS| (N, N·m)", True, None))
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.0 * len(panels), 3.4), dpi=90)
+    for ax, (key, title, log, line) in zip(axes, panels):
+        data = []
+        for law in laws:
+            vals = []
+            for r in ok:
+                if r["law"] == law and r.get(key) is not None:
+                    v = r[key]
+                    v = float(np.linalg.norm(v)) if isinstance(v, list) else float(v)
+                    vals.append(v / 1e6 if key == "electric_energy_j" else v)
+            data.append(vals or [np.nan])
+        ax.boxplot(data, showfliers=True, flierprops={"markersize": 2})
+        ax.set_xticks(range(1, len(laws) + 1), [w.upper() for w in laws])
+        if log:
+            ax.set_yscale("log")
+        if line is not None:
+            ax.axhline(line, color="tab:red", lw=0.8, ls="--")
+        ax.set_title(title, fontsize=9)
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"{spec.name}: {len(rows)} runs", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out / FIGURES[0])
+    plt.close(fig)
+    written = [FIGURES[0]]
+    comps = varied_components(spec, rows)
+    if comps:
+        cols = min(3, len(comps))
+        nrow = math.ceil(len(comps) / cols)
+        fig, axes = plt.subplots(nrow, cols, figsize=(4.2 * cols, 3.0 * nrow), dpi=90, squeeze=False)
+        for ax, (label, col, i) in zip(axes.flat, comps):
+            for law in laws:
+                mine = [r for r in rows if r["law"] == law]
+                x = np.array([r[col] if i is None else r[col][i] for r in mine], dtype=float)
+                bad = np.array([not r.get("schedule_held") for r in mine], dtype=float)
+                edges = np.unique(np.quantile(x, np.linspace(0, 1, 6)))
+                if edges.size < 2:
+                    continue
+                idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, edges.size - 2)
+                centres = [x[idx == b].mean() for b in range(edges.size - 1) if np.any(idx == b)]
+                prob = [bad[idx == b].mean() for b in range(edges.size - 1) if np.any(idx == b)]
+                ax.plot(centres, prob, marker="o", ms=3, label=law.upper())
+            ax.set_xlabel(label, fontsize=8)
+            ax.set_ylabel("P(left the schedule)", fontsize=8)
+            ax.set_ylim(-0.05, 1.05)
+            ax.grid(alpha=0.3)
+        for ax in list(axes.flat)[len(comps):]:
+            ax.set_visible(False)
+        axes.flat[0].legend(fontsize=7)
+        fig.suptitle("probability of a truth sample past the bound schedule, by quintile of each varied parameter",
+                     fontsize=9)
+        fig.tight_layout()
+        fig.savefig(out / FIGURES[1])
+        plt.close(fig)
+        written.append(FIGURES[1])
+    return written
