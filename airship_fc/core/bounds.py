@@ -21,6 +21,18 @@ from airship_fc.validate import numbers
 MAX_NORMALIZED_ERROR = 0.999
 
 
+def bound_lists(rows, t: float) -> tuple[list, list, list]:
+    """eq. (32) at ``t``: ``(ϖ, ϖ̇, ϖ̈)`` as lists of 6 floats, from ``rows`` = per component
+    ``(Ω_t, Ω_0 - Ω_t, λ)`` (the controller and the compiled loop, airship_fc.compiled)."""
+    w, wd, wdd = [0.0] * 6, [0.0] * 6, [0.0] * 6
+    for i in range(6):
+        wt, dw, lam = rows[i]
+        g = dw * math.exp(-lam * t)
+        lg = lam * g
+        w[i], wd[i], wdd[i] = wt + g, -lg, lam * lg
+    return w, wd, wdd
+
+
 @dataclass(frozen=True)
 class PrescribedBound:
     """``ϖ(t)`` for the six components [north, east, down (m); roll, pitch, yaw (rad)].
@@ -71,12 +83,12 @@ class PrescribedBound:
 
     def evaluate_lists(self, t: float) -> tuple[list, list, list]:
         """:meth:`evaluate` as three lists of floats (the controller's fast path)."""
-        w, wd, wdd = [0.0] * 6, [0.0] * 6, [0.0] * 6
-        for i, (wt, dw, lam) in enumerate(self._rows):
-            g = dw * math.exp(-lam * t)
-            lg = lam * g
-            w[i], wd[i], wdd[i] = wt + g, -lg, lam * lg
-        return w, wd, wdd
+        return bound_lists(self._rows, t)
+
+    @property
+    def rows(self) -> tuple:
+        """Per component ``(Ω_t, Ω_0 - Ω_t, λ)``, as :func:`bound_lists` takes them."""
+        return self._rows
 
 
 def etf(e1: np.ndarray, varpi: np.ndarray) -> np.ndarray:

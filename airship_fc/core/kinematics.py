@@ -146,18 +146,18 @@ def rot_zeta_dot(r_zeta: np.ndarray, omega_frd: np.ndarray) -> np.ndarray:
 
 
 # -- the fast paths -------------------------------------------------------------------------
-def kinematic_rates(phi: float, theta: float, psi: float, x) -> list[float]:
+def kinematic_rates(phi: float, theta: float, psi: float, x) -> tuple:
     """eq. (9): ``[ζ̇; γ̇] = [R_ζ v; R_γ ω]`` as six floats; ``x`` an array or 6 floats."""
     u, v, w, p, q, r = x.tolist() if hasattr(x, "tolist") else x
     return kinematic_rates_trig(*_trig(phi, theta, psi), u, v, w, p, q, r)
 
 
-def kinematic_rates_trig(sf, cf, st, ct, sp, cp, u, v, w, p, q, r) -> list[float]:
+def kinematic_rates_trig(sf, cf, st, ct, sp, cp, u, v, w, p, q, r) -> tuple:
     """:func:`kinematic_rates` from precomputed sines and cosines of roll, pitch, yaw (the
     plant's fast path)."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot_zeta_entries(sf, cf, st, ct, sp, cp)
-    return [r00 * u + r01 * v + r02 * w, r10 * u + r11 * v + r12 * w, r20 * u + r21 * v + r22 * w,
-            *euler_rates(sf, cf, st, ct, p, q, r)]
+    return (r00 * u + r01 * v + r02 * w, r10 * u + r11 * v + r12 * w,
+            r20 * u + r21 * v + r22 * w) + euler_rates(sf, cf, st, ct, p, q, r)
 
 
 class FrameTerms:

@@ -80,6 +80,60 @@ class FTSSGains:
         lemma3_exponents(self, "gains.ftss", ("p1", "g1"), ("p2", "g2"))
 
 
+def ftss_virtual_control(e1, e2, w, wd, wdd, alpha1, p1, beta1, g1, nns_epsilon):
+    """Step 1 of the FTSS backstepping (eq. 33-47): :meth:`FTSSLaw.virtual_control` on six floats
+    each (lists or arrays; ``e1`` is clamped in place: pass a copy) and the step-1 gains. The one
+    home of these equations: the law calls it, and so does the compiled loop (airship_fc.compiled)."""
+    tan, sec2, xi1 = [0.0] * 6, [0.0] * 6, [0.0] * 6
+    violated = False
+    n2 = nns_epsilon * nns_epsilon
+    for i in range(6):
+        r = e1[i] / w[i]
+        if r >= MAX_NORMALIZED_ERROR or r <= -MAX_NORMALIZED_ERROR:
+            violated = True
+            r = MAX_NORMALIZED_ERROR if r > 0 else -MAX_NORMALIZED_ERROR
+            e1[i] = r * w[i]
+        t = math.tan(_HALF_PI * r)
+        tan[i] = t
+        sec2[i] = 1.0 + t * t
+        xi1[i] = t  # eq. (33)-(34)
+        n2 += t * t
+    k, rho1 = sig_pair_gains(n2, alpha1, p1, beta1, g1)  # ψ1 = -k ξ1 (36); ρ1 of eq. (46)
+    omega, omega_dot, psi1, xi1_dot = [0.0] * 6, [0.0] * 6, [0.0] * 6, [0.0] * 6
+    e2s, xi2 = [0.0] * 6, [0.0] * 6
+    dot = 0.0
+    for i in range(6):
+        wi, wdi = w[i], wd[i]
+        wr = wdi / wi
+        om = (_HALF_PI / wi) * sec2[i]  # eq. (37): Ω
+        ps = -k * xi1[i]  # eq. (36): ψ1
+        es = e1[i] * wr + ps / om  # eq. (35): virtual control e2*
+        xd = om * (e2[i] - e1[i] * wr)  # eq. (37): ξ̇1
+        u_dot = _HALF_PI * (e2[i] * wi - e1[i] * wdi) / (wi * wi)  # eq. (43): ϱ
+        omega_dot[i] = (-_HALF_PI * wdi / (wi * wi)) * sec2[i] + (math.pi / wi) * sec2[i] * tan[i] * u_dot  # (42)
+        omega[i], psi1[i], e2s[i], xi1_dot[i] = om, ps, es, xd
+        xi2[i] = e2[i] - es  # eq. (34)
+        dot += xi1[i] * xd
+    psi1_dot, e2s_dot = [0.0] * 6, [0.0] * 6
+    for i in range(6):
+        pd = -rho1 * dot * xi1[i] - k * xi1_dot[i]  # eq. (45), (47): ψ̇1
+        wi, wdi, om = w[i], wd[i], omega[i]
+        psi1_dot[i] = pd
+        e2s_dot[i] = (((e2[i] * wdi + e1[i] * wdd[i]) * wi - e1[i] * wdi * wdi) / (wi * wi)
+                      + (pd * om - psi1[i] * omega_dot[i]) / (om * om))
+    return e2s, e2s_dot, xi1, xi2, omega, omega_dot, psi1, psi1_dot, violated
+
+
+def ftss_acceleration(e2s_dot, xi2, F, alpha2, p2, beta2, g2, nns_epsilon):
+    """Step 2 (eq. 41, 44): the acceleration ``ė2* + ψ2(ξ2) - F`` (six floats) the wrench
+    ``τ = M R⁻¹ acc - δ̂`` produces."""
+    m2 = nns_epsilon * nns_epsilon
+    for v in xi2:
+        m2 += v * v
+    c2 = -sig_pair_gain(m2, alpha2, p2, beta2, g2)  # eq. (44): ψ2 = c2 ξ2
+    return [e2s_dot[i] + c2 * xi2[i] - F[i] for i in range(6)]
+
+
 class FTSSLaw:
     """eq. (33)-(47): ETF + NNS backstepping.
 
@@ -124,49 +178,12 @@ class FTSSLaw:
         pass per component: on 6-vectors this is ~3x faster than numpy (docs/performance.md).
         """
         G = self.gains
-        e1 = e1.tolist() if hasattr(e1, "tolist") else list(e1)  # a copy: clamped below
+        e1 = e1.tolist() if hasattr(e1, "tolist") else list(e1)  # a copy: clamped by ftss_virtual_control
         e2 = e2.tolist() if hasattr(e2, "tolist") else e2
         w = w.tolist() if hasattr(w, "tolist") else w
         wd = wd.tolist() if hasattr(wd, "tolist") else wd
         wdd = wdd.tolist() if hasattr(wdd, "tolist") else wdd
-        tan, sec2, xi1 = [0.0] * 6, [0.0] * 6, [0.0] * 6
-        violated = False
-        n2 = G.nns_epsilon * G.nns_epsilon
-        for i in range(6):
-            r = e1[i] / w[i]
-            if r >= MAX_NORMALIZED_ERROR or r <= -MAX_NORMALIZED_ERROR:
-                violated = True
-                r = MAX_NORMALIZED_ERROR if r > 0 else -MAX_NORMALIZED_ERROR
-                e1[i] = r * w[i]
-            t = math.tan(_HALF_PI * r)
-            tan[i] = t
-            sec2[i] = 1.0 + t * t
-            xi1[i] = t  # eq. (33)-(34)
-            n2 += t * t
-        k, rho1 = sig_pair_gains(n2, G.alpha1, G.p1, G.beta1, G.g1)  # ψ1 = -k ξ1 (36); ρ1 of eq. (46)
-        omega, omega_dot, psi1, xi1_dot = [0.0] * 6, [0.0] * 6, [0.0] * 6, [0.0] * 6
-        e2s, xi2 = [0.0] * 6, [0.0] * 6
-        dot = 0.0
-        for i in range(6):
-            wi, wdi = w[i], wd[i]
-            wr = wdi / wi
-            om = (_HALF_PI / wi) * sec2[i]  # eq. (37): Ω
-            p1 = -k * xi1[i]  # eq. (36): ψ1
-            es = e1[i] * wr + p1 / om  # eq. (35): virtual control e2*
-            xd = om * (e2[i] - e1[i] * wr)  # eq. (37): ξ̇1
-            u_dot = _HALF_PI * (e2[i] * wi - e1[i] * wdi) / (wi * wi)  # eq. (43): ϱ
-            omega_dot[i] = (-_HALF_PI * wdi / (wi * wi)) * sec2[i] + (math.pi / wi) * sec2[i] * tan[i] * u_dot  # (42)
-            omega[i], psi1[i], e2s[i], xi1_dot[i] = om, p1, es, xd
-            xi2[i] = e2[i] - es  # eq. (34)
-            dot += xi1[i] * xd
-        psi1_dot, e2s_dot = [0.0] * 6, [0.0] * 6
-        for i in range(6):
-            pd = -rho1 * dot * xi1[i] - k * xi1_dot[i]  # eq. (45), (47): ψ̇1
-            wi, wdi, om = w[i], wd[i], omega[i]
-            psi1_dot[i] = pd
-            e2s_dot[i] = (((e2[i] * wdi + e1[i] * wdd[i]) * wi - e1[i] * wdi * wdi) / (wi * wi)
-                          + (pd * om - psi1[i] * omega_dot[i]) / (om * om))
-        return e2s, e2s_dot, xi1, xi2, omega, omega_dot, psi1, psi1_dot, violated
+        return ftss_virtual_control(e1, e2, w, wd, wdd, G.alpha1, G.p1, G.beta1, G.g1, G.nns_epsilon)
 
     def command(self, ctx, delta_hat: np.ndarray) -> np.ndarray:
         G = self.gains
@@ -178,11 +195,7 @@ class FTSSLaw:
         k_chi = G.anti_windup_rate
         if k_chi > 0.0:
             return self._command_anti_windup(ctx, delta_hat, e2s_dot, xi2, F, k_chi)
-        m2 = G.nns_epsilon * G.nns_epsilon
-        for v in xi2:
-            m2 += v * v
-        c2 = -sig_pair_gain(m2, G.alpha2, G.p2, G.beta2, G.g2)  # eq. (44): ψ2 = c2 ξ2
-        acc = [e2s_dot[i] + c2 * xi2[i] - F[i] for i in range(6)]
+        acc = ftss_acceleration(e2s_dot, xi2, F, G.alpha2, G.p2, G.beta2, G.g2, G.nns_epsilon)
         return ctx.MRinv @ acc - delta_hat  # eq. (41)
 
     def _command_anti_windup(self, ctx, delta_hat, e2s_dot, xi2, F, k_chi):
@@ -221,6 +234,13 @@ class FTGains:
         return 1.0 / (2.0 - self.a)
 
 
+def ft_acceleration(e1, e2, F, k_a, a, k_b, b, k_c, c):
+    """eq. (65)-(66) on (6,) arrays: ``-(k_a sig^a(e2) + k_b sig^b(ε)) - F``, ``ε = e2 + k_c sig^c(e1)``."""
+    eps = e2 + k_c * sig_elementwise(e1, c)  # eq. (66)
+    v = k_a * sig_elementwise(e2, a) + k_b * sig_elementwise(eps, b)
+    return -v - F
+
+
 class FTLaw:
     """eq. (65)-(66), element-wise:
     ``ε = e2 + k_c sig^c(e1)``, ``τ = -M R⁻¹ (k_a sig^a(e2) + k_b sig^b(ε) + F(e1, e2)) - δ̂``."""
@@ -239,10 +259,8 @@ class FTLaw:
 
     def command(self, ctx, delta_hat: np.ndarray) -> np.ndarray:
         G = self.gains
-        e1, e2 = ctx.e1, ctx.e2
-        eps = e2 + G.k_c * sig_elementwise(e1, self._c)  # eq. (66)
-        v = G.k_a * sig_elementwise(e2, G.a) + G.k_b * sig_elementwise(eps, G.b)
-        return ctx.MRinv @ (-v - ctx.F) - delta_hat  # eq. (65)
+        acc = ft_acceleration(ctx.e1, ctx.e2, ctx.F, G.k_a, G.a, G.k_b, G.b, G.k_c, self._c)
+        return ctx.MRinv @ acc - delta_hat  # eq. (65)
 
 
 @dataclass(frozen=True)
@@ -256,6 +274,13 @@ class SMGains:
 
     def __post_init__(self) -> None:
         check_fields(self, "gains.sm.")
+
+
+def sm_acceleration(e1, e2, F, c, rho, k, eth):
+    """eq. (67)-(68) on (6,) arrays: ``-(c e2 + ρ S + k sig^ð(S)) - F``, ``S = e2 + c e1``."""
+    s = e2 + c * e1  # eq. (68)
+    v = c * e2 + rho * s + k * sig_elementwise(s, eth)
+    return -v - F
 
 
 class SMLaw:
@@ -275,10 +300,7 @@ class SMLaw:
 
     def command(self, ctx, delta_hat: np.ndarray) -> np.ndarray:
         G = self.gains
-        e1, e2 = ctx.e1, ctx.e2
-        s = e2 + G.c * e1  # eq. (68)
-        v = G.c * e2 + G.rho * s + G.k * sig_elementwise(s, G.eth)
-        return ctx.MRinv @ (-v - ctx.F) - delta_hat  # eq. (67)
+        return ctx.MRinv @ sm_acceleration(ctx.e1, ctx.e2, ctx.F, G.c, G.rho, G.k, G.eth) - delta_hat  # eq. (67)
 
 
 @dataclass(frozen=True)
@@ -302,6 +324,26 @@ class PIDGains:
 
     def __post_init__(self) -> None:
         check_fields(self, "gains.pid.")
+
+
+def pid_acceleration(e1, e2, ydd, integral, dt, hold, pos_p, vel_p, vel_i, vel_imax, vel_max, ff):
+    """The cascade of :class:`PIDLaw` on six floats each: the acceleration; ``integral`` (6) is
+    advanced in place (held while ``hold``)."""
+    acc = [0.0] * 6
+    for i in range(6):
+        vm = vel_max[i]
+        vc = min(max(-pos_p[i] * e1[i], -vm), vm)
+        ev = e2[i] - vc
+        ki = vel_i[i]
+        if ki > 0.0:
+            if not hold:
+                lim = vel_imax[i] / ki
+                integral[i] = min(max(integral[i] + ev * dt, -lim), lim)
+            i_term = ki * integral[i]
+        else:
+            i_term = 0.0
+        acc[i] = ff * ydd[i] - vel_p[i] * ev - i_term
+    return acc
 
 
 class PIDLaw:
@@ -339,21 +381,8 @@ class PIDLaw:
         ydd = ctx.ref[2].tolist()
         dt = 0.0 if self._t is None else ctx.t - self._t
         self._t = ctx.t
-        hold = bool(ctx.saturated)
-        acc = [0.0] * 6
-        for i in range(6):
-            vm = G.vel_max[i]
-            vc = min(max(-G.pos_p[i] * e1[i], -vm), vm)
-            ev = e2[i] - vc
-            ki = G.vel_i[i]
-            if ki > 0.0:
-                if not hold:
-                    lim = G.vel_imax[i] / ki
-                    self.integral[i] = min(max(self.integral[i] + ev * dt, -lim), lim)
-                i_term = ki * self.integral[i]
-            else:
-                i_term = 0.0
-            acc[i] = G.ff * ydd[i] - G.vel_p[i] * ev - i_term
+        acc = pid_acceleration(e1, e2, ydd, self.integral, dt, bool(ctx.saturated), G.pos_p, G.vel_p, G.vel_i,
+                               G.vel_imax, G.vel_max, G.ff)
         return ctx.MRinv @ acc
 
 

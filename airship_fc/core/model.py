@@ -73,6 +73,73 @@ class AirshipParams:
         return M
 
 
+def forces_trig(consts, sf, cf, st, ct, u, v, w, p, q, r, cu=0.0, cv=0.0, cw=0.0):
+    """eq. (14)-(15): ``(F, N)`` as two 6-tuples of floats, from the sines and cosines of roll and
+    pitch and the body velocity; ``consts`` is :attr:`AirshipModel.consts` (the one home of the
+    model's equations: the readable methods and the compiled loop, airship_fc.compiled, call it).
+
+    ``(cu, cv, cw)`` is the air's velocity in body axes (wind; docs/model.md): the rigid-body
+    terms take the ground velocity v, the added-mass and aerodynamic terms the air-relative
+    velocity v_r = v - (cu, cv, cw). In still air (the default) v_r = v exactly, and so are the
+    numbers: ``m v + M_O v_r`` is written ``(m I + M_O) v - M_O (cu, cv, cw)``.
+    """
+    m, xg, yg, zg, mu, mv, mw, j1, j2, j3, ma1, ma2, ma3, W, net, c_x, c_yz, k_p, c_qr = consts
+    # eq. (15): N = [m ω×(ω×r_C) + ω×(m v + M_O v_r);  m r_C×(ω×v) + ω×(J ω) + v_r×(M_O v_r)]
+    owx, owy, owz = q * zg - r * yg, r * xg - p * zg, p * yg - q * xg  # ω × r_C
+    au, av, aw = mu * u - ma1 * cu, mv * v - ma2 * cv, mw * w - ma3 * cw  # m v + M_O v_r
+    n0 = m * (q * owz - r * owy) + (q * aw - r * av)
+    n1 = m * (r * owx - p * owz) + (r * au - p * aw)
+    n2 = m * (p * owy - q * owx) + (p * av - q * au)
+    cx, cy, cz = q * w - r * v, r * u - p * w, p * v - q * u  # ω × v
+    ur, vr, wr = u - cu, v - cv, w - cw  # the air-relative velocity
+    bu, bv, bw = ma1 * ur, ma2 * vr, ma3 * wr  # M_O v_r (Munk moment)
+    n3 = m * (yg * cz - zg * cy) + (q * j3 * r - r * j2 * q) + (vr * bw - wr * bv)
+    n4 = m * (zg * cx - xg * cz) + (r * j1 * p - p * j3 * r) + (wr * bu - ur * bw)
+    n5 = m * (xg * cy - yg * cx) + (p * j2 * q - q * j1 * p) + (ur * bv - vr * bu)
+    # eq. (14): gravity at the CG, buoyancy at the CV, along the NED down axis in body axes
+    dx, dy, dz = -st, ct * sf, ct * cf
+    # aerodynamics: quadratic drag per axis, strip-theory pitch/yaw damping, linear roll damping
+    f0 = net * dx - c_x * ur * abs(ur)
+    f1 = net * dy - c_yz * vr * abs(vr)
+    f2 = net * dz - c_yz * wr * abs(wr)
+    f3 = W * (yg * dz - zg * dy) - k_p * p
+    f4 = W * (zg * dx - xg * dz) - c_qr * q * abs(q)
+    f5 = W * (xg * dy - yg * dx) - c_qr * r * abs(r)
+    return (f0, f1, f2, f3, f4, f5), (n0, n1, n2, n3, n4, n5)
+
+
+def derivative_trig(consts, minv, sf, cf, st, ct, sp, cp, u, v, w, p, qq, r, g0, g1, g2, g3, g4, g5,
+                    cu, cv, cw):
+    """eq. (16): ``[ẏ; ẋ]`` (12 floats) from the sines and cosines of the attitude, the body velocity,
+    the total external wrench ``g`` (body FRD) and the air's velocity in body axes ``(cu, cv, cw)``;
+    ``minv`` = M⁻¹ row by row (36 floats)."""
+    f, n = forces_trig(consts, sf, cf, st, ct, u, v, w, p, qq, r, cu, cv, cw)
+    a = f[0] - n[0] + g0
+    b = f[1] - n[1] + g1
+    c = f[2] - n[2] + g2
+    d = f[3] - n[3] + g3
+    e = f[4] - n[4] + g4
+    h = f[5] - n[5] + g5
+    out = kinematic_rates_trig(sf, cf, st, ct, sp, cp, u, v, w, p, qq, r)
+    # ẋ = M⁻¹ (F - N + τ), unrolled: a loop over rows costs half again as much
+    (m00, m01, m02, m03, m04, m05, m10, m11, m12, m13, m14, m15, m20, m21, m22, m23, m24, m25,
+     m30, m31, m32, m33, m34, m35, m40, m41, m42, m43, m44, m45, m50, m51, m52, m53, m54, m55) = minv
+    return out + (m00 * a + m01 * b + m02 * c + m03 * d + m04 * e + m05 * h,
+                  m10 * a + m11 * b + m12 * c + m13 * d + m14 * e + m15 * h,
+                  m20 * a + m21 * b + m22 * c + m23 * d + m24 * e + m25 * h,
+                  m30 * a + m31 * b + m32 * c + m33 * d + m34 * e + m35 * h,
+                  m40 * a + m41 * b + m42 * c + m43 * d + m44 * e + m45 * h,
+                  m50 * a + m51 * b + m52 * c + m53 * d + m54 * e + m55 * h)
+
+
+def still_air_derivative(consts, minv, q, wrench_body):
+    """:func:`derivative_trig` in still air for the 12-state ``q`` and the wrench (6 floats each)."""
+    _, _, _, phi, theta, psi, u, v, w, p, qq, r = q
+    g0, g1, g2, g3, g4, g5 = wrench_body
+    return derivative_trig(consts, minv, math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta),
+                           math.sin(psi), math.cos(psi), u, v, w, p, qq, r, g0, g1, g2, g3, g4, g5, 0.0, 0.0, 0.0)
+
+
 class AirshipModel:
     """Evaluates eq. (12)-(16) for one parameter set. Constants are precomputed once.
 
@@ -103,7 +170,7 @@ class AirshipModel:
         self._kp = p.roll_damping_n_m_s_rad
         self._minv_flat = tuple(self.M_inv.ravel().tolist())
         self._rho_v = p.air_density_kg_m3 * p.volume_m3  # the mass of the displaced air
-        # every constant of _terms_trig in one tuple: one attribute load per call, not fifteen
+        # every constant of forces_trig in one tuple: one attribute load per call, not fifteen
         self._consts = (self._m, self._xg, self._yg, self._zg, *self._mv, *self._J, *self._ma, self._W,
                         self._W - self._B, self._cx, self._cyz, self._kp, self._cqr)
 
@@ -114,36 +181,8 @@ class AirshipModel:
         return self._terms_trig(math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta), u, v, w, p, q, r)
 
     def _terms_trig(self, sf, cf, st, ct, u, v, w, p, q, r, cu=0.0, cv=0.0, cw=0.0):
-        """:meth:`_terms` from the sines and cosines of roll and pitch (computed once per call).
-
-        ``(cu, cv, cw)`` is the air's velocity in body axes (wind; docs/model.md): the rigid-body
-        terms take the ground velocity v, the added-mass and aerodynamic terms the air-relative
-        velocity v_r = v - (cu, cv, cw). In still air (the default) v_r = v exactly, and so are the
-        numbers: ``m v + M_O v_r`` is written ``(m I + M_O) v - M_O (cu, cv, cw)``.
-        """
-        m, xg, yg, zg, mu, mv, mw, j1, j2, j3, ma1, ma2, ma3, W, net, c_x, c_yz, k_p, c_qr = self._consts
-        # eq. (15): N = [m ω×(ω×r_C) + ω×(m v + M_O v_r);  m r_C×(ω×v) + ω×(J ω) + v_r×(M_O v_r)]
-        owx, owy, owz = q * zg - r * yg, r * xg - p * zg, p * yg - q * xg  # ω × r_C
-        au, av, aw = mu * u - ma1 * cu, mv * v - ma2 * cv, mw * w - ma3 * cw  # m v + M_O v_r
-        n0 = m * (q * owz - r * owy) + (q * aw - r * av)
-        n1 = m * (r * owx - p * owz) + (r * au - p * aw)
-        n2 = m * (p * owy - q * owx) + (p * av - q * au)
-        cx, cy, cz = q * w - r * v, r * u - p * w, p * v - q * u  # ω × v
-        ur, vr, wr = u - cu, v - cv, w - cw  # the air-relative velocity
-        bu, bv, bw = ma1 * ur, ma2 * vr, ma3 * wr  # M_O v_r (Munk moment)
-        n3 = m * (yg * cz - zg * cy) + (q * j3 * r - r * j2 * q) + (vr * bw - wr * bv)
-        n4 = m * (zg * cx - xg * cz) + (r * j1 * p - p * j3 * r) + (wr * bu - ur * bw)
-        n5 = m * (xg * cy - yg * cx) + (p * j2 * q - q * j1 * p) + (ur * bv - vr * bu)
-        # eq. (14): gravity at the CG, buoyancy at the CV, along the NED down axis in body axes
-        dx, dy, dz = -st, ct * sf, ct * cf
-        # aerodynamics: quadratic drag per axis, strip-theory pitch/yaw damping, linear roll damping
-        f0 = net * dx - c_x * ur * abs(ur)
-        f1 = net * dy - c_yz * vr * abs(vr)
-        f2 = net * dz - c_yz * wr * abs(wr)
-        f3 = W * (yg * dz - zg * dy) - k_p * p
-        f4 = W * (zg * dx - xg * dz) - c_qr * q * abs(q)
-        f5 = W * (xg * dy - yg * dx) - c_qr * r * abs(r)
-        return (f0, f1, f2, f3, f4, f5), (n0, n1, n2, n3, n4, n5)
+        """:meth:`_terms` from the sines and cosines of roll and pitch: :func:`forces_trig`."""
+        return forces_trig(self._consts, sf, cf, st, ct, u, v, w, p, q, r, cu, cv, cw)
 
     def coriolis(self, x: np.ndarray) -> np.ndarray:
         """eq. (15): the Coriolis/centripetal term ``N(x)`` (6,)."""
@@ -173,8 +212,18 @@ class AirshipModel:
                                                                                              *wind_frd)
         return np.array([f[0] - n[0], f[1] - n[1], f[2] - n[2], f[3] - n[3], f[4] - n[4], f[5] - n[5]])
 
-    def derivative_list(self, q: list, wrench_body: list, air=None) -> list:
-        """:meth:`derivative` on plain lists of floats (12 and 6): the plant's fast path.
+    @property
+    def consts(self) -> tuple:
+        """The model's constants as :func:`forces_trig` takes them (19 floats)."""
+        return self._consts
+
+    @property
+    def minv_flat(self) -> tuple:
+        """M⁻¹ row by row (36 floats), as :func:`derivative_trig` takes it."""
+        return self._minv_flat
+
+    def derivative_list(self, q: list, wrench_body: list, air=None) -> tuple:
+        """:meth:`derivative` on plain floats (12 and 6), as a 12-tuple: the plant's fast path.
 
         ``air`` = (velocity, acceleration) of the air mass, NED, m/s and m/s² (wind; None: still
         air). With wind (docs/model.md, "Wind"): the added-mass and aerodynamic terms take the
@@ -182,41 +231,23 @@ class AirshipModel:
         and the added mass, ``(ρV + M_O) Rᵀ Ẇ - M_O (ω × ν_c)`` with ``ν_c = Rᵀ W`` the air's
         velocity in body axes (the second term is M_O times the body-axes rate of ν_c).
         """
+        if air is None:
+            return still_air_derivative(self._consts, self._minv_flat, q, wrench_body)
         _, _, _, phi, theta, psi, u, v, w, p, qq, r = q
         sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
-        if air is None:
-            f, n = self._terms_trig(sf, cf, st, ct, u, v, w, p, qq, r)
-            g0, g1, g2, g3, g4, g5 = wrench_body
-        else:
-            (wn, we, wd), (an, ae, ad) = air
-            r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot_zeta_entries(sf, cf, st, ct, math.sin(psi),
-                                                                           math.cos(psi))
-            cu, cv, cw = r00 * wn + r10 * we + r20 * wd, r01 * wn + r11 * we + r21 * wd, r02 * wn + r12 * we + r22 * wd
-            au, av, aw = r00 * an + r10 * ae + r20 * ad, r01 * an + r11 * ae + r21 * ad, r02 * an + r12 * ae + r22 * ad
-            f, n = self._terms_trig(sf, cf, st, ct, u, v, w, p, qq, r, cu, cv, cw)
-            ma1, ma2, ma3 = self._ma
-            rv = self._rho_v
-            g0, g1, g2, g3, g4, g5 = wrench_body
-            g0 += (rv + ma1) * au - ma1 * (qq * cw - r * cv)
-            g1 += (rv + ma2) * av - ma2 * (r * cu - p * cw)
-            g2 += (rv + ma3) * aw - ma3 * (p * cv - qq * cu)
-        a = f[0] - n[0] + g0
-        b = f[1] - n[1] + g1
-        c = f[2] - n[2] + g2
-        d = f[3] - n[3] + g3
-        e = f[4] - n[4] + g4
-        h = f[5] - n[5] + g5
-        out = kinematic_rates_trig(sf, cf, st, ct, math.sin(psi), math.cos(psi), u, v, w, p, qq, r)
-        # ẋ = M⁻¹ (F - N + τ), unrolled: a loop over rows costs half again as much
-        (m00, m01, m02, m03, m04, m05, m10, m11, m12, m13, m14, m15, m20, m21, m22, m23, m24, m25,
-         m30, m31, m32, m33, m34, m35, m40, m41, m42, m43, m44, m45, m50, m51, m52, m53, m54, m55) = self._minv_flat
-        out += (m00 * a + m01 * b + m02 * c + m03 * d + m04 * e + m05 * h,
-                m10 * a + m11 * b + m12 * c + m13 * d + m14 * e + m15 * h,
-                m20 * a + m21 * b + m22 * c + m23 * d + m24 * e + m25 * h,
-                m30 * a + m31 * b + m32 * c + m33 * d + m34 * e + m35 * h,
-                m40 * a + m41 * b + m42 * c + m43 * d + m44 * e + m45 * h,
-                m50 * a + m51 * b + m52 * c + m53 * d + m54 * e + m55 * h)
-        return out
+        sp, cp = math.sin(psi), math.cos(psi)
+        g0, g1, g2, g3, g4, g5 = wrench_body
+        (wn, we, wd), (an, ae, ad) = air
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot_zeta_entries(sf, cf, st, ct, sp, cp)
+        cu, cv, cw = r00 * wn + r10 * we + r20 * wd, r01 * wn + r11 * we + r21 * wd, r02 * wn + r12 * we + r22 * wd
+        au, av, aw = r00 * an + r10 * ae + r20 * ad, r01 * an + r11 * ae + r21 * ad, r02 * an + r12 * ae + r22 * ad
+        ma1, ma2, ma3 = self._ma
+        rv = self._rho_v
+        g0 += (rv + ma1) * au - ma1 * (qq * cw - r * cv)
+        g1 += (rv + ma2) * av - ma2 * (r * cu - p * cw)
+        g2 += (rv + ma3) * aw - ma3 * (p * cv - qq * cu)
+        return derivative_trig(self._consts, self._minv_flat, sf, cf, st, ct, sp, cp, u, v, w, p, qq, r,
+                               g0, g1, g2, g3, g4, g5, cu, cv, cw)
 
     def derivative(self, q: np.ndarray, wrench_body: np.ndarray) -> np.ndarray:
         """eq. (16): ``[ẏ; ẋ]`` for the 12-state ``q = [y; x]`` under a total external wrench

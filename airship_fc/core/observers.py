@@ -62,6 +62,30 @@ class PaperFTSDOGains:
         lemma3_exponents(self, "gains.observer", ("p", "g"))
 
 
+def paper_ftsdo_update(e2, F, drive_now, e2_prev, f_prev, drive_prev, e2_hat_prev, s1_hat_prev, s1_prev,
+                       decay, gain, dt, k1, alpha, p, beta, g, nns_epsilon):
+    """One step of :class:`PaperFTSDO` after the first (six floats each): from this step's
+    ``e2``, ``F`` and filter drive ``R M⁻¹ τ_prev``, the previous step's (``*_prev``) and the
+    filter's state, returns ``(ê2, ŝ1, s1, lumped)`` with ``δ̂ = M R⁻¹ lumped``. ``gain`` is
+    half the filter's ZOH gain (trapezoid). The one home of eq. (27)-(29) (the observer and the
+    compiled loop, airship_fc.compiled, call it)."""
+    # eq. (27): ê̇2 = -k1 ê2 + R M⁻¹ τ over the last period, τ held, R M⁻¹ trapezoidal
+    e2_hat = [decay * e2_hat_prev[i] + gain * (drive_prev[i] + drive_now[i]) for i in range(6)]
+    s1 = [e2[i] - e2_hat[i] for i in range(6)]  # eq. (28)
+    s1_dot = [(s1[i] - s1_prev[i]) / dt for i in range(6)]  # the paper's ṡ2/k2, at the period's midpoint
+    tilde_prev = [s1_prev[i] - s1_hat_prev[i] for i in range(6)]
+    q = nns_epsilon * nns_epsilon
+    for v in tilde_prev:
+        q += v * v
+    c = sig_pair_gain(q, alpha, p, beta, g)  # α sig^p + β sig^g = c s̃
+    s1_hat = [s1_hat_prev[i] + dt * (s1_dot[i] + c * tilde_prev[i]) for i in range(6)]  # eq. (29), line 1
+    h = 0.5 * k1
+    # eq. (29), lines 2-3: δ̄̂ = k1 ŝ1 + ṡ1 and δ̂ = M R⁻¹ (δ̄̂ - k1 e2 - F), all at the midpoint
+    lumped = [h * (s1_hat_prev[i] + s1_hat[i]) + s1_dot[i] - h * (e2_prev[i] + e2[i]) - 0.5 * (f_prev[i] + F[i])
+              for i in range(6)]
+    return e2_hat, s1_hat, s1, lumped
+
+
 class PaperFTSDO:
     """eq. (25)-(31) in discrete time at the control period ``dt``.
 
@@ -108,24 +132,10 @@ class PaperFTSDO:
             self.s1_tilde = [self._s1_prev[i] - self.s1_hat[i] for i in range(6)]
             return np.zeros(6)
         e2_prev, f_prev, drive_prev, tau_prev = self._prev
-        # eq. (27): ê̇2 = -k1 ê2 + R M⁻¹ τ over the last period, τ held, R M⁻¹ trapezoidal
         drive_now = (ctx.RMinv @ tau_prev).tolist()
-        decay, gain, dt, k1 = self._decay, 0.5 * self._gain, self.dt, G.k1
-        e2_hat = [decay * self.e2_hat[i] + gain * (drive_prev[i] + drive_now[i]) for i in range(6)]
-        s1 = [e2[i] - e2_hat[i] for i in range(6)]  # eq. (28)
-        s1_prev, s1_hat_prev = self._s1_prev, self.s1_hat
-        s1_dot = [(s1[i] - s1_prev[i]) / dt for i in range(6)]  # the paper's ṡ2/k2, at the period's midpoint
-        tilde_prev = [s1_prev[i] - s1_hat_prev[i] for i in range(6)]
-        q = G.nns_epsilon * G.nns_epsilon
-        for v in tilde_prev:
-            q += v * v
-        c = sig_pair_gain(q, G.alpha, G.p, G.beta, G.g)  # α sig^p + β sig^g = c s̃
-        s1_hat = [s1_hat_prev[i] + dt * (s1_dot[i] + c * tilde_prev[i]) for i in range(6)]  # eq. (29), line 1
-        F = ctx.F.tolist()
-        h = 0.5 * k1
-        # eq. (29), lines 2-3: δ̄̂ = k1 ŝ1 + ṡ1 and δ̂ = M R⁻¹ (δ̄̂ - k1 e2 - F), all at the midpoint
-        lumped = [h * (s1_hat_prev[i] + s1_hat[i]) + s1_dot[i] - h * (e2_prev[i] + e2[i]) - 0.5 * (f_prev[i] + F[i])
-                  for i in range(6)]
+        e2_hat, s1_hat, s1, lumped = paper_ftsdo_update(
+            e2, ctx.F.tolist(), drive_now, e2_prev, f_prev, drive_prev, self.e2_hat, self.s1_hat, self._s1_prev,
+            self._decay, 0.5 * self._gain, self.dt, G.k1, G.alpha, G.p, G.beta, G.g, G.nns_epsilon)
         self.e2_hat, self.s1_hat, self._s1_prev = e2_hat, s1_hat, s1
         self.s1_tilde = [s1[i] - s1_hat[i] for i in range(6)]
         return ctx.MRinv @ lumped
@@ -151,6 +161,15 @@ class AccelFreeGains:
         check_fields(self, "gains.observer.")
         if not 0.5 < self.p < 1 < self.g:
             raise ConfigError(f"needs 0.5 < p < 1 < g (so 2p-1 > 0), got {self.p}, {self.g}", key="gains.observer.p")
+
+
+def accel_free_rates(err, F, drive, z2, l1, l2, l3, l4, p, g, nns_epsilon):
+    """``(ż1, ż2)`` of :class:`AccelFreeFTSDO` ((6,) arrays) for the error ``ẽ = e2 - z1``, the
+    known dynamics ``F``, the drive ``R M⁻¹ τ`` and the state ``z2``."""
+    q = float(err @ err) + nns_epsilon**2
+    z1_dot = F + drive + z2 + sig_pair_gain(q, l1, p, l2, g) * err
+    z2_dot = sig_pair_gain(q, l3, 2.0 * p - 1.0, l4, 2.0 * g - 1.0) * err
+    return z1_dot, z2_dot
 
 
 class AccelFreeFTSDO:
@@ -185,14 +204,10 @@ class AccelFreeFTSDO:
 
     def advance(self, ctx, wrench_applied: np.ndarray) -> None:
         G = self.gains
-        err = self._err
-        eps2 = G.nns_epsilon**2
-        dt = self.dt
-        q = float(err @ err) + eps2
-        z1_dot = ctx.F + ctx.RMinv @ wrench_applied + self.z2 + sig_pair_gain(q, G.l1, G.p, G.l2, G.g) * err
-        z2_dot = sig_pair_gain(q, G.l3, 2.0 * G.p - 1.0, G.l4, 2.0 * G.g - 1.0) * err
-        self.z1 = self.z1 + dt * z1_dot
-        self.z2 = self.z2 + dt * z2_dot
+        z1_dot, z2_dot = accel_free_rates(self._err, ctx.F, ctx.RMinv @ wrench_applied, self.z2, G.l1, G.l2, G.l3,
+                                          G.l4, G.p, G.g, G.nns_epsilon)
+        self.z1 = self.z1 + self.dt * z1_dot
+        self.z2 = self.z2 + self.dt * z2_dot
 
 
 #: The observer a flight over MAVLink (the service, and the offline rerun of its log) uses unless

@@ -34,6 +34,30 @@ def heading_derivatives(vx, vy, ax, ay, jx, jy, hh):
     return psi, psi_dot, psi_ddot
 
 
+def attitude_reference(v, a, j) -> tuple:
+    """eq. (62) and its first two derivatives, ``(θ, θ̇, θ̈, ψ, ψ̇, ψ̈)``, from the NED velocity,
+    acceleration and jerk (three floats each) of a path whose horizontal speed is not zero."""
+    vx, vy, vz = v
+    ax, ay, az = a
+    jx, jy, jz = j
+    hh = vx * vx + vy * vy
+    h = math.sqrt(hh)
+    psi, psi_dot, psi_ddot = heading_derivatives(vx, vy, ax, ay, jx, jy, hh)
+    # pitch: θ = atan2(w, h), w = -ḋ the climb rate
+    w, w_dot, w_ddot = -vz, -az, -jz
+    s = vx * ax + vy * ay
+    h_dot = s / h
+    h_ddot = (ax * ax + vx * jx + ay * ay + vy * jy) / h - s * s / (h * hh)
+    num = w_dot * h - w * h_dot
+    num_dot = w_ddot * h - w * h_ddot
+    den = hh + w * w
+    den_dot = 2.0 * (h * h_dot + w * w_dot)
+    theta = math.atan2(w, h)
+    theta_dot = num / den
+    theta_ddot = (num_dot * den - num * den_dot) / (den * den)
+    return theta, theta_dot, theta_ddot, psi, psi_dot, psi_ddot
+
+
 class PathTrajectory:
     """A position path in NED plus the attitude reference of eq. (62).
 
@@ -52,25 +76,11 @@ class PathTrajectory:
         p, v, a, j = self.position_derivatives(t)
         vx, vy, vz = v
         ax, ay, az = a
-        jx, jy, jz = j
         hh = vx * vx + vy * vy
         if hh < self.min_horizontal_speed_m_s**2:
             raise ScenarioError(f"reference horizontal speed is {math.sqrt(hh):.3g} m/s at t = {t} s: "
                                 "the heading reference (eq. 62) is undefined")
-        h = math.sqrt(hh)
-        psi, psi_dot, psi_ddot = heading_derivatives(vx, vy, ax, ay, jx, jy, hh)
-        # pitch: θ = atan2(w, h), w = -ḋ the climb rate
-        w, w_dot, w_ddot = -vz, -az, -jz
-        s = vx * ax + vy * ay
-        h_dot = s / h
-        h_ddot = (ax * ax + vx * jx + ay * ay + vy * jy) / h - s * s / (h * hh)
-        num = w_dot * h - w * h_dot
-        num_dot = w_ddot * h - w * h_ddot
-        den = hh + w * w
-        den_dot = 2.0 * (h * h_dot + w * w_dot)
-        theta = math.atan2(w, h)
-        theta_dot = num / den
-        theta_ddot = (num_dot * den - num * den_dot) / (den * den)
+        theta, theta_dot, theta_ddot, psi, psi_dot, psi_ddot = attitude_reference(v, a, j)
         return np.array(
             [
                 [p[0], p[1], p[2], 0.0, theta, psi],
@@ -78,6 +88,17 @@ class PathTrajectory:
                 [ax, ay, az, 0.0, theta_ddot, psi_ddot],
             ]
         )
+
+
+def rose_derivatives(A, w1, w2, h0, climb, t) -> tuple:
+    """eq. (61): the rose's NED position, velocity, acceleration and jerk at ``t`` (3-tuples)."""
+    s1, c1 = math.sin(w1 * t), math.cos(w1 * t)
+    s2, c2 = math.sin(w2 * t), math.cos(w2 * t)
+    p = (A * (s1 + c2), A * (s2 + c1), -(h0 + climb * t))
+    v = (A * (w1 * c1 - w2 * s2), A * (w2 * c2 - w1 * s1), -climb)
+    a = (A * (-w1 * w1 * s1 - w2 * w2 * c2), A * (-w2 * w2 * s2 - w1 * w1 * c1), 0.0)
+    j = (A * (-w1**3 * c1 + w2**3 * s2), A * (-w2**3 * c2 + w1**3 * s1), 0.0)
+    return p, v, a, j
 
 
 class RoseTrajectory(PathTrajectory):
@@ -97,14 +118,7 @@ class RoseTrajectory(PathTrajectory):
         self.climb = float(climb_rate_m_s)
 
     def position_derivatives(self, t: float):
-        A, w1, w2 = self.A, self.w1, self.w2
-        s1, c1 = math.sin(w1 * t), math.cos(w1 * t)
-        s2, c2 = math.sin(w2 * t), math.cos(w2 * t)
-        p = [A * (s1 + c2), A * (s2 + c1), -(self.h0 + self.climb * t)]
-        v = [A * (w1 * c1 - w2 * s2), A * (w2 * c2 - w1 * s1), -self.climb]
-        a = [A * (-w1 * w1 * s1 - w2 * w2 * c2), A * (-w2 * w2 * s2 - w1 * w1 * c1), 0.0]
-        j = [A * (-w1**3 * c1 + w2**3 * s2), A * (-w2**3 * c2 + w1**3 * s1), 0.0]
-        return p, v, a, j
+        return rose_derivatives(self.A, self.w1, self.w2, self.h0, self.climb, t)
 
 
 class SplineTrajectory(PathTrajectory):

@@ -40,6 +40,13 @@ class NoDisturbance:
         return [0.0] * 6
 
 
+def sinusoid_list(rows, frequency_rad_s: float, t: float) -> list:
+    """``offset + amplitude sin(ω t + phase)`` per component, ``rows`` = (offset, amplitude,
+    phase) per component (the plant and the compiled loop, airship_fc.compiled)."""
+    wt = frequency_rad_s * t
+    return [rows[i][0] + rows[i][1] * math.sin(wt + rows[i][2]) for i in range(6)]
+
+
 @dataclass(frozen=True)
 class SinusoidalDisturbance:
     """``δ_i(t) = offset_i + amplitude_i sin(ω t + phase_i)`` (N for i < 3, N·m after)."""
@@ -72,12 +79,24 @@ class SinusoidalDisturbance:
 
     def wrench_list(self, t: float) -> list:
         """:meth:`wrench` as 6 floats (the plant's fast path)."""
-        wt = self.frequency_rad_s * t
-        return [o + a * math.sin(wt + ph) for o, a, ph in self._rows]
+        return sinusoid_list(self._rows, self.frequency_rad_s, t)
 
     def peak(self) -> np.ndarray:
         """max_t |δ_i(t)| per component."""
         return np.abs(np.asarray(self.offset_body, float)) + np.abs(np.asarray(self.amplitude_body, float))
+
+
+def gust_gain(start_s: float, duration_s: float, ramp_s: float, t: float) -> float:
+    """The envelope of :class:`GustDisturbance` in [0, 1] at ``t``: raised-cosine ramps."""
+    a = t - start_s
+    if a <= 0.0 or a >= duration_s:
+        return 0.0
+    r = ramp_s
+    if r > 0.0 and a < r:
+        return 0.5 - 0.5 * math.cos(math.pi * a / r)
+    if r > 0.0 and a > duration_s - r:
+        return 0.5 - 0.5 * math.cos(math.pi * (duration_s - a) / r)
+    return 1.0
 
 
 @dataclass(frozen=True)
@@ -103,15 +122,7 @@ class GustDisturbance:
 
     def gain(self, t: float) -> float:
         """The gust's envelope in [0, 1] at time t."""
-        a = t - self.start_s
-        if a <= 0.0 or a >= self.duration_s:
-            return 0.0
-        r = self.ramp_s
-        if r > 0.0 and a < r:
-            return 0.5 - 0.5 * math.cos(math.pi * a / r)
-        if r > 0.0 and a > self.duration_s - r:
-            return 0.5 - 0.5 * math.cos(math.pi * (self.duration_s - a) / r)
-        return 1.0
+        return gust_gain(self.start_s, self.duration_s, self.ramp_s, t)
 
     def wrench(self, t: float) -> np.ndarray:
         return np.array(self.wrench_list(t))
