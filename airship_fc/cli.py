@@ -32,7 +32,7 @@ from airship_fc.progress import Progress
 from airship_fc.scenario import load_scenario
 from airship_fc.service.cli import add_run_arguments
 from airship_fc.service.service import run_main
-from airship_fc.simulation import simulate
+from airship_fc.simulation import ENGINES, simulate
 
 log = logging.getLogger(__name__)
 
@@ -52,6 +52,10 @@ def _parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("simulate", help="fly one law in the lockstep simulation; write time series and metrics")
     s.add_argument("--controller", choices=sorted(LAWS), default=None, help="control law (default: the scenario's)")
+    s.add_argument("--engine", choices=ENGINES, default="auto",
+                   help="auto (default): the compiled loop where it applies (exact state, no actuators, still air; "
+                        "needs numba), else the readable one; python: always the readable one; compiled: refuse "
+                        "what it cannot fly")
     common(s)
     r = sub.add_parser("reproduce", help="all three laws on the paper scenario: Figures 3-16, metrics, report")
     common(r)
@@ -156,7 +160,10 @@ def _simulate(args) -> int:
     scenario = _load(args)
     law = args.controller or scenario.law
     bar = Progress(f"simulate {law}", scenario.n_steps, disable=args.quiet)
-    result = simulate(scenario, law=law, observer=args.observer, progress=bar)
+    try:
+        result = simulate(scenario, law=law, observer=args.observer, progress=bar, engine=args.engine)
+    except ValueError as exc:
+        raise AirshipFcError(str(exc)) from None
     bar.close()
     args.out.mkdir(parents=True, exist_ok=True)
     result.save_npz(args.out / "timeseries.npz")

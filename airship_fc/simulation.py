@@ -94,10 +94,21 @@ class SimulationResult:
                        meta=json.loads(str(z["meta"])))
 
 
+ENGINES = ("auto", "compiled", "python")
+
+
 def simulate(scenario: Scenario, law: str | None = None, observer: str | None = None,
              duration_s: float | None = None,
-             progress: Callable[[int, int], None] | None = None) -> SimulationResult:
-    """Fly ``scenario`` in lockstep; ``progress(k, n)`` is called about 200 times."""
+             progress: Callable[[int, int], None] | None = None, engine: str = "auto") -> SimulationResult:
+    """Fly ``scenario`` in lockstep; ``progress(k, n)`` is called about 200 times.
+
+    ``engine``: ``"python"`` the readable loop; ``"compiled"`` the compiled one
+    (:mod:`airship_fc.compiled`: numba, exact-state flights in still air; anything else is an
+    error); ``"auto"`` (default) the compiled loop where it applies and numba is installed, the
+    readable one otherwise. Both give the same flight (tests/test_compiled.py);
+    ``meta["engine"]`` says which flew."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
     if duration_s is not None:
         scenario = scenario.with_overrides(duration_s=duration_s)
     law = law or scenario.law
@@ -115,9 +126,15 @@ def simulate(scenario: Scenario, law: str | None = None, observer: str | None = 
     every = max(1, n // 200)
     wall0 = time.perf_counter()
     rec = None if vehicle is None else _ActuatorRecord(n, ctrl, vehicle)
+    used = "compiled" if _compiled_applies(engine, scenario, ctrl, plant, rec) else "python"
     if scenario.sensors is None:
         schedule = _schedule(ctrl.bound, 0.0)
-        _fly_exact(ctrl, plant, n, sub, dt, dist, out, violation, progress, every, rec)
+        if used == "compiled":
+            from airship_fc import compiled
+
+            compiled.fly_exact(ctrl, plant, n, sub, dt, out, violation, progress, every)
+        else:
+            _fly_exact(ctrl, plant, n, sub, dt, dist, out, violation, progress, every, rec)
         estimated = {}
     else:
         estimated = _fly_sensed(scenario, ctrl, plant, n, sub, dt, dist, out, violation, progress, every, rec)
@@ -135,6 +152,7 @@ def simulate(scenario: Scenario, law: str | None = None, observer: str | None = 
         "duration_s": n * dt,
         "wall_time_s": wall,
         "schedule": schedule,
+        "engine": used,
     }
     if estimated:
         meta["estimator"] = estimated.pop("estimator")
@@ -142,6 +160,19 @@ def simulate(scenario: Scenario, law: str | None = None, observer: str | None = 
     if rec is not None:
         extra, meta["actuators"] = rec.finish(out)
     return SimulationResult(t=np.arange(n) * dt, violation=violation, meta=meta, **out, **estimated, **extra)
+
+
+def _compiled_applies(engine: str, scenario, ctrl, plant, rec) -> bool:
+    if engine == "python":
+        return False
+    from airship_fc import compiled
+
+    why = "actuators" if rec is not None else compiled.unsupported(scenario, ctrl, plant)
+    if why is None and compiled.available():
+        return True
+    if engine == "compiled":
+        raise ValueError(f"the compiled loop cannot fly this flight: {why or 'numba is not installed'}")
+    return False
 
 
 def _schedule(bound, start_s: float) -> dict:

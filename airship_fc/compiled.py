@@ -1,0 +1,401 @@
+"""The compiled lockstep loop (numba): the exact-state flight of :func:`airship_fc.simulation.simulate`
+— reference, bound, observer, law, and the truth plant's RK4 — as one machine-code loop.
+
+**One home for each equation.** The loop calls the very functions the readable classes call
+(``forces_trig``, ``derivative_trig``, ``ftss_virtual_control``, ``paper_ftsdo_update``,
+``bound_lists``, ``rose_derivatives``, ...): :func:`jit` compiles a copy of each whose globals
+name the compiled copies of the functions it calls, so nothing is written twice. What is
+written here is only the composition a :class:`~airship_fc.core.controller.Controller` step
+and :meth:`~airship_fc.sim.plant.Plant.advance` make of them (their order of operations, kept),
+on arrays instead of objects; ``tests/test_compiled.py`` flies both and compares every array.
+
+**Where it is used.** Only by ``simulate()`` (``engine="auto"`` when numba is installed, or
+``"compiled"``) for flights it covers: exact state (no sensors), no actuators, no wrench
+limits, the rose trajectory, any law and observer, the ``none`` / ``paper`` / ``sinusoid`` /
+``gust`` disturbances, still air. Everything else — and the real-time service, which never
+imports numba (its memory and start-up budgets, docs/performance.md) — runs the readable code.
+
+**Compile once.** ``cache=True``: the machine code is kept in numba's cache (``__pycache__``
+beside the sources, or ``NUMBA_CACHE_DIR``) and a new process loads it instead of compiling.
+"""
+
+from __future__ import annotations
+
+import math
+import types
+
+import numpy as np
+
+from airship_fc.core.bounds import MAX_NORMALIZED_ERROR, bound_lists
+from airship_fc.core.kinematics import (
+    MAX_PITCH_RAD,
+    euler_rate_derivative_times_omega,
+    euler_rates,
+    rot_gamma_entries,
+    rot_gamma_inv_entries,
+    rot_zeta_entries,
+    wrap_angle,
+)
+from airship_fc.core.laws import (
+    FTLaw,
+    FTSSLaw,
+    PIDLaw,
+    SMLaw,
+    ft_acceleration,
+    ftss_acceleration,
+    ftss_virtual_control,
+    pid_acceleration,
+    sm_acceleration,
+)
+from airship_fc.core.model import forces_trig, still_air_derivative
+from airship_fc.core.observers import AccelFreeFTSDO, PaperFTSDO, accel_free_rates, paper_ftsdo_update
+from airship_fc.core.reference import RoseTrajectory, attitude_reference, rose_derivatives
+from airship_fc.sim.disturbance import GustDisturbance, NoDisturbance, SinusoidalDisturbance, gust_gain, sinusoid_list
+
+LAW_CODES = {FTSSLaw: 0, FTLaw: 1, SMLaw: 2, PIDLaw: 3}
+OBSERVER_CODES = {PaperFTSDO: 0, AccelFreeFTSDO: 1}
+#: what the loop returns besides "done" (0): the readable code's errors, raised by :func:`fly_exact`
+STATUS = {1: "non-finite", 2: "pitch", 3: "reference"}
+
+_HALF_PI = 0.5 * math.pi
+
+
+def available() -> bool:
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def unsupported(scenario, ctrl, plant) -> str | None:
+    """Why the compiled loop cannot fly this flight (None: it can)."""
+    if scenario.sensors is not None:
+        return "sensors"
+    if ctrl.actuation is not None or ctrl.limiter is not None or ctrl.governor is not None:
+        return "actuators or wrench limits"
+    if plant.wind is not None:
+        return "wind"
+    if type(ctrl.reference) is not RoseTrajectory:
+        return f"trajectory {type(ctrl.reference).__name__}"
+    if type(ctrl.law) not in LAW_CODES:
+        return f"law {ctrl.law.name}"
+    if type(ctrl.law) is FTSSLaw and ctrl.law.gains.anti_windup_rate > 0.0:
+        return "anti-windup"
+    if type(ctrl.observer) not in OBSERVER_CODES:
+        return f"observer {ctrl.observer.name}"
+    if type(plant.disturbance) not in (NoDisturbance, SinusoidalDisturbance, GustDisturbance):
+        return f"disturbance {type(plant.disturbance).__name__}"
+    return None
+
+
+# -- the composition: one Controller.step + Plant.advance per period ---------------------------
+def _matmul6(a, b, out):
+    np.dot(a, b, out)
+
+
+def _matvec6(a, v, out):
+    np.dot(a, v, out)
+
+
+def _disturbance(kind, rows, freq, gust, t, out):
+    d = sinusoid_list(rows, freq, t)
+    g = gust_gain(gust[6], gust[7], gust[8], t) if kind == 1 else 0.0
+    for i in range(6):
+        out[i] = d[i] if g == 0.0 else d[i] + g * gust[i]
+
+
+def _loop(k0, k1, dt, sub, h, q, step_index, rose, bound_rows, origin_k,
+          law_kind, lp, law_tuples, law_state, obs_kind, op, obs_state,
+          dist_kind, dist_rows, dist_freq, gust, consts_nom, minv_nom, M, Minv, consts_truth, minv_truth,
+          Y, X, YR, YRD, E1, E2, W, TAU, D, DH, VIOL):
+    """Periods ``k0 .. k1-1``. Returns (status, k): 0 when done, else :data:`STATUS`'s code at step k.
+
+    ``law_state``: FTSS -, PID [integral 6, t_prev, has_t]; ``obs_state``: paper [ê2, ŝ1, s1_prev,
+    e2_prev, F_prev, drive_prev, τ_prev (6 each), has_prev], accel-free [z1, z2, err, has_z1]."""
+    R = np.zeros((6, 6))
+    Ri = np.zeros((6, 6))
+    R[3, 3] = 1.0
+    Ri[3, 3] = 1.0
+    RMinv = np.empty((6, 6))
+    MRinv = np.empty((6, 6))
+    y_dot, rdot_x, e1, e2, F, net = (np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty(6),
+                                     np.empty(6))
+    tau, dh, tmp, acc_a = np.empty(6), np.empty(6), np.empty(6), np.empty(6)
+    r0, r1, r2 = np.empty(6), np.empty(6), np.empty(6)
+    g0, gm, g1, dd, qs, qn = np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty(12), np.empty(12)
+    hh, h6 = 0.5 * h, h / 6.0
+    for k in range(k0, k1):
+        t = k * dt
+        # -- the reference (RoseTrajectory.evaluate) --
+        p, v, a, j = rose_derivatives(rose[0], rose[1], rose[2], rose[3], rose[4], t)
+        if v[0] * v[0] + v[1] * v[1] < 1e-12:
+            return 3, k
+        th, thd, thdd, ps, psd, psdd = attitude_reference(v, a, j)
+        r0[0], r0[1], r0[2], r0[3], r0[4], r0[5] = p[0], p[1], p[2], 0.0, th, ps
+        r1[0], r1[1], r1[2], r1[3], r1[4], r1[5] = v[0], v[1], v[2], 0.0, thd, psd
+        r2[0], r2[1], r2[2], r2[3], r2[4], r2[5] = a[0], a[1], a[2], 0.0, thdd, psdd
+        # -- the frame terms (FrameTerms.update) --
+        sf, cf = math.sin(q[3]), math.cos(q[3])
+        st, ct = math.sin(q[4]), math.cos(q[4])
+        sp, cp = math.sin(q[5]), math.cos(q[5])
+        u, vv, w, pp, qq, rr = q[6], q[7], q[8], q[9], q[10], q[11]
+        z00, z01, z02, z10, z11, z12, z20, z21, z22 = rot_zeta_entries(sf, cf, st, ct, sp, cp)
+        R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1], R[2, 2] = (z00, z01, z02, z10, z11,
+                                                                                       z12, z20, z21, z22)
+        R[3, 4], R[3, 5], R[4, 4], R[4, 5], R[5, 4], R[5, 5] = rot_gamma_entries(sf, cf, st, ct)
+        Ri[0, 0], Ri[0, 1], Ri[0, 2], Ri[1, 0], Ri[1, 1], Ri[1, 2], Ri[2, 0], Ri[2, 1], Ri[2, 2] = (
+            z00, z10, z20, z01, z11, z21, z02, z12, z22)
+        Ri[3, 5], Ri[4, 4], Ri[4, 5], Ri[5, 4], Ri[5, 5] = rot_gamma_inv_entries(sf, cf, st, ct)
+        y_dot[0] = z00 * u + z01 * vv + z02 * w
+        y_dot[1] = z10 * u + z11 * vv + z12 * w
+        y_dot[2] = z20 * u + z21 * vv + z22 * w
+        phi_dot, theta_dot, psi_dot = euler_rates(sf, cf, st, ct, pp, qq, rr)
+        y_dot[3], y_dot[4], y_dot[5] = phi_dot, theta_dot, psi_dot
+        cx, cy, cz = qq * w - rr * vv, rr * u - pp * w, pp * vv - qq * u
+        rdot_x[0] = z00 * cx + z01 * cy + z02 * cz
+        rdot_x[1] = z10 * cx + z11 * cy + z12 * cz
+        rdot_x[2] = z20 * cx + z21 * cy + z22 * cz
+        rdot_x[3], rdot_x[4], rdot_x[5] = euler_rate_derivative_times_omega(sf, cf, st, ct, phi_dot, theta_dot, qq, rr)
+        # -- errors and bound (Controller.step) --
+        for i in range(6):
+            e1[i] = q[i] - r0[i]
+        e1[3], e1[4], e1[5] = wrap_angle(e1[3]), wrap_angle(e1[4]), wrap_angle(e1[5])
+        wl, wdl, wddl = bound_lists(bound_rows, (k - origin_k) * dt)
+        ne = 0.0
+        for i in range(6):
+            ai = abs(e1[i]) / wl[i]
+            if ai > ne:
+                ne = ai
+            e2[i] = y_dot[i] - r1[i]
+        _matmul6(R, Minv, RMinv)
+        _matmul6(M, Ri, MRinv)
+        f, n = forces_trig(consts_nom, sf, cf, st, ct, u, vv, w, pp, qq, rr, 0.0, 0.0, 0.0)
+        for i in range(6):
+            net[i] = f[i] - n[i]
+        _matvec6(RMinv, net, tmp)
+        for i in range(6):
+            F[i] = tmp[i] + rdot_x[i] - r2[i]  # eq. (24)
+        # -- the observer's estimate --
+        if obs_kind == 0:
+            if obs_state[42] == 0.0:
+                for i in range(6):
+                    obs_state[12 + i] = e2[i] - obs_state[i]  # s1_prev = e2 - ê2
+                    dh[i] = 0.0
+            else:
+                _matvec6(RMinv, obs_state[36:42], tmp)
+                e2_hat, s1_hat, s1, lumped = paper_ftsdo_update(
+                    e2, F, tmp, obs_state[18:24], obs_state[24:30], obs_state[30:36], obs_state[0:6],
+                    obs_state[6:12], obs_state[12:18], op[0], op[1], dt, op[2], op[3], op[4], op[5], op[6], op[7])
+                for i in range(6):
+                    obs_state[i], obs_state[6 + i], obs_state[12 + i] = e2_hat[i], s1_hat[i], s1[i]
+                    acc_a[i] = lumped[i]
+                _matvec6(MRinv, acc_a, dh)
+        else:
+            if obs_state[18] == 0.0:
+                for i in range(6):
+                    obs_state[i] = e2[i]
+                obs_state[18] = 1.0
+            for i in range(6):
+                obs_state[12 + i] = e2[i] - obs_state[i]
+            _matvec6(MRinv, obs_state[6:12], dh)
+        # -- the law --
+        if law_kind == 0:
+            e2s, e2s_dot, xi1, xi2, om, omd, psi1, psi1d, viol = ftss_virtual_control(
+                e1.copy(), e2, wl, wdl, wddl, lp[0], lp[1], lp[2], lp[3], lp[8])
+            acc = ftss_acceleration(e2s_dot, xi2, F, lp[4], lp[5], lp[6], lp[7], lp[8])
+            for i in range(6):
+                acc_a[i] = acc[i]
+        elif law_kind == 1:
+            acc_a[:] = ft_acceleration(e1, e2, F, lp[0], lp[1], lp[2], lp[3], lp[4], lp[5])
+        elif law_kind == 2:
+            acc_a[:] = sm_acceleration(e1, e2, F, lp[0], lp[1], lp[2], lp[3])
+        else:
+            dt_pid = 0.0 if law_state[7] == 0.0 else t - law_state[6]
+            law_state[6], law_state[7] = t, 1.0
+            pos_p, vel_p, vel_i, vel_imax, vel_max = law_tuples
+            acc = pid_acceleration(e1, e2, r2, law_state[0:6], dt_pid, False, pos_p, vel_p, vel_i, vel_imax,
+                                   vel_max, lp[0])
+            for i in range(6):
+                acc_a[i] = acc[i]
+        _matvec6(MRinv, acc_a, tau)
+        fin = 0.0
+        for i in range(6):
+            if law_kind != 3:
+                tau[i] = tau[i] - dh[i]
+            fin += tau[i]
+        if not math.isfinite(fin):
+            tau[:] = 0.0
+        # -- the observer's advance under the applied wrench --
+        if obs_kind == 0:
+            _matvec6(RMinv, tau, tmp)
+            for i in range(6):
+                obs_state[18 + i], obs_state[24 + i], obs_state[30 + i], obs_state[36 + i] = e2[i], F[i], tmp[i], \
+                    tau[i]
+            obs_state[42] = 1.0
+        else:
+            _matvec6(RMinv, tau, tmp)
+            z1_dot, z2_dot = accel_free_rates(obs_state[12:18], F, tmp, obs_state[6:12].copy(), op[0], op[1], op[2],
+                                              op[3], op[4], op[5], op[6])
+            for i in range(6):
+                obs_state[i] = obs_state[i] + dt * z1_dot[i]
+                obs_state[6 + i] = obs_state[6 + i] + dt * z2_dot[i]
+        # -- the record (simulation._fly_exact) --
+        _disturbance(dist_kind, dist_rows, dist_freq, gust, t, dd)
+        for i in range(6):
+            Y[k, i] = q[i]
+            X[k, i] = q[6 + i]
+            YR[k, i] = r0[i]
+            YRD[k, i] = r1[i]
+            E1[k, i] = e1[i]
+            E2[k, i] = e2[i]
+            W[k, i] = wl[i]
+            TAU[k, i] = tau[i]
+            D[k, i] = dd[i]
+            DH[k, i] = dh[i]
+        VIOL[k] = ne >= MAX_NORMALIZED_ERROR
+        # -- the truth plant (Plant.advance): RK4, τ held, δ at every stage --
+        first = True
+        for _ in range(sub):
+            ts = step_index[0] * h
+            if first:
+                _disturbance(dist_kind, dist_rows, dist_freq, gust, ts, dd)
+                for i in range(6):
+                    g0[i] = tau[i] + dd[i]
+                first = False
+            else:
+                g0[:] = g1
+            _disturbance(dist_kind, dist_rows, dist_freq, gust, ts + hh, dd)
+            for i in range(6):
+                gm[i] = tau[i] + dd[i]
+            _disturbance(dist_kind, dist_rows, dist_freq, gust, (step_index[0] + 1) * h, dd)
+            for i in range(6):
+                g1[i] = tau[i] + dd[i]
+            k1_ = still_air_derivative(consts_truth, minv_truth, q, g0)
+            for i in range(12):
+                qs[i] = q[i] + hh * k1_[i]
+            k2_ = still_air_derivative(consts_truth, minv_truth, qs, gm)
+            for i in range(12):
+                qs[i] = q[i] + hh * k2_[i]
+            k3_ = still_air_derivative(consts_truth, minv_truth, qs, gm)
+            for i in range(12):
+                qs[i] = q[i] + h * k3_[i]
+            k4_ = still_air_derivative(consts_truth, minv_truth, qs, g1)
+            for i in range(12):
+                qn[i] = q[i] + h6 * (k1_[i] + 2.0 * (k2_[i] + k3_[i]) + k4_[i])
+            q[:] = qn
+            step_index[0] += 1
+        q[5] = wrap_angle(q[5])
+        total = 0.0
+        for i in range(12):
+            total += q[i]
+        if not math.isfinite(total):
+            return 1, k
+        if abs(q[4]) >= MAX_PITCH_RAD:
+            return 2, k
+    return 0, k1
+
+
+# -- compiling the shared functions and the loop -------------------------------------------------
+_COMPILED: dict = {}
+
+
+def _code_names(code) -> set:
+    names = set(code.co_names)
+    for c in code.co_consts:
+        if isinstance(c, types.CodeType):
+            names |= _code_names(c)
+    return names
+
+
+def jit(fn):
+    """``fn`` compiled by numba (nopython, cached), with every airship_fc function it calls
+    replaced by its compiled copy (recursively): the same source, compiled."""
+    if fn in _COMPILED:
+        return _COMPILED[fn]
+    import numba
+
+    table = {}
+    for name in _code_names(fn.__code__):
+        obj = fn.__globals__.get(name)
+        if isinstance(obj, types.FunctionType) and obj.__module__.startswith("airship_fc."):
+            table[name] = jit(obj)
+    g = dict(fn.__globals__)
+    g.update(table)
+    clone = types.FunctionType(fn.__code__, g, fn.__name__, fn.__defaults__, fn.__closure__)
+    clone.__qualname__, clone.__module__, clone.__doc__ = fn.__qualname__, fn.__module__, fn.__doc__
+    _COMPILED[fn] = numba.njit(cache=True, error_model="numpy")(clone)
+    return _COMPILED[fn]
+
+
+def _law_args(law):
+    G = law.gains
+    if isinstance(law, FTSSLaw):
+        return np.array([G.alpha1, G.p1, G.beta1, G.g1, G.alpha2, G.p2, G.beta2, G.g2, G.nns_epsilon]), None
+    if isinstance(law, FTLaw):
+        return np.array([G.k_a, G.a, G.k_b, G.b, G.k_c, G.c]), None
+    if isinstance(law, SMLaw):
+        return np.array([G.c, G.rho, G.k, G.eth]), None
+    return np.array([G.ff]), tuple(tuple(float(v) for v in getattr(G, k)) for k in
+                                   ("pos_p", "vel_p", "vel_i", "vel_imax", "vel_max"))
+
+
+def _observer_args(obs):
+    G = obs.gains
+    if isinstance(obs, PaperFTSDO):
+        return np.array([obs._decay, 0.5 * obs._gain, G.k1, G.alpha, G.p, G.beta, G.g, G.nns_epsilon]), np.zeros(43)
+    return np.array([G.l1, G.l2, G.l3, G.l4, G.p, G.g, G.nns_epsilon]), np.zeros(19)
+
+
+def _disturbance_args(dist):
+    zero_rows = tuple((0.0, 0.0, 0.0) for _ in range(6))
+    gust = np.zeros(9)
+    if isinstance(dist, NoDisturbance):
+        return 0, zero_rows, 0.0, gust
+    if isinstance(dist, GustDisturbance):
+        base = dist._base
+        rows, freq = (zero_rows, 0.0) if isinstance(base, NoDisturbance) else (base._rows, base.frequency_rad_s)
+        gust[:6] = dist.wrench_body
+        gust[6:] = dist.start_s, dist.duration_s, dist.ramp_s
+        return 1, rows, freq, gust
+    return 0, dist._rows, dist.frequency_rad_s, gust
+
+
+def fly_exact(ctrl, plant, n, sub, dt, out, violation, progress=None, every=1) -> None:
+    """:func:`airship_fc.simulation._fly_exact`, compiled: fills ``out`` and ``violation`` the
+    same way (``plant.q`` and its step counter are advanced; the controller object is not)."""
+    from airship_fc.sim.plant import PlantError
+
+    loop = jit(_loop)
+    law_p, law_t = _law_args(ctrl.law)
+    obs_p, obs_state = _observer_args(ctrl.observer)
+    kind, rows, freq, gust = _disturbance_args(plant.disturbance)
+    ref = ctrl.reference
+    rose = np.array([ref.A, ref.w1, ref.w2, ref.h0, ref.climb])
+    nominal, truth = ctrl.model, plant.model
+    q = np.array(plant.q, dtype=float)
+    step_index = np.array([plant.step_index], dtype=np.int64)
+    law_state = np.zeros(8)
+    if law_t is None:
+        law_t = ((0.0,) * 6,) * 5
+    arrays = tuple(out[k] for k in ("y", "x", "y_ref", "y_ref_dot", "e1", "e2", "varpi", "wrench", "disturbance",
+                                    "delta_hat"))
+    k = 0
+    while k < n:
+        stop = min(n, k + max(1, every))
+        status, at = loop(k, stop, dt, sub, plant.physics_dt, q, step_index, rose, ctrl.bound.rows,
+                          ctrl.bound_origin_k, LAW_CODES[type(ctrl.law)], law_p, law_t, law_state,
+                          OBSERVER_CODES[type(ctrl.observer)], obs_p, obs_state, kind, rows, freq, gust,
+                          nominal.consts, nominal.minv_flat, nominal.M, nominal.M_inv, truth.consts, truth.minv_flat,
+                          *arrays, violation)
+        plant.q, plant.step_index = q.copy(), int(step_index[0])
+        if status == 1:
+            raise PlantError(f"plant state became non-finite at t = {plant.t:.3f} s")
+        if status == 2:
+            raise PlantError(f"pitch {math.degrees(q[4]):.1f}° at t = {plant.t:.3f} s: beyond the model's "
+                             f"Euler-angle domain (|pitch| < {math.degrees(MAX_PITCH_RAD):.0f}°)")
+        if status == 3:
+            ctrl.reference.evaluate(at * dt)  # raises the readable ScenarioError
+        k = stop
+        if progress is not None:
+            progress(k, n)

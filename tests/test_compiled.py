@@ -1,0 +1,116 @@
+"""The compiled loop (airship_fc.compiled) against the readable one: the same flight.
+
+Both call the same equation functions; the compiled loop is their composition on arrays. Every
+recorded array of the compiled flight must equal the readable flight's within 1e-9 of that
+column's largest magnitude (on this machine FTSS, SM and PID are bit-identical; FT differs in
+the last bits of numpy's array power). The shared functions compiled alone must give what the
+readable ones give."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from airship_fc import compiled
+from airship_fc.core.laws import ftss_virtual_control
+from airship_fc.core.model import AirshipModel, derivative_trig, forces_trig
+from airship_fc.core.observers import paper_ftsdo_update
+from airship_fc.errors import ScenarioError, read_toml
+from airship_fc.scenario import default_scenario_path, load_scenario, scenario_from_dict
+from airship_fc.sim.plant import PlantError
+from airship_fc.simulation import SimulationResult, simulate
+
+RTOL = 1e-9
+
+
+def _assert_same_flight(a: SimulationResult, b: SimulationResult) -> None:
+    assert a.meta["engine"] == "python" and b.meta["engine"] == "compiled"
+    for key in a.ARRAYS:
+        x, y = getattr(a, key), getattr(b, key)
+        assert x.shape == y.shape, key
+        if x.dtype == bool:
+            np.testing.assert_array_equal(x, y, err_msg=key)
+            continue
+        scale = np.maximum(np.abs(x).max(axis=0), 1e-300)
+        worst = float((np.abs(x - y) / scale).max())
+        assert worst <= RTOL, f"{key}: {worst:.2e} of the column's largest value"
+
+
+@pytest.mark.parametrize("observer", ["paper", "accel-free"])
+@pytest.mark.parametrize("law", ["ftss", "ft", "sm", "pid"])
+def test_the_compiled_flight_is_the_readable_flight(law, observer):
+    s = load_scenario()
+    _assert_same_flight(simulate(s, law=law, observer=observer, duration_s=30.0, engine="python"),
+                        simulate(s, law=law, observer=observer, duration_s=30.0, engine="compiled"))
+
+
+def _paper_doc() -> dict:
+    return read_toml(default_scenario_path(), ScenarioError, "scenario")
+
+
+@pytest.mark.parametrize("disturbance", [{"kind": "none"},
+                                         {"kind": "gust", "wrench_body": [3e4, -2e4, 1e4, 0.0, 5e4, -5e4],
+                                          "start_s": 5.0, "duration_s": 10.0, "ramp_s": 2.0},
+                                         {"kind": "sinusoid", "offset_body": [1e3, 0, 0, 0, 0, 2e3],
+                                          "amplitude_body": [5e3, 5e3, 0, 0, 1e4, 0], "frequency_rad_s": 0.3}])
+def test_every_disturbance_the_compiled_loop_takes_is_the_readable_one(disturbance):
+    doc = _paper_doc()
+    doc["disturbance"] = disturbance
+    s = scenario_from_dict(doc, base_dir=default_scenario_path().parent)
+    _assert_same_flight(simulate(s, duration_s=20.0, engine="python"), simulate(s, duration_s=20.0, engine="compiled"))
+
+
+def test_a_vehicle_leaving_the_model_domain_fails_the_same_way_in_both():
+    doc = _paper_doc()
+    doc["initial"]["attitude_rad"] = [0.0, 1.4, 0.5]  # 80° nose up, pitching up at 30°/s
+    doc["initial"]["rates_frd_rad_s"] = [0.0, 0.5, 0.0]
+    s = scenario_from_dict(doc, base_dir=default_scenario_path().parent)
+    messages = []
+    for engine in ("python", "compiled"):
+        with pytest.raises(PlantError) as exc:
+            simulate(s, duration_s=5.0, engine=engine)
+        messages.append(str(exc.value))
+    assert messages[0] == messages[1] and "pitch" in messages[0]
+
+
+def test_what_the_compiled_loop_does_not_fly_is_named_and_auto_flies_it_readably():
+    s = load_scenario(default_scenario_path().parent / "stratosphere_wind.toml")
+    with pytest.raises(ValueError, match="actuators"):
+        simulate(s, duration_s=1.0, engine="compiled")
+    assert simulate(s, duration_s=1.0).meta["engine"] == "python"
+    doc = _paper_doc()
+    doc["sensors"] = {"seed": 1}
+    sensed = scenario_from_dict(doc, base_dir=default_scenario_path().parent)
+    with pytest.raises(ValueError, match="sensors"):
+        simulate(sensed, duration_s=1.0, engine="compiled")
+    assert simulate(load_scenario(), duration_s=1.0).meta["engine"] == "compiled"
+
+
+def test_the_shared_equations_compiled_alone_equal_the_readable_ones():
+    rng = np.random.default_rng(3)
+    m = AirshipModel(load_scenario().nominal_params)
+    f_c, d_c = compiled.jit(forces_trig), compiled.jit(derivative_trig)
+    for _ in range(50):
+        ang = rng.uniform(-0.5, 0.5, 3)
+        x = rng.normal(0, 3, 6)
+        wind = rng.normal(0, 5, 3)
+        tr = (math.sin(ang[0]), math.cos(ang[0]), math.sin(ang[1]), math.cos(ang[1]))
+        args = (m.consts, *tr, *x, *wind)
+        assert f_c(*args) == forces_trig(*args)
+        g = rng.normal(0, 1e4, 6)
+        dargs = (m.consts, m.minv_flat, *tr, math.sin(ang[2]), math.cos(ang[2]), *x, *g, *wind)
+        assert d_c(*dargs) == derivative_trig(*dargs)
+        e1 = rng.normal(0, 1, 6)
+        w = np.abs(rng.normal(0, 1, 6)) + 0.5
+        e1[0] = 1.5 * w[0]  # past the bound: the clamp
+        args = (e2 := rng.normal(0, 1, 6), w, -0.05 * w, 0.0025 * w, 0.3, 0.65, 0.3, 1.1, 1e-4)
+        ref = ftss_virtual_control(list(e1), *[a.tolist() if hasattr(a, "tolist") else a for a in args])
+        got = compiled.jit(ftss_virtual_control)(e1.copy(), *args)
+        assert [list(v) for v in got[:-1]] == [list(v) for v in ref[:-1]] and got[-1] is ref[-1] is True
+        assert e2 is args[0]
+        six = [rng.normal(0, 1, 6) for _ in range(9)]
+        pargs = (*six, 0.999, 0.01, 0.01, 0.05, 2.0, 0.65, 2.0, 1.1, 1e-6)
+        ref = paper_ftsdo_update(*[a.tolist() for a in six], *pargs[9:])
+        assert [list(v) for v in compiled.jit(paper_ftsdo_update)(*pargs)] == [list(v) for v in ref]
