@@ -381,8 +381,9 @@ def fly_exact(ctrl, plant, n, sub, dt, out, violation, progress=None, every=1) -
     arrays = tuple(out[k] for k in ("y", "x", "y_ref", "y_ref_dot", "e1", "e2", "varpi", "wrench", "disturbance",
                                     "delta_hat"))
     k = 0
+    chunk = n if progress is None else max(1, every)  # the loop reports progress between its calls
     while k < n:
-        stop = min(n, k + max(1, every))
+        stop = min(n, k + chunk)
         status, at = loop(k, stop, dt, sub, plant.physics_dt, q, step_index, rose, ctrl.bound.rows,
                           ctrl.bound_origin_k, LAW_CODES[type(ctrl.law)], law_p, law_t, law_state,
                           OBSERVER_CODES[type(ctrl.observer)], obs_p, obs_state, kind, rows, freq, gust,

@@ -6,12 +6,16 @@ from tools.bench import run_all
 def test_every_benchmark_runs_and_reports():
     lines = []
     res = run_all("quick", out=lines.append)
-    assert set(res) >= {"machine", "step", "allocation", "plant", "sim", "mavlink_lockstep", "realtime_100hz", "realtime_100hz_gcs",
+    assert set(res) >= {"machine", "step", "allocation", "plant", "sim", "sim_compiled", "simulate_process",
+                        "mavlink_lockstep", "realtime_100hz", "realtime_100hz_gcs",
                         "realtime_500hz", "memory", "pairs", "timer_floor_100hz"}
     assert set(res["step"]) == {"ftss+paper", "ftss+accel-free", "ft+paper", "sm+paper"}
     for r in res["step"].values():
         assert 0 < r["median_us"] <= r["p99_us"] <= r["max_us"]
     assert res["sim"]["realtime_factor"] > 0 and len(res["sim"]["runs"]) == 2
+    assert res["sim_compiled"]["engine"] == "compiled" and res["sim_compiled"]["us_per_period_median"] > 0
+    p = res["simulate_process"]
+    assert p["simulated_s"] == 2.0 and p["process_wall_s"] > p["loop_wall_s"] > 0
     a = res["allocation"]
     assert 0 < a["median_us"] <= a["p99_us"] <= a["max_us"] and a["n"] > 0 and 0 <= a["unmet_fraction"] <= 1
     assert res["mavlink_lockstep"]["steps"] == 200

@@ -26,6 +26,7 @@ import re
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from importlib import resources
 from pathlib import Path
@@ -33,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import scipy
 
+from airship_fc import compiled
 from airship_fc.core.actuation import Actuation
 from airship_fc.runtime.processes import free_port, wait_for_line
 from airship_fc.scenario import build_controller, build_plant, load_scenario, paper_scenario
@@ -100,14 +102,36 @@ def bench_plant(n: int) -> dict:
     return {**_pct(times), "physics_steps_per_period": s.substeps}
 
 
-def bench_sim(durations) -> dict:
+def bench_sim(durations, engine: str = "python", repeats: int = 1) -> dict:
+    """``simulate()`` of the paper scenario (FTSS + paper FTSDO, every array recorded) with
+    ``engine``: per duration the run with the median cost per period of ``repeats``; the
+    compiled engine is warmed first (its machine code loaded from numba's cache)."""
+    if engine == "compiled":
+        simulate(paper_scenario(), law="ftss", duration_s=1.0, engine=engine)
     rows = []
     for d in durations:
-        r = simulate(paper_scenario(), law="ftss", duration_s=d)
+        runs = [simulate(paper_scenario(), law="ftss", duration_s=d, engine=engine) for _ in range(repeats)]
+        r = sorted(runs, key=lambda x: x.meta["wall_time_s"])[len(runs) // 2]
         wall = r.meta["wall_time_s"]
         rows.append({"simulated_s": r.meta["duration_s"], "wall_s": wall, "realtime_factor": r.meta["duration_s"] / wall,
                      "us_per_step": 1e6 * wall / r.t.size})
-    return {"runs": rows, "realtime_factor": rows[-1]["realtime_factor"]}
+    return {"engine": engine, "runs": rows, "realtime_factor": rows[-1]["realtime_factor"],
+            "us_per_period_median": float(np.median([x["us_per_step"] for x in rows]))}
+
+
+def bench_simulate_process(duration_s: float | None) -> dict:
+    """The whole ``airship-fc simulate`` of the paper scenario as a new process (start-up,
+    numba's cached code, the flight, metrics.json and timeseries.npz), wall time from outside."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "airship_fc.cli", "simulate", "--out", tmp, "--quiet"]
+        if duration_s is not None:
+            cmd += ["--duration", str(duration_s)]
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True)
+        wall = time.perf_counter() - t0
+        m = json.loads((Path(tmp) / "metrics.json").read_text())["ftss"]
+    return {"simulated_s": m["duration_s"], "process_wall_s": wall, "loop_wall_s": m["wall_time_s"],
+            "realtime_factor": m["realtime_factor"]}
 
 
 # -- processes -------------------------------------------------------------------------
@@ -273,11 +297,15 @@ def bench_pairs(n: int, seconds: float, priority: int | None = None) -> dict:
 
 
 # -- the table -------------------------------------------------------------------------
+PAPER_FLIGHT_S = 2513.2741228718346  # one period of the rose (paper_scenario.toml)
+
 SIZES = {
     "full": {"states": 3000, "repeats": 3, "sim": (60.0, 150.0, 300.0), "mavlink_s": 300.0, "rt_s": 60.0,
-             "rt500_s": 20.0, "mem_s": 1200.0, "pairs": 10, "pairs_s": 30.0, "alloc_s": 100.0},
+             "rt500_s": 20.0, "mem_s": 1200.0, "pairs": 10, "pairs_s": 30.0, "alloc_s": 100.0,
+             "sim_compiled": (300.0, PAPER_FLIGHT_S), "process_s": None},
     "quick": {"states": 50, "repeats": 1, "sim": (1.0, 2.0), "mavlink_s": 2.0, "rt_s": 1.5, "rt500_s": 1.0,
-              "mem_s": 5.0, "pairs": 2, "pairs_s": 1.5, "alloc_s": 1.0},
+              "mem_s": 5.0, "pairs": 2, "pairs_s": 1.5, "alloc_s": 1.0,
+              "sim_compiled": (1.0, 2.0), "process_s": 2.0},
 }
 
 
@@ -314,7 +342,15 @@ def run_all(size: str = "full", only: set | None = None, out=print, overrides: d
     if want("sim"):
         r = res["sim"] = bench_sim(z["sim"])
         per = ", ".join(f"{x['simulated_s']:g} s: {x['us_per_step']:.0f} µs/step" for x in r["runs"])
-        out(f"{'in-process lockstep sim, FTSS':44s} real-time factor {r['realtime_factor']:.1f}x  ({per})")
+        out(f"{'in-process lockstep sim, FTSS, readable':44s} real-time factor {r['realtime_factor']:.1f}x  ({per})")
+        if compiled.available():
+            r = res["sim_compiled"] = bench_sim(z["sim_compiled"], "compiled", z["repeats"])
+            per = ", ".join(f"{x['simulated_s']:g} s: {x['us_per_step']:.2f} µs/step" for x in r["runs"])
+            out(f"{'in-process lockstep sim, FTSS, compiled':44s} real-time factor {r['realtime_factor']:.0f}x  "
+                f"(median {r['us_per_period_median']:.2f} µs per period; {per})")
+            r = res["simulate_process"] = bench_simulate_process(z["process_s"])
+            out(f"{'airship-fc simulate, whole process':44s} {r['process_wall_s']:.2f} s for {r['simulated_s']:.0f} "
+                f"simulated s (loop {r['loop_wall_s']:.2f} s, real-time factor {r['realtime_factor']:.0f}x)")
     if want("mavlink"):
         r = res["mavlink_lockstep"] = bench_mavlink_lockstep(z["mavlink_s"])
         out(f"{'lockstep over MAVLink/UDP, 2 processes':44s} real-time factor {r['realtime_factor']:.1f}x "
