@@ -252,9 +252,13 @@ def test_a_dask_cluster_on_loopback_flies_the_same_rows_as_the_local_pool(local_
         assert doc["sessions"][0]["where"] == address and doc["runs_stored"] == 24, r.stderr
         assert _deterministic(read_parquet(tmp_path / "dask" / "results.parquet")) == _deterministic(rows)
     finally:
-        for p in reversed(procs):  # the workers, then the scheduler
+        for p in reversed(procs):  # the workers, then the scheduler; none is left behind
             p.terminate()
-            p.wait(timeout=60)
+            try:
+                p.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
 
 
 def test_an_unreachable_scheduler_is_a_clear_error(tmp_path):
