@@ -18,6 +18,7 @@ from airship_fc.campaign.report import (
     write_report,
 )
 from airship_fc.campaign.spec import load_spec
+from airship_fc.errors import AirshipFcError
 
 __all__ = ["run_campaign", "load_spec"]
 log = logging.getLogger(__name__)
@@ -27,6 +28,11 @@ def run_campaign(spec_path, out: Path, runs: int | None = None, workers: int | N
                  scheduler: str | None = None, batch: int = 1, quiet: bool = False) -> dict:
     """Fly (or continue) the campaign of ``spec_path`` into ``out`` and write its results;
     returns campaign.json's document."""
+    try:
+        import pyarrow  # noqa: F401 - before any flight, not after hours of them
+    except ImportError:
+        raise AirshipFcError("airship-fc campaign writes results.parquet with pyarrow: "
+                             "pip install 'airship_fc[campaign]'") from None
     spec = load_spec(spec_path, runs)
     rows, found = execute(spec, out, workers, scheduler, batch, quiet)
     t0 = time.perf_counter()
