@@ -87,6 +87,9 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="fly on this Dask scheduler's workers instead of local processes")
     c.add_argument("--batch", type=int, default=1, help="runs per task (default 1)")
+    c.add_argument("--report-only", action="store_true",
+                   help="fly nothing: write results.parquet, campaign.json, report.md and the figures of the runs "
+                        "stored in --out (also those another version of airship_fc flew)")
     add_verbosity_arguments(c, "no progress bar; warnings and errors only")
     cb = sub.add_parser("check-bounds", help="is the scenario's bound schedule achievable with its actuators? "
                                              "(exit 0 yes, 1 another is proposed, 2 no)")
@@ -145,7 +148,8 @@ def _campaign(args) -> int:
         v = getattr(args, name)
         if v is not None and v < 1:
             raise AirshipFcError(f"--{name} must be >= 1, got {v}")
-    doc = run_campaign(args.spec, args.out, args.runs, args.workers, args.scheduler, args.batch, args.quiet)
+    doc = run_campaign(args.spec, args.out, args.runs, args.workers, args.scheduler, args.batch, args.quiet,
+                       args.report_only)
     print(f"wrote {args.out / 'results.parquet'}, {args.out / 'campaign.json'} and {args.out / 'report.md'}: "
           f"{doc['runs_stored']} runs, {doc['failed']} failed, {doc['crashed']} crashed, aggregate real-time factor "
           f"{doc['aggregate_realtime_factor'] or 0:.0f}")

@@ -105,59 +105,172 @@ def _disturbance(kind, rows, freq, gust, t, out):
         out[i] = d[i] if g == 0.0 else d[i] + g * gust[i]
 
 
+def _reference(rose, t, r0, r1, r2) -> bool:
+    """RoseTrajectory.evaluate(t) into the rows y_c, ẏ_c, ÿ_c; False where eq. (62) is undefined."""
+    p, v, a, j = rose_derivatives(rose[0], rose[1], rose[2], rose[3], rose[4], t)
+    if v[0] * v[0] + v[1] * v[1] < 1e-12:
+        return False
+    th, thd, thdd, ps, psd, psdd = attitude_reference(v, a, j)
+    r0[0], r0[1], r0[2], r0[3], r0[4], r0[5] = p[0], p[1], p[2], 0.0, th, ps
+    r1[0], r1[1], r1[2], r1[3], r1[4], r1[5] = v[0], v[1], v[2], 0.0, thd, psd
+    r2[0], r2[1], r2[2], r2[3], r2[4], r2[5] = a[0], a[1], a[2], 0.0, thdd, psdd
+    return True
+
+
+def _frame(q, R, Ri, y_dot, rdot_x):
+    """FrameTerms.update: R, R⁻¹, ẏ = R x, Ṙ x for the state q; returns (sφ, cφ, sθ, cθ)."""
+    sf, cf = math.sin(q[3]), math.cos(q[3])
+    st, ct = math.sin(q[4]), math.cos(q[4])
+    sp, cp = math.sin(q[5]), math.cos(q[5])
+    u, vv, w, pp, qq, rr = q[6], q[7], q[8], q[9], q[10], q[11]
+    z00, z01, z02, z10, z11, z12, z20, z21, z22 = rot_zeta_entries(sf, cf, st, ct, sp, cp)
+    R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1], R[2, 2] = (z00, z01, z02, z10, z11,
+                                                                                   z12, z20, z21, z22)
+    R[3, 4], R[3, 5], R[4, 4], R[4, 5], R[5, 4], R[5, 5] = rot_gamma_entries(sf, cf, st, ct)
+    Ri[0, 0], Ri[0, 1], Ri[0, 2], Ri[1, 0], Ri[1, 1], Ri[1, 2], Ri[2, 0], Ri[2, 1], Ri[2, 2] = (
+        z00, z10, z20, z01, z11, z21, z02, z12, z22)
+    Ri[3, 5], Ri[4, 4], Ri[4, 5], Ri[5, 4], Ri[5, 5] = rot_gamma_inv_entries(sf, cf, st, ct)
+    y_dot[0] = z00 * u + z01 * vv + z02 * w
+    y_dot[1] = z10 * u + z11 * vv + z12 * w
+    y_dot[2] = z20 * u + z21 * vv + z22 * w
+    phi_dot, theta_dot, psi_dot = euler_rates(sf, cf, st, ct, pp, qq, rr)
+    y_dot[3], y_dot[4], y_dot[5] = phi_dot, theta_dot, psi_dot
+    cx, cy, cz = qq * w - rr * vv, rr * u - pp * w, pp * vv - qq * u  # Ṙ_ζ v = R_ζ (ω × v), eq. (17)
+    rdot_x[0] = z00 * cx + z01 * cy + z02 * cz
+    rdot_x[1] = z10 * cx + z11 * cy + z12 * cz
+    rdot_x[2] = z20 * cx + z21 * cy + z22 * cz
+    rdot_x[3], rdot_x[4], rdot_x[5] = euler_rate_derivative_times_omega(sf, cf, st, ct, phi_dot, theta_dot, qq, rr)
+    return sf, cf, st, ct
+
+
+def _estimate(obs_kind, op, obs_state, e2, F, dt, RMinv, MRinv, tmp, lumped_a, dh) -> None:
+    """observer.estimate(ctx) into δ̂ (``dh``). ``obs_state``: paper [ê2, ŝ1, s1_prev, e2_prev,
+    F_prev, drive_prev, τ_prev (6 each), has_prev]; accel-free [z1, z2, err (6 each), has_z1]."""
+    if obs_kind == 0:
+        if obs_state[42] == 0.0:  # the first step: no difference yet, δ̂ = 0
+            for i in range(6):
+                obs_state[12 + i] = e2[i] - obs_state[i]  # s1_prev = e2 - ê2
+                dh[i] = 0.0
+            return
+        _matvec6(RMinv, obs_state[36:42], tmp)
+        e2_hat, s1_hat, s1, lumped = paper_ftsdo_update(
+            e2, F, tmp, obs_state[18:24], obs_state[24:30], obs_state[30:36], obs_state[0:6], obs_state[6:12],
+            obs_state[12:18], op[0], op[1], dt, op[2], op[3], op[4], op[5], op[6], op[7])
+        for i in range(6):
+            obs_state[i], obs_state[6 + i], obs_state[12 + i] = e2_hat[i], s1_hat[i], s1[i]
+            lumped_a[i] = lumped[i]
+        _matvec6(MRinv, lumped_a, dh)
+        return
+    if obs_state[18] == 0.0:
+        for i in range(6):
+            obs_state[i] = e2[i]
+        obs_state[18] = 1.0
+    for i in range(6):
+        obs_state[12 + i] = e2[i] - obs_state[i]
+    _matvec6(MRinv, obs_state[6:12], dh)
+
+
+def _advance_observer(obs_kind, op, obs_state, e2, F, tau, dt, RMinv, tmp) -> None:
+    """observer.advance(ctx, τ_applied)."""
+    _matvec6(RMinv, tau, tmp)
+    if obs_kind == 0:
+        for i in range(6):
+            obs_state[18 + i], obs_state[24 + i], obs_state[30 + i], obs_state[36 + i] = e2[i], F[i], tmp[i], tau[i]
+        obs_state[42] = 1.0
+        return
+    z1_dot, z2_dot = accel_free_rates(obs_state[12:18], F, tmp, obs_state[6:12].copy(), op[0], op[1], op[2], op[3],
+                                      op[4], op[5], op[6])
+    for i in range(6):
+        obs_state[i] = obs_state[i] + dt * z1_dot[i]
+        obs_state[6 + i] = obs_state[6 + i] + dt * z2_dot[i]
+
+
+def _acceleration(law_kind, lp, law_tuples, law_state, t, e1, e2, F, r2, wl, wdl, wddl, acc_a) -> None:
+    """law.command(ctx, δ̂) before ``M R⁻¹ acc - δ̂``: the acceleration ``acc_a``. ``law_state``:
+    PID [integral 6, t_prev, has_t_prev]."""
+    if law_kind == 0:
+        e2s, e2s_dot, xi1, xi2, om, omd, psi1, psi1d, viol = ftss_virtual_control(
+            e1.copy(), e2, wl, wdl, wddl, lp[0], lp[1], lp[2], lp[3], lp[8])
+        acc = ftss_acceleration(e2s_dot, xi2, F, lp[4], lp[5], lp[6], lp[7], lp[8])
+        for i in range(6):
+            acc_a[i] = acc[i]
+    elif law_kind == 1:
+        acc_a[:] = ft_acceleration(e1, e2, F, lp[0], lp[1], lp[2], lp[3], lp[4], lp[5])
+    elif law_kind == 2:
+        acc_a[:] = sm_acceleration(e1, e2, F, lp[0], lp[1], lp[2], lp[3])
+    else:
+        dt_pid = 0.0 if law_state[7] == 0.0 else t - law_state[6]
+        law_state[6], law_state[7] = t, 1.0
+        pos_p, vel_p, vel_i, vel_imax, vel_max = law_tuples
+        acc = pid_acceleration(e1, e2, r2, law_state[0:6], dt_pid, False, pos_p, vel_p, vel_i, vel_imax, vel_max,
+                               lp[0])
+        for i in range(6):
+            acc_a[i] = acc[i]
+
+
+def _plant_period(q, step_index, sub, h, tau, dist_kind, dist_rows, dist_freq, gust, consts, minv, g0, gm, g1, dd,
+                  qs, qn) -> int:
+    """Plant.advance(τ, sub): RK4, τ held, δ at every stage; 0, or 1 (non-finite) / 2 (pitch)."""
+    hh, h6 = 0.5 * h, h / 6.0
+    for n in range(sub):
+        ts = step_index[0] * h
+        if n == 0:
+            _disturbance(dist_kind, dist_rows, dist_freq, gust, ts, dd)
+            for i in range(6):
+                g0[i] = tau[i] + dd[i]
+        else:  # τ + δ at the end of one step is τ + δ at the start of the next
+            g0[:] = g1
+        _disturbance(dist_kind, dist_rows, dist_freq, gust, ts + hh, dd)
+        for i in range(6):
+            gm[i] = tau[i] + dd[i]
+        _disturbance(dist_kind, dist_rows, dist_freq, gust, (step_index[0] + 1) * h, dd)
+        for i in range(6):
+            g1[i] = tau[i] + dd[i]
+        k1 = still_air_derivative(consts, minv, q, g0)
+        for i in range(12):
+            qs[i] = q[i] + hh * k1[i]
+        k2 = still_air_derivative(consts, minv, qs, gm)
+        for i in range(12):
+            qs[i] = q[i] + hh * k2[i]
+        k3 = still_air_derivative(consts, minv, qs, gm)
+        for i in range(12):
+            qs[i] = q[i] + h * k3[i]
+        k4 = still_air_derivative(consts, minv, qs, g1)
+        for i in range(12):
+            qn[i] = q[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+        q[:] = qn
+        step_index[0] += 1
+    q[5] = wrap_angle(q[5])
+    total = 0.0
+    for i in range(12):
+        total += q[i]
+    if not math.isfinite(total):
+        return 1
+    if abs(q[4]) >= MAX_PITCH_RAD:
+        return 2
+    return 0
+
+
 def _loop(k0, k1, dt, sub, h, q, step_index, rose, bound_rows, origin_k,
           law_kind, lp, law_tuples, law_state, obs_kind, op, obs_state,
           dist_kind, dist_rows, dist_freq, gust, consts_nom, minv_nom, M, Minv, consts_truth, minv_truth,
           Y, X, YR, YRD, E1, E2, W, TAU, D, DH, VIOL):
-    """Periods ``k0 .. k1-1``. Returns (status, k): 0 when done, else :data:`STATUS`'s code at step k.
-
-    ``law_state``: FTSS -, PID [integral 6, t_prev, has_t]; ``obs_state``: paper [ê2, ŝ1, s1_prev,
-    e2_prev, F_prev, drive_prev, τ_prev (6 each), has_prev], accel-free [z1, z2, err, has_z1]."""
-    R = np.zeros((6, 6))
-    Ri = np.zeros((6, 6))
-    R[3, 3] = 1.0
-    Ri[3, 3] = 1.0
-    RMinv = np.empty((6, 6))
-    MRinv = np.empty((6, 6))
-    y_dot, rdot_x, e1, e2, F, net = (np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty(6),
-                                     np.empty(6))
-    tau, dh, tmp, acc_a = np.empty(6), np.empty(6), np.empty(6), np.empty(6)
-    r0, r1, r2 = np.empty(6), np.empty(6), np.empty(6)
-    g0, gm, g1, dd, qs, qn = np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty(12), np.empty(12)
-    hh, h6 = 0.5 * h, h / 6.0
+    """Periods ``k0 .. k1-1`` of simulation._fly_exact: one Controller.step on the truth, the
+    record, one Plant.advance. Returns (status, k): 0 when done, else :data:`STATUS`'s code at k."""
+    R, Ri = np.zeros((6, 6)), np.zeros((6, 6))
+    R[3, 3] = Ri[3, 3] = 1.0
+    RMinv, MRinv = np.empty((6, 6)), np.empty((6, 6))
+    work = np.empty((17, 6))  # the period's 6-vectors, one row each
+    y_dot, rdot_x, e1, e2, F, net, tau, dh, tmp, acc_a = (work[0], work[1], work[2], work[3], work[4], work[5],
+                                                           work[6], work[7], work[8], work[9])
+    r0, r1, r2, g0, gm, g1, dd = work[10], work[11], work[12], work[13], work[14], work[15], work[16]
+    qs, qn = np.empty(12), np.empty(12)
     for k in range(k0, k1):
         t = k * dt
-        # -- the reference (RoseTrajectory.evaluate) --
-        p, v, a, j = rose_derivatives(rose[0], rose[1], rose[2], rose[3], rose[4], t)
-        if v[0] * v[0] + v[1] * v[1] < 1e-12:
+        if not _reference(rose, t, r0, r1, r2):
             return 3, k
-        th, thd, thdd, ps, psd, psdd = attitude_reference(v, a, j)
-        r0[0], r0[1], r0[2], r0[3], r0[4], r0[5] = p[0], p[1], p[2], 0.0, th, ps
-        r1[0], r1[1], r1[2], r1[3], r1[4], r1[5] = v[0], v[1], v[2], 0.0, thd, psd
-        r2[0], r2[1], r2[2], r2[3], r2[4], r2[5] = a[0], a[1], a[2], 0.0, thdd, psdd
-        # -- the frame terms (FrameTerms.update) --
-        sf, cf = math.sin(q[3]), math.cos(q[3])
-        st, ct = math.sin(q[4]), math.cos(q[4])
-        sp, cp = math.sin(q[5]), math.cos(q[5])
-        u, vv, w, pp, qq, rr = q[6], q[7], q[8], q[9], q[10], q[11]
-        z00, z01, z02, z10, z11, z12, z20, z21, z22 = rot_zeta_entries(sf, cf, st, ct, sp, cp)
-        R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1], R[2, 2] = (z00, z01, z02, z10, z11,
-                                                                                       z12, z20, z21, z22)
-        R[3, 4], R[3, 5], R[4, 4], R[4, 5], R[5, 4], R[5, 5] = rot_gamma_entries(sf, cf, st, ct)
-        Ri[0, 0], Ri[0, 1], Ri[0, 2], Ri[1, 0], Ri[1, 1], Ri[1, 2], Ri[2, 0], Ri[2, 1], Ri[2, 2] = (
-            z00, z10, z20, z01, z11, z21, z02, z12, z22)
-        Ri[3, 5], Ri[4, 4], Ri[4, 5], Ri[5, 4], Ri[5, 5] = rot_gamma_inv_entries(sf, cf, st, ct)
-        y_dot[0] = z00 * u + z01 * vv + z02 * w
-        y_dot[1] = z10 * u + z11 * vv + z12 * w
-        y_dot[2] = z20 * u + z21 * vv + z22 * w
-        phi_dot, theta_dot, psi_dot = euler_rates(sf, cf, st, ct, pp, qq, rr)
-        y_dot[3], y_dot[4], y_dot[5] = phi_dot, theta_dot, psi_dot
-        cx, cy, cz = qq * w - rr * vv, rr * u - pp * w, pp * vv - qq * u
-        rdot_x[0] = z00 * cx + z01 * cy + z02 * cz
-        rdot_x[1] = z10 * cx + z11 * cy + z12 * cz
-        rdot_x[2] = z20 * cx + z21 * cy + z22 * cz
-        rdot_x[3], rdot_x[4], rdot_x[5] = euler_rate_derivative_times_omega(sf, cf, st, ct, phi_dot, theta_dot, qq, rr)
-        # -- errors and bound (Controller.step) --
+        sf, cf, st, ct = _frame(q, R, Ri, y_dot, rdot_x)
+        # errors and bound (Controller.step)
         for i in range(6):
             e1[i] = q[i] - r0[i]
         e1[3], e1[4], e1[5] = wrap_angle(e1[3]), wrap_angle(e1[4]), wrap_angle(e1[5])
@@ -170,129 +283,33 @@ def _loop(k0, k1, dt, sub, h, q, step_index, rose, bound_rows, origin_k,
             e2[i] = y_dot[i] - r1[i]
         _matmul6(R, Minv, RMinv)
         _matmul6(M, Ri, MRinv)
-        f, n = forces_trig(consts_nom, sf, cf, st, ct, u, vv, w, pp, qq, rr, 0.0, 0.0, 0.0)
+        f, n = forces_trig(consts_nom, sf, cf, st, ct, q[6], q[7], q[8], q[9], q[10], q[11], 0.0, 0.0, 0.0)
         for i in range(6):
             net[i] = f[i] - n[i]
         _matvec6(RMinv, net, tmp)
         for i in range(6):
             F[i] = tmp[i] + rdot_x[i] - r2[i]  # eq. (24)
-        # -- the observer's estimate --
-        if obs_kind == 0:
-            if obs_state[42] == 0.0:
-                for i in range(6):
-                    obs_state[12 + i] = e2[i] - obs_state[i]  # s1_prev = e2 - ê2
-                    dh[i] = 0.0
-            else:
-                _matvec6(RMinv, obs_state[36:42], tmp)
-                e2_hat, s1_hat, s1, lumped = paper_ftsdo_update(
-                    e2, F, tmp, obs_state[18:24], obs_state[24:30], obs_state[30:36], obs_state[0:6],
-                    obs_state[6:12], obs_state[12:18], op[0], op[1], dt, op[2], op[3], op[4], op[5], op[6], op[7])
-                for i in range(6):
-                    obs_state[i], obs_state[6 + i], obs_state[12 + i] = e2_hat[i], s1_hat[i], s1[i]
-                    acc_a[i] = lumped[i]
-                _matvec6(MRinv, acc_a, dh)
-        else:
-            if obs_state[18] == 0.0:
-                for i in range(6):
-                    obs_state[i] = e2[i]
-                obs_state[18] = 1.0
-            for i in range(6):
-                obs_state[12 + i] = e2[i] - obs_state[i]
-            _matvec6(MRinv, obs_state[6:12], dh)
-        # -- the law --
-        if law_kind == 0:
-            e2s, e2s_dot, xi1, xi2, om, omd, psi1, psi1d, viol = ftss_virtual_control(
-                e1.copy(), e2, wl, wdl, wddl, lp[0], lp[1], lp[2], lp[3], lp[8])
-            acc = ftss_acceleration(e2s_dot, xi2, F, lp[4], lp[5], lp[6], lp[7], lp[8])
-            for i in range(6):
-                acc_a[i] = acc[i]
-        elif law_kind == 1:
-            acc_a[:] = ft_acceleration(e1, e2, F, lp[0], lp[1], lp[2], lp[3], lp[4], lp[5])
-        elif law_kind == 2:
-            acc_a[:] = sm_acceleration(e1, e2, F, lp[0], lp[1], lp[2], lp[3])
-        else:
-            dt_pid = 0.0 if law_state[7] == 0.0 else t - law_state[6]
-            law_state[6], law_state[7] = t, 1.0
-            pos_p, vel_p, vel_i, vel_imax, vel_max = law_tuples
-            acc = pid_acceleration(e1, e2, r2, law_state[0:6], dt_pid, False, pos_p, vel_p, vel_i, vel_imax,
-                                   vel_max, lp[0])
-            for i in range(6):
-                acc_a[i] = acc[i]
+        _estimate(obs_kind, op, obs_state, e2, F, dt, RMinv, MRinv, tmp, acc_a, dh)
+        _acceleration(law_kind, lp, law_tuples, law_state, t, e1, e2, F, r2, wl, wdl, wddl, acc_a)
         _matvec6(MRinv, acc_a, tau)
         fin = 0.0
         for i in range(6):
-            if law_kind != 3:
+            if law_kind != 3:  # PID uses no δ̂
                 tau[i] = tau[i] - dh[i]
             fin += tau[i]
         if not math.isfinite(fin):
-            tau[:] = 0.0
-        # -- the observer's advance under the applied wrench --
-        if obs_kind == 0:
-            _matvec6(RMinv, tau, tmp)
-            for i in range(6):
-                obs_state[18 + i], obs_state[24 + i], obs_state[30 + i], obs_state[36 + i] = e2[i], F[i], tmp[i], \
-                    tau[i]
-            obs_state[42] = 1.0
-        else:
-            _matvec6(RMinv, tau, tmp)
-            z1_dot, z2_dot = accel_free_rates(obs_state[12:18], F, tmp, obs_state[6:12].copy(), op[0], op[1], op[2],
-                                              op[3], op[4], op[5], op[6])
-            for i in range(6):
-                obs_state[i] = obs_state[i] + dt * z1_dot[i]
-                obs_state[6 + i] = obs_state[6 + i] + dt * z2_dot[i]
-        # -- the record (simulation._fly_exact) --
+            tau[:] = 0.0  # never a NaN wrench (ctx.command_fault)
+        _advance_observer(obs_kind, op, obs_state, e2, F, tau, dt, RMinv, tmp)
+        # the record (simulation._fly_exact)
         _disturbance(dist_kind, dist_rows, dist_freq, gust, t, dd)
         for i in range(6):
-            Y[k, i] = q[i]
-            X[k, i] = q[6 + i]
-            YR[k, i] = r0[i]
-            YRD[k, i] = r1[i]
-            E1[k, i] = e1[i]
-            E2[k, i] = e2[i]
-            W[k, i] = wl[i]
-            TAU[k, i] = tau[i]
-            D[k, i] = dd[i]
-            DH[k, i] = dh[i]
+            Y[k, i], X[k, i], YR[k, i], YRD[k, i] = q[i], q[6 + i], r0[i], r1[i]
+            E1[k, i], E2[k, i], W[k, i], TAU[k, i], D[k, i], DH[k, i] = e1[i], e2[i], wl[i], tau[i], dd[i], dh[i]
         VIOL[k] = ne >= MAX_NORMALIZED_ERROR
-        # -- the truth plant (Plant.advance): RK4, τ held, δ at every stage --
-        first = True
-        for _ in range(sub):
-            ts = step_index[0] * h
-            if first:
-                _disturbance(dist_kind, dist_rows, dist_freq, gust, ts, dd)
-                for i in range(6):
-                    g0[i] = tau[i] + dd[i]
-                first = False
-            else:
-                g0[:] = g1
-            _disturbance(dist_kind, dist_rows, dist_freq, gust, ts + hh, dd)
-            for i in range(6):
-                gm[i] = tau[i] + dd[i]
-            _disturbance(dist_kind, dist_rows, dist_freq, gust, (step_index[0] + 1) * h, dd)
-            for i in range(6):
-                g1[i] = tau[i] + dd[i]
-            k1_ = still_air_derivative(consts_truth, minv_truth, q, g0)
-            for i in range(12):
-                qs[i] = q[i] + hh * k1_[i]
-            k2_ = still_air_derivative(consts_truth, minv_truth, qs, gm)
-            for i in range(12):
-                qs[i] = q[i] + hh * k2_[i]
-            k3_ = still_air_derivative(consts_truth, minv_truth, qs, gm)
-            for i in range(12):
-                qs[i] = q[i] + h * k3_[i]
-            k4_ = still_air_derivative(consts_truth, minv_truth, qs, g1)
-            for i in range(12):
-                qn[i] = q[i] + h6 * (k1_[i] + 2.0 * (k2_[i] + k3_[i]) + k4_[i])
-            q[:] = qn
-            step_index[0] += 1
-        q[5] = wrap_angle(q[5])
-        total = 0.0
-        for i in range(12):
-            total += q[i]
-        if not math.isfinite(total):
-            return 1, k
-        if abs(q[4]) >= MAX_PITCH_RAD:
-            return 2, k
+        status = _plant_period(q, step_index, sub, h, tau, dist_kind, dist_rows, dist_freq, gust, consts_truth,
+                               minv_truth, g0, gm, g1, dd, qs, qn)
+        if status:
+            return status, k
     return 0, k1
 
 

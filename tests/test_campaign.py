@@ -176,6 +176,23 @@ def test_a_second_run_of_the_command_flies_nothing_and_a_foreign_folder_is_refus
     assert other.returncode == 2 and "another --out" in other.stderr
 
 
+def test_a_campaign_flown_by_other_flight_code_is_refused_but_its_report_can_be_written_again(local_run, tmp_path):
+    out, rows = local_run
+    old = tmp_path / "old"
+    old.mkdir()
+    lines = (out / "rows.jsonl").read_text().splitlines()
+    head = json.loads(lines[0])
+    head["code_sha256"] = "0" * 64  # as if an earlier airship_fc had flown it
+    (old / "rows.jsonl").write_text("\n".join([json.dumps(head)] + lines[1:]) + "\n")
+    refused = _campaign(_spec(tmp_path), "--out", old, check=False)
+    assert refused.returncode == 2 and "other settings or flight code" in refused.stderr
+    r = _campaign(_spec(tmp_path), "--out", old, "--report-only")
+    assert "flown by other flight code (000000000000)" in r.stderr
+    assert _deterministic(read_parquet(old / "results.parquet")) == _deterministic(rows)
+    assert json.loads((old / "campaign.json").read_text())["code_sha256"] == "0" * 64
+    assert "| 000-" in (old / "report.md").read_text()
+
+
 def test_more_draws_extend_a_campaign_and_keep_the_runs_flown(local_run, tmp_path):
     out, rows = local_run
     ext = tmp_path / "ext"

@@ -51,13 +51,20 @@ def write_documents(spec: CampaignSpec, plan: list[Run], out: Path) -> dict[str,
     return docs
 
 
-def stored_rows(spec: CampaignSpec, out: Path) -> tuple[list[dict], dict]:
+def stored_rows(spec: CampaignSpec, out: Path, any_code: bool = False) -> tuple[list[dict], dict]:
     """The runs in the journal (first of each id) and what reading it found (torn lines,
-    duplicates, sessions)."""
+    duplicates, sessions, the flight code that flew them). ``any_code``: a journal of this
+    campaign flown by other flight code is read too (to write its report again)."""
     path = out / JOURNAL
     if not path.exists() or path.stat().st_size == 0:
-        return [], {"torn": 0, "duplicates": 0, "sessions": []}
-    lines, torn = read_journal(path, header(spec), "campaign")
+        return [], {"torn": 0, "duplicates": 0, "sessions": [], "code_sha256": None}
+    code = [None]
+
+    def same(head, mine):
+        code[0] = head.get("code_sha256")
+        return head == mine or (any_code and head.get("campaign") == mine["campaign"])
+
+    lines, torn = read_journal(path, header(spec), "campaign", same)
     rows, seen, dup, sessions = [], set(), 0, []
     for line in lines:
         if "session" in line:
@@ -67,16 +74,28 @@ def stored_rows(spec: CampaignSpec, out: Path) -> tuple[list[dict], dict]:
         else:
             seen.add(line.get("id"))
             rows.append(line)
-    return rows, {"torn": torn, "duplicates": dup, "sessions": sessions}
+    return rows, {"torn": torn, "duplicates": dup, "sessions": sessions, "code_sha256": code[0]}
 
 
 def execute(spec: CampaignSpec, out: Path, workers: int | None = None, scheduler: str | None = None,
-            batch: int = 1, quiet: bool = False) -> tuple[list[dict], dict]:
-    """Fly the runs of the plan not yet in ``out``'s journal; returns (every stored row of the
-    plan, in plan order; what happened: counts and this session's record)."""
+            batch: int = 1, quiet: bool = False, report_only: bool = False) -> tuple[list[dict], dict]:
+    """Fly the runs of the plan not yet in ``out``'s journal (none with ``report_only``);
+    returns (every stored row of the plan, in plan order; what happened: counts and this
+    session's record)."""
     t0 = time.perf_counter()
-    out.mkdir(parents=True, exist_ok=True)
     plan = spec.plan()
+    order = {r.id: i for i, r in enumerate(plan)}
+    if report_only:
+        if not (out / JOURNAL).exists():
+            raise AirshipFcError(f"{out / JOURNAL} does not exist: nothing to report")
+        rows, found = stored_rows(spec, out, any_code=True)
+        if found["code_sha256"] != header(spec)["code_sha256"]:
+            log.warning("%s was flown by other flight code (%s); its report is written as it was flown",
+                        out / JOURNAL, str(found["code_sha256"])[:12])
+        done = {r["id"] for r in rows}
+        rows = sorted((r for r in rows if r["id"] in order), key=lambda r: order[r["id"]])
+        return rows, {**found, "this_session": None, "stored_outside_plan": len(done - set(order))}
+    out.mkdir(parents=True, exist_ok=True)
     rows, found = stored_rows(spec, out)
     done = {r["id"] for r in rows}
     todo = [r for r in plan if r.id not in done]
@@ -108,7 +127,6 @@ def execute(spec: CampaignSpec, out: Path, workers: int | None = None, scheduler
             append(fh, {"session": session})
             found["sessions"].append(session)
     bar.close()
-    order = {r.id: i for i, r in enumerate(plan)}
     rows = sorted((r for r in rows if r["id"] in order), key=lambda r: order[r["id"]])
     return rows, {**found, "this_session": session, "stored_outside_plan": len(done - set(order))}
 

@@ -34,9 +34,10 @@ def flight_code_sha256() -> str:
     return h.hexdigest()
 
 
-def read_journal(path: Path, header: dict, what: str = "journal") -> tuple[list[dict], int]:
+def read_journal(path: Path, header: dict, what: str = "journal", same=None) -> tuple[list[dict], int]:
     """The lines after the header of ``path`` and the number of torn lines dropped. Refused
-    (AirshipFcError) when its header is not ``header``."""
+    (AirshipFcError) when its header is not ``header`` (or, with ``same(head, header)``, when
+    that says they differ)."""
     data = path.read_bytes()
     if data and not data.endswith(b"\n"):
         with open(path, "r+b") as fh:
@@ -48,7 +49,7 @@ def read_journal(path: Path, header: dict, what: str = "journal") -> tuple[list[
         head = json.loads(lines[0])
     except json.JSONDecodeError:
         head = None
-    if head != header:
+    if not (head == header if same is None else isinstance(head, dict) and same(head, header)):
         raise AirshipFcError(f"{path} is a {what} with other settings or flight code; use another --out")
     rows, torn = [], 0
     for line in lines[1:]:

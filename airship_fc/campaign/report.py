@@ -120,6 +120,7 @@ def campaign_json(spec: CampaignSpec, rows: list[dict], found: dict, summary: di
         "simulated_s": float(sum(r.get("duration_s") or 0.0 for r in rows)),
         # over the sessions that ended; a session killed part-way leaves its runs but not its wall time
         "aggregate_realtime_factor": sim / wall if wall > 0 else None,
+        "code_sha256": found.get("code_sha256"),  # the flight code that flew the stored runs
         "sessions": sessions,
         "runs_from_killed_sessions": len(rows) - sum(s["flown"] for s in sessions),
         "journal": {"torn_lines_dropped": found["torn"], "duplicates_dropped": found["duplicates"],
