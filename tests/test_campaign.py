@@ -284,3 +284,14 @@ def test_an_unreachable_scheduler_is_a_clear_error(tmp_path):
     r = _campaign(_spec(tmp_path), "--out", tmp_path / "o", "--scheduler", f"tcp://127.0.0.1:{free_port()}",
                   check=False)
     assert r.returncode == 2 and "cannot reach the Dask scheduler" in r.stderr
+
+
+@pytest.mark.parametrize("name, runs", [("campaign_example.toml", 200), ("campaign_paper.toml", 60)])
+def test_the_shipped_specs_load_and_every_run_of_them_is_a_valid_scenario(name, runs):
+    spec = load_spec(PAPER.parent / name)
+    plan = spec.plan()
+    assert len(plan) == runs and {r.law for r in plan} == set(spec.laws)
+    from airship_fc.campaign.spec import check_document
+
+    for run in plan[::len(spec.laws)]:  # every draw
+        check_document(spec.document(run), run.id)
