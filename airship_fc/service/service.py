@@ -680,13 +680,18 @@ class ControlService:
             except Exception as exc:  # a bug on the control path: the safe setpoint, failsafe, said loudly
                 tau, mask = self._internal_error(exc)
             self.send_setpoint(k_ref, tau, mask)
+            if state is not None and self.estimation is None:  # with sensors the state is made per period
+                self.latency.add(time.monotonic() - state.received_s)
+            if self._stepped:  # the step's consequences, once its setpoint is on its way
+                try:
+                    self._stepped_bookkeeping(k_ref, state, tau)
+                except Exception as exc:  # a bug: as on the control path (failsafe from the next period)
+                    self._internal_error(exc)
             if self.estimation is not None and state is not None:
                 # what the vehicle applies from the state's step on (and δ̂ if the law ran)
                 self.estimation.applied(state.step, tau, self.controller.delta_hat if self._stepped else None,
                                         self.wind.wind_ned)
             self.compute.add(time.perf_counter() - c0)
-            if state is not None and self.estimation is None:  # with sensors the state is made per period
-                self.latency.add(time.monotonic() - state.received_s)
         self._after_step(k_ref)
 
     def warm_up(self) -> None:
@@ -762,8 +767,16 @@ class ControlService:
         except InvalidStateError:
             self._publish_events(self.modes.controller_refused_state())
             return np.zeros(6), ALL_AXES_VALID
-        ctx = ctrl.ctx
         self._stepped = True
+        return tau, ALL_AXES_VALID
+
+    def _stepped_bookkeeping(self, k_ref: int, state: VehicleState, tau: np.ndarray) -> None:
+        """After a period's setpoint is sent: the mission's progress, the mode machine's verdict
+        on the step (a violation, saturation, a command fault: in force from the next period),
+        the flight record. Nothing here changes the setpoint just sent, so the vehicle does not
+        wait for it."""
+        ctrl = self.controller
+        ctx = ctrl.ctx
         self._mission_events(self.mission_flight.update(ctx.t, state.y[:3].tolist()))
         events, rearm = self.modes.step(StepOutcome(ctx.t, ctx.violation, ctx.normalized_error, ctx.saturated,
                                                     ctx.command_fault))
@@ -778,7 +791,6 @@ class ControlService:
                             **({} if self.actuation is None else {
                                 "commands": self.actuation.commands.copy(), "demand": ctx.demand.copy(),
                                 "unmet": bool(self.actuation.unmet)}))
-        return tau, ALL_AXES_VALID
 
     def send_setpoint(self, step: int, tau: np.ndarray, mask: int) -> None:
         if not all(math.isfinite(v) for v in tau):  # never: the controller guarantees it; still, never send it
