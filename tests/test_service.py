@@ -332,26 +332,18 @@ def test_port_in_use_and_unreachable_vehicle_are_clear_errors():
     assert rc == 2 and "no MAVLink vehicle heard" in err and "connection refused" in err and "Traceback" not in err
 
 
-@pytest.mark.parametrize("extra", [(), ("--busy-poll-ms", "2")])
-def test_real_time_flight_with_the_sitl_converges_inside_the_bounds(tmp_path, extra):
+def test_real_time_flight_with_the_sitl_converges_inside_the_bounds(tmp_path):
     """SITL and service each on their own real-time clock (100 Hz), state and setpoints
-    crossing UDP asynchronously: the default real-time observer keeps the loop stable. With busy
-    polling the states are read by the polling loop (after the warm-up), and the flight is the same."""
+    crossing UDP asynchronously: the default real-time observer keeps the loop stable."""
     port = free_port()
     sitl = start_sitl(port, "--duration", "60")
-    fc = start_service(port, "--duration", "10", "--record", str(tmp_path / "rec.npz"), *extra)
+    fc = start_service(port, "--duration", "10", "--record", str(tmp_path / "rec.npz"))
     rc, out, err = finish(fc)
     sitl.terminate()
     finish(sitl)
     assert rc == 0, err
     s = summary(out)
     assert s["observer"] == "accel-free" and s["mode"] == "tracking" and s["failsafe_events"] == []
-    poll = s["busy_poll"]
-    if extra:
-        assert poll["ms"] == 2.0 and poll["warm_up_errors"] == 0
-        assert poll["served_while_polling"] > 0.5 * s["steps"], poll
-    else:
-        assert poll["periods_polled"] == 0
     r = np.load(tmp_path / "rec.npz")
     assert (np.abs(r["e1"]) / r["varpi"]).max() < 1.0
     assert np.abs(r["e1"][-1, :3]).max() < 0.2  # m, from 70 m at the start

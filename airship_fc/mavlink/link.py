@@ -15,7 +15,6 @@ from __future__ import annotations
 import asyncio
 import ipaddress
 import logging
-import os
 import socket
 import time
 from collections import Counter
@@ -110,10 +109,7 @@ class MavlinkEndpoint:
         self.send_errors: Counter = Counter()
         self.sent = 0
         self.transport = None
-        self._sock = None
         self.local_address = None
-        self._last_datagram = b""
-        self._warm = None  # scratch parser and packer of warm_up()
 
     async def open(self) -> "MavlinkEndpoint":
         loop = asyncio.get_running_loop()
@@ -136,35 +132,12 @@ class MavlinkEndpoint:
             what = "listen on" if u.kind == "udpin" else "open a socket for"
             raise LinkError(f"cannot {what} {u.host}:{u.port} ({self.url}): {exc.strerror or exc}") from None
         self.local_address = self.transport.get_extra_info("sockname")[:2]
-        # the same socket (a duplicate descriptor: one file description, non-blocking) for
-        # :meth:`poll` to read from outside the event loop's selector
-        self._sock = socket.socket(fileno=os.dup(self.transport.get_extra_info("socket").fileno()))
         return self
-
-    def poll(self, until_s: float) -> bool:
-        """Busy-wait on the socket until a datagram arrives (handled as the event loop would
-        handle it, then return True) or ``time.monotonic()`` reaches ``until_s`` (False)."""
-        sock = self._sock
-        while True:
-            try:
-                data, addr = sock.recvfrom(65536)
-            except BlockingIOError:
-                if time.monotonic() >= until_s:
-                    return False
-                continue
-            except OSError as exc:  # ICMP port unreachable on a connected socket: as error_received
-                self.send_errors[type(exc).__name__] += 1
-                return False
-            self._on_datagram(data, addr)
-            return True
 
     def close(self) -> None:
         if self.transport is not None:
             self.transport.close()
             self.transport = None
-        if self._sock is not None:
-            self._sock.close()
-            self._sock = None
         if self.tlog is not None:
             self.tlog.close()
 
@@ -194,24 +167,9 @@ class MavlinkEndpoint:
         self.peers.append(a)
         self._peer_heard[a] = now
 
-    def warm_up(self, msg) -> None:
-        """Parse the last datagram received and pack ``msg`` with scratch MAVLink objects (not
-        this endpoint's: no sequence number, counter or parser state changes): the per-period
-        path's code, run just before a period so that it is in the caches when the state comes."""
-        if self._warm is None:
-            self._warm = (mavlink.MAVLink(None), mavlink.MAVLink(None, srcSystem=self.mav.srcSystem,
-                                                                 srcComponent=self.mav.srcComponent))
-            self._warm[0].robust_parsing = True
-        rx, tx = self._warm
-        rx.buf, rx.buf_index = bytearray(), 0
-        rx.expected_length = mavlink.HEADER_LEN_V1 + 2
-        rx.parse_buffer(self._last_datagram)
-        msg.pack(tx)
-
     def _on_datagram(self, data: bytes, addr) -> None:
         """One datagram holds whole frames (MAVLink over UDP): parse it alone, so a torn or
         hostile datagram never swallows the start of the next one."""
-        self._last_datagram = data
         try:
             msgs = self.mav.parse_buffer(data) or []
         except Exception as exc:  # pymavlink raises a variety of errors on hostile bytes

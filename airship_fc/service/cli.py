@@ -15,7 +15,6 @@ _DIRECT = {"connect": "connection", "scenario": "scenario", "law": "law", "obser
            "mode": "mode", "lockstep": "lockstep", "failsafe_periods": "failsafe_periods", "duration": "duration_s",
            "tlog": "tlog", "record": "record", "connect_timeout": "connect_timeout_s",
            "vehicle_sysid": "vehicle_system_id", "realtime_priority": "realtime_priority",
-           "busy_poll_ms": "busy_poll_ms",
            "signing_key": "signing_key_file", "setpoint": "setpoint", "allow_non_airship": "allow_non_airship",
            "params": "params_file"}
 _TELEMETRY = {"zenoh_listen": "listen", "zenoh_connect": "connect", "vehicle_id": "vehicle_id",
@@ -50,9 +49,6 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    help="start disarmed: a ground station arms it (MAV_CMD_COMPONENT_ARM_DISARM, after the checks)")
     p.add_argument("--allow-non-airship", action="store_true", default=None,
                    help="control a vehicle whose HEARTBEAT type is not an airship (refused by default)")
-    p.add_argument("--busy-poll-ms", type=float, default=None, metavar="MS",
-                   help="real time: poll the socket for each period's state for up to MS ms from just before it "
-                        "is due, instead of sleeping (lower, steadier round trip for a few %% of a core; default 0)")
     p.add_argument("--realtime-priority", type=int, default=None, metavar="N",
                    help="run the control loop at SCHED_FIFO priority N (1-99; needs CAP_SYS_NICE)")
     p.add_argument("--signing-key", default=None, metavar="FILE",

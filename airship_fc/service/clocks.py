@@ -15,17 +15,14 @@ Both call the service's ``serve(k_ref, state, events, send)`` for each period th
 
 from __future__ import annotations
 
-import asyncio
 import time
 
 from airship_fc.mavlink.enums import Mode
-from airship_fc.runtime.clock import FixedRateClock, PeriodicTimerFd
+from airship_fc.runtime.clock import FixedRateClock
 
 ARRIVAL_PHASE = 0.2  # the vehicle's states are expected this far (in periods) into their period
 TIMER_PHASE = 0.7  # a period not served by a state is served by the timer this far into it
 MAX_OVERRUN_TICKS = 100  # the first periods that got no setpoint, kept for the summary
-POLL_LEAD_S = 0.0008  # busy polling (warm-up first) starts this long before the state is due
-PHASE_GAIN = 0.05  # how fast the expected arrival phase follows the states' (an EMA)
 
 
 class Periods:
@@ -100,22 +97,12 @@ class LockstepClock:
 class RealtimeClock:
     """Fixed-rate periods of ``dt``; mission time follows the vehicle's step when it sends one."""
 
-    def __init__(self, service, dt: float, busy_poll_s: float = 0.0):
+    def __init__(self, service, dt: float):
         self.service = service
         self.periods = Periods(dt)
         self.offset = 0  # reference step = period + offset (the vehicle's step - ours at tracking start)
         self.timer_kind = None
         self._running = False
-        #: busy polling (``[service] busy_poll_ms``): from POLL_LEAD_S before the state is due,
-        #: run the period's path on scratch data (``service.warm_up``: its code back in the
-        #: caches), then read the socket in a loop for up to ``busy_poll_s`` instead of sleeping,
-        #: so that the state is handled by a process already running (docs/performance.md)
-        self.busy_poll_s = busy_poll_s
-        self.phase = ARRIVAL_PHASE  # where in its period the vehicle's state arrives (followed)
-        self.polled = 0  # periods polled for
-        self.polled_served = 0  # of them, served by a state read while polling
-        self._poll_timer = None
-        self._poll_phase = None
 
     @property
     def overruns(self) -> int:
@@ -127,39 +114,7 @@ class RealtimeClock:
 
     def on_state(self, state) -> None:
         if self._running:
-            tick = self.periods.tick(time.monotonic())
-            arrived = (state.received_s - self.periods.t0) / self.periods.dt - tick
-            if 0.0 <= arrived < 1.0:
-                self.phase += PHASE_GAIN * (arrived - self.phase)
-            self._serve(tick)
-
-    def _arm_poll(self) -> None:
-        """(Re)start the polling timer at the expected arrival phase, minus the lead."""
-        dt = self.periods.dt
-        first = self.periods.t0 + self.phase * dt - POLL_LEAD_S
-        now = time.monotonic()
-        first += max(0, int((now - first) // dt) + 1) * dt
-        self._poll_timer.start(first)
-        self._poll_phase = self.phase
-
-    def _poll(self) -> None:
-        """The polling timer fired: read the socket until this period is served or the window ends."""
-        if not self._poll_timer.read() or self.service.stopping:
-            return
-        now = time.monotonic()
-        tick = self.periods.tick(now + POLL_LEAD_S)  # the period whose state is due now
-        if self.periods.served >= tick:
-            return
-        self.polled += 1
-        end = now + self.busy_poll_s
-        self.service.warm_up()
-        endpoint = self.service.link.endpoint
-        while self.periods.served < tick and endpoint.poll(end):
-            pass
-        if self.periods.served >= tick:
-            self.polled_served += 1
-        if abs(self.phase - self._poll_phase) * self.periods.dt > 0.5 * POLL_LEAD_S:
-            self._arm_poll()  # the vehicle's states drift against our clock: follow them
+            self._serve(self.periods.tick(time.monotonic()))
 
     def _serve(self, tick: int) -> None:
         """Serve period ``tick`` once: by the first fresh state in it, else by the timer."""
@@ -184,17 +139,6 @@ class RealtimeClock:
         st = self.service.state
         first_deadline = self.periods.start(time.monotonic(), st.received_s if st is not None else None)
         self._running = True
-        loop = None
-        if self.busy_poll_s > 0.0 and clock.kind == "timerfd":
-            loop = asyncio.get_running_loop()
-            self._poll_timer = PeriodicTimerFd(self.periods.dt)
-            self._arm_poll()
-            loop.add_reader(self._poll_timer.fd, self._poll)
-        try:
-            # periods skipped by a stall are counted as overruns by Periods, not served late
-            await clock.run(first_deadline, lambda due: self._serve(self.periods.tick(time.monotonic())), stop,
-                            lateness=self.service.jitter)
-        finally:
-            if loop is not None:
-                loop.remove_reader(self._poll_timer.fd)
-                self._poll_timer.close()
+        # periods skipped by a stall are counted as overruns by Periods, not served late
+        await clock.run(first_deadline, lambda due: self._serve(self.periods.tick(time.monotonic())), stop,
+                        lateness=self.service.jitter)

@@ -102,9 +102,6 @@ class ServiceConfig:
     record: str | None = check(None, Text(optional=True))
     #: SCHED_FIFO priority of the control thread (1-99); None: normal scheduling
     realtime_priority: int | None = check(None, Custom(lambda v, key, error: check_priority(v, key)))
-    #: real time: wait for each period's state by polling the socket for up to this long, from
-    #: just before it is due (docs/performance.md "Round trip"); 0: sleep in the event loop
-    busy_poll_ms: float = check(0.0, Number(ge=0, le=5))
     #: who may command (mode changes): [system, component] pairs, component 0 = any component
     command_sources: tuple = check(((GCS_SYSTEM_ID, 0),), Custom(_command_sources))
     signing_key_file: str | None = check(None, Text(optional=True))  # MAVLink 2 signing (mavlink/signing.py)

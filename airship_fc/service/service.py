@@ -123,8 +123,6 @@ class ControlService:
             log.warning("the 'paper' observer differentiates velocity and is unstable with real-time sampling; "
                         "use it in lockstep, or --observer accel-free")
         self.controller = build_controller(scenario, self.law, self.observer)
-        self._shadow = None  # warm_up's controller, built at its first call
-        self.warm_up_errors = 0
         self.dt = scenario.control_dt
         self.modes = ModeMachine({"tracking": Mode.TRACKING, "loiter": Mode.LOITER}.get(config.mode, Mode.STANDBY),
                                  lockstep=config.lockstep, failsafe_periods=config.failsafe_periods,
@@ -155,7 +153,7 @@ class ControlService:
                                 on_air_data=None if self.actuation is None else self._on_air_data,
                                 on_actuator_status=None if self.actuation is None else self._on_actuator_status,
                                 on_vehicle_type=self._on_vehicle_type)
-        self.clock = LockstepClock(self) if config.lockstep else RealtimeClock(self, self.dt, config.busy_poll_ms / 1e3)
+        self.clock = LockstepClock(self) if config.lockstep else RealtimeClock(self, self.dt)
         # missions: the microservice (transfers) and what is flown (docs/mavlink.md, "Missions")
         self._scenario_reference = self.controller.reference
         self.mission_flight = MissionFlight(self._motion_limits)
@@ -694,29 +692,6 @@ class ControlService:
             self.compute.add(time.perf_counter() - c0)
         self._after_step(k_ref)
 
-    def warm_up(self) -> None:
-        """Just before a period's state is due (busy polling only): one step of a shadow
-        controller (the same scenario, law, observer, reference and bound; its own state) on
-        the last state, a parse of the last datagram and a pack of a setpoint on scratch
-        objects. Nothing the flight uses changes; the code the period runs is back in the CPU's
-        caches (measured: a step right after 10 ms asleep costs 2.6x a warm one). A failure
-        here is counted (``warm_up_errors``) and never reaches the flight."""
-        st = self.state
-        if st is None:
-            return
-        try:
-            shadow = self._shadow
-            if shadow is None:
-                shadow = self._shadow = build_controller(self.scenario, self.law, self.observer)
-            ctrl = self.controller
-            shadow.reference, shadow.bound, shadow.bound_origin_k = ctrl.reference, ctrl.bound, ctrl.bound_origin_k
-            shadow.step(self._step + 1, st.y, st.x)
-            if shadow.ctx.command_fault:
-                shadow.reset()
-            self.link.endpoint.warm_up(messages.wrench_setpoint(self._step, self.dt, 0, 0, _ZERO, 0))
-        except Exception:  # noqa: BLE001 - warming must never touch the flight
-            self.warm_up_errors += 1
-
     def _internal_error(self, exc: Exception) -> tuple[np.ndarray, int]:
         """The control path raised: counted by kind (the summary's ``internal_errors``), logged
         with its traceback and told the operator once per kind, FAILSAFE (COMMAND_FAULT); what is
@@ -886,10 +861,6 @@ class ControlService:
             "lockstep": self.config.lockstep, "timer": self.clock.timer_kind, "scheduling": self.scheduling,
             "gc": self.gc.summary(), "steps": self.steps_done,
             "overruns": self.clock.overruns,
-            **({} if self.config.lockstep else {"busy_poll": {
-                "ms": self.config.busy_poll_ms, "periods_polled": self.clock.polled,
-                "served_while_polling": self.clock.polled_served, "arrival_phase": round(self.clock.phase, 3),
-                "warm_up_errors": self.warm_up_errors}}),
             "overrun_times_s": [round(k * self.dt, 3) for k in self.clock.overrun_ticks],
             "mode": self.modes.mode.label, "armed": self.modes.armed, "arming": list(self.arming_log),
             "vehicle_refused": self.modes.refused,
