@@ -30,8 +30,39 @@ from airship_fc.scenario import build_plant, paper_scenario
 SETPOINT = "AIRSHIP_WRENCH_SETPOINT"
 
 
+#: the peers a Python user would write instead, the floor the service is measured against: a
+#: blocking socket that answers every datagram with one fixed setpoint frame (raw), or that
+#: parses it with pymavlink and packs a setpoint for its step (pymavlink)
+ECHO = r"""
+import socket, sys
+from airship_fc.mavlink import airship_dialect as mavlink
+sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+sock.bind(("127.0.0.1", 0))
+vehicle = ("127.0.0.1", int(sys.argv[2]))
+mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
+rx = mavlink.MAVLink(None)
+def setpoint(step):
+    return mavlink.MAVLink_airship_wrench_setpoint_message(0, step, 1, 1, 12, 63, [0.0] * 3, [0.0] * 3).pack(mav)
+fixed = setpoint(0)
+sock.sendto(fixed, vehicle)
+spin = sys.argv[3] == "spin"
+sock.setblocking(not spin)
+while True:
+    try:
+        data, addr = sock.recvfrom(65536)
+    except BlockingIOError:
+        continue
+    if sys.argv[1] == "raw":
+        sock.sendto(fixed, addr)
+        continue
+    for m in rx.parse_buffer(data) or []:
+        if m.get_type() == "AIRSHIP_STATE":
+            sock.sendto(setpoint(m.step), addr)
+"""
+
+
 def run(seconds: float, rate_hz: float, service_args: list[str], warmup_s: float = 2.0,
-        profile: str | None = None) -> dict:
+        profile: str | None = None, peer: str = "service") -> dict:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind((LOOPBACK, 0))
     port = sock.getsockname()[1]
@@ -41,9 +72,12 @@ def run(seconds: float, rate_hz: float, service_args: list[str], warmup_s: float
     n = int(round((seconds + warmup_s) * rate_hz))
     prof = [] if profile is None else ["-m", "cProfile", "-o", profile]
     entry = ["-m", "airship_fc.cli"] if not os.environ.get("ROUNDTRIP_ENTRY") else [os.environ["ROUNDTRIP_ENTRY"]]
-    proc = subprocess.Popen([sys.executable, *prof, *entry, "run", "--connect", f"udpout:{LOOPBACK}:{port}",
-                             "--rate", str(rate_hz), "--duration", str(seconds + warmup_s + 60.0), *service_args],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    if peer == "service":
+        cmd = [sys.executable, *prof, *entry, "run", "--connect", f"udpout:{LOOPBACK}:{port}", "--rate", str(rate_hz),
+               "--duration", str(seconds + warmup_s + 60.0), *service_args]
+    else:
+        cmd = [sys.executable, "-c", ECHO, peer.split("-")[0], str(port), "spin" if peer.endswith("spin") else "block"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     scenario = paper_scenario()
     plant = build_plant(scenario)
     sub = round(scenario.physics_rate_hz / rate_hz)
@@ -94,7 +128,7 @@ def run(seconds: float, rate_hz: float, service_args: list[str], warmup_s: float
         sock.close()
     summary = json.loads(out) if out.strip().startswith("{") else {}
     ms = np.array(rtt) * 1e3
-    return {"rate_hz": rate_hz, "states": n, "answered": len(rtt), "unanswered": lost,
+    return {"peer": peer, "rate_hz": rate_hz, "states": n, "answered": len(rtt), "unanswered": lost,
             "round_trip_ms": {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99)),
                               "max": float(ms.max())} if ms.size else None,
             "service_args": service_args,
@@ -109,8 +143,11 @@ def main(argv=None) -> int:
     p.add_argument("--service-arg", action="append", default=[], help="a flag for airship-fc run (repeatable)")
     p.add_argument("--json", default=None, help="also write the result here")
     p.add_argument("--profile", default=None, metavar="FILE", help="run the service under cProfile, stats to FILE")
+    p.add_argument("--peer", choices=("service", "raw-echo", "pymavlink-echo", "pymavlink-echo-spin"),
+                   default="service",
+                   help="what answers the vehicle: airship-fc run (default) or a bare echo (the floor)")
     args = p.parse_args(argv)
-    res = run(args.seconds, args.rate, args.service_arg, profile=args.profile)
+    res = run(args.seconds, args.rate, args.service_arg, profile=args.profile, peer=args.peer)
     print(json.dumps(res, indent=1))
     if args.json:
         with open(args.json, "w") as fh:
