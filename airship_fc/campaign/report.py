@@ -82,8 +82,10 @@ def summarize(rows: list[dict], laws) -> dict:
 
 
 def varied_components(spec: CampaignSpec, rows: list[dict]) -> list[tuple[str, str, int | None]]:
-    """(label, column, component) of every numeric parameter component that differs between runs."""
-    out = []
+    """(label, column, component) of every numeric parameter component that differs between
+    runs, except one that moves in lockstep with an earlier one (the components of a ``scale``
+    draw: one factor, one panel)."""
+    out, seen = [], []
     for key in [v.key for v in spec.vary] + [k for k, _ in spec.sweep]:
         col = f"param.{key}"
         vals = [r.get(col) for r in rows]
@@ -92,8 +94,11 @@ def varied_components(spec: CampaignSpec, rows: list[dict]) -> list[tuple[str, s
         arr = np.array(vals, dtype=float)
         arr = arr[:, None] if arr.ndim == 1 else arr
         for i in range(arr.shape[1]):
-            if np.ptp(arr[:, i]) > 0:
-                out.append((key if arr.shape[1] == 1 else f"{key}[{i}]", col, None if arr.shape[1] == 1 else i))
+            c = arr[:, i]
+            if np.ptp(c) == 0 or any(abs(np.corrcoef(c, other)[0, 1]) > 1 - 1e-9 for other in seen):
+                continue
+            seen.append(c)
+            out.append((key if arr.shape[1] == 1 else f"{key}[{i}]", col, None if arr.shape[1] == 1 else i))
     return out
 
 
@@ -206,7 +211,7 @@ def write_figures(spec: CampaignSpec, rows: list[dict], out: Path) -> list[str]:
     energy = any(r.get("electric_energy_j") is not None for r in ok)
     panels.append(("electric_energy_j", "electric energy MJ", False, None) if energy else
                   ("control_rms", "|control RMS| (N, N·m)", True, None))
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.0 * len(panels), 3.4), dpi=90)
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.0 * len(panels), 3.4), dpi=70)
     for ax, (key, title, log, line) in zip(axes, panels):
         data = []
         for law in laws:
@@ -217,6 +222,9 @@ def write_figures(spec: CampaignSpec, rows: list[dict], out: Path) -> list[str]:
                     v = float(np.linalg.norm(v)) if isinstance(v, list) else float(v)
                     vals.append(v / 1e6 if key == "electric_energy_j" else v)
             data.append(vals or [np.nan])
+        if all(math.isnan(v) for d in data for v in d):
+            ax.text(0.5, 0.5, "no run of any law\nreached it (docs/metrics.md)", ha="center", va="center",
+                    transform=ax.transAxes, fontsize=9, color="0.4")
         ax.boxplot(data, showfliers=True, flierprops={"markersize": 2})
         ax.set_xticks(range(1, len(laws) + 1), [w.upper() for w in laws])
         if log:
@@ -234,7 +242,7 @@ def write_figures(spec: CampaignSpec, rows: list[dict], out: Path) -> list[str]:
     if comps:
         cols = min(3, len(comps))
         nrow = math.ceil(len(comps) / cols)
-        fig, axes = plt.subplots(nrow, cols, figsize=(4.2 * cols, 3.0 * nrow), dpi=90, squeeze=False)
+        fig, axes = plt.subplots(nrow, cols, figsize=(4.2 * cols, 2.6 * nrow), dpi=60, squeeze=False)
         for ax, (label, col, i) in zip(axes.flat, comps):
             for law in laws:
                 mine = [r for r in rows if r["law"] == law]
