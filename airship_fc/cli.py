@@ -19,25 +19,24 @@ from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
 
-from airship_fc.analysis.flightlog import plot_flight
 from airship_fc.analysis.metrics import compute_metrics, json_safe
-from airship_fc.analysis.plots import write_figures
-from airship_fc.analysis.report import write_report
 from airship_fc.console import add_verbosity_arguments, fail, setup_logging
 from airship_fc.core.laws import LAWS
 from airship_fc.core.observers import OBSERVERS
-from airship_fc.demo import run_demo
 from airship_fc.errors import AirshipFcError
 from airship_fc.progress import Progress
 from airship_fc.scenario import load_scenario
-from airship_fc.service.cli import add_run_arguments
-from airship_fc.service.service import run_main
 from airship_fc.simulation import ENGINES, simulate
+
+# Each command imports what only it needs where it runs (the service stack and pymavlink for
+# run, demo and plot; matplotlib for the figures): `simulate` starts sooner.
 
 log = logging.getLogger(__name__)
 
 
-def _parser() -> argparse.ArgumentParser:
+def _parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; the flags of ``run`` (the service's, which import the MAVLink dialect: 0.3 s)
+    are added only when ``command`` is ``run``."""
     p = argparse.ArgumentParser(prog="airship-fc", description="Flight controller for stratospheric airships.")
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -62,7 +61,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--jobs", type=int, default=None, help="parallel simulations (default: min(3, cores))")
     r.add_argument("--save-timeseries", action="store_true", help="also write <law>.npz for every law")
     run = sub.add_parser("run", help="the control service: fly a MAVLink vehicle (docs/mavlink.md)")
-    add_run_arguments(run)
+    if command == "run":
+        from airship_fc.service.cli import add_run_arguments
+
+        add_run_arguments(run)
     add_verbosity_arguments(run)
     pl = sub.add_parser("plot", help="figures of a recorded flight (.jsonl telemetry log, .tlog, .npz)")
     pl.add_argument("log", type=Path)
@@ -101,7 +103,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = _parser(argv[0] if argv else None).parse_args(argv)
     prog = f"airship-fc {args.command}"
     setup_logging(prog, args.verbose, args.quiet)
     try:
@@ -110,8 +113,12 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "simulate":
             return _simulate(args)
         if args.command == "run":
+            from airship_fc.service.service import run_main
+
             return run_main(args)
         if args.command == "plot":
+            from airship_fc.analysis.flightlog import plot_flight
+
             figures, notes, damage = plot_flight(args.log, args.out)
             for n in notes:
                 print(f"note: {n}")
@@ -124,6 +131,8 @@ def main(argv: list[str] | None = None) -> int:
 
             return main_check(_load(args), args.controller)
         if args.command == "demo":
+            from airship_fc.demo import run_demo
+
             return run_demo(args.out, args.duration, args.controller, args.observer, args.quiet, args.scenario,
                             args.zenoh_listen)
         return _reproduce(args)
@@ -223,6 +232,9 @@ def _reproduce(args) -> int:
         for law, r in results.items():
             r.save_npz(args.out / f"{law}.npz")
     log.info("drawing figures...")
+    from airship_fc.analysis.plots import write_figures
+    from airship_fc.analysis.report import write_report
+
     figures = write_figures(results, args.out)
     report = write_report(json_safe(metrics), args.out, scenario.name, figures)
     wall = time.perf_counter() - t0

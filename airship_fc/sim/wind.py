@@ -24,7 +24,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm, solve_continuous_lyapunov
 
 from airship_fc.errors import ScenarioError
 from airship_fc.validate import Integer, Number, Numbers, check, check_fields, from_table, known_keys
@@ -53,6 +52,7 @@ def _discrete_filter(sigma: float, tau: float, dt: float, longitudinal: bool):
     lists, S a Cholesky factor of the stationary covariance (for a stationary start).
     Longitudinal: H(s) = σ √(2τ) / (1 + τ s); lateral/vertical: H(s) = σ √τ (1 + √3 τ s) / (1 + τ s)²
     (τ = L/V), normalized so that the output variance is σ² (two-sided white noise of unit PSD)."""
+    from scipy.linalg import expm, solve_continuous_lyapunov  # here: 0.15 s to import, only with turbulence
     if longitudinal:
         a = math.exp(-dt / tau)
         return [[a]], [[sigma * math.sqrt(1.0 - a * a)]], [1.0], [[sigma]]
