@@ -57,8 +57,6 @@ OBSERVER_CODES = {PaperFTSDO: 0, AccelFreeFTSDO: 1}
 #: what the loop returns besides "done" (0): the readable code's errors, raised by :func:`fly_exact`
 STATUS = {1: "non-finite", 2: "pitch", 3: "reference"}
 
-_HALF_PI = 0.5 * math.pi
-
 
 def available() -> bool:
     try:

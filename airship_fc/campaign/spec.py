@@ -12,7 +12,6 @@ air and the same noise). A run's document is a complete scenario: ``airship-fc s
 from __future__ import annotations
 
 import copy
-import hashlib
 import itertools
 import json
 from dataclasses import dataclass
@@ -259,10 +258,6 @@ def resolve_files(doc: dict, base_dir: Path) -> dict:
             if isinstance(model.get(key), str):
                 model[key] = str((base_dir / model[key]).resolve())
     return doc
-
-
-def sha256(doc) -> str:
-    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
 
 def _plain(v):
