@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import socket
 import subprocess
 import sys
@@ -71,9 +70,9 @@ def run(seconds: float, rate_hz: float, service_args: list[str], warmup_s: float
     rx.robust_parsing = True
     n = int(round((seconds + warmup_s) * rate_hz))
     prof = [] if profile is None else ["-m", "cProfile", "-o", profile]
-    entry = ["-m", "airship_fc.cli"] if not os.environ.get("ROUNDTRIP_ENTRY") else [os.environ["ROUNDTRIP_ENTRY"]]
     if peer == "service":
-        cmd = [sys.executable, *prof, *entry, "run", "--connect", f"udpout:{LOOPBACK}:{port}", "--rate", str(rate_hz),
+        cmd = [sys.executable, *prof, "-m", "airship_fc.cli", "run", "--connect", f"udpout:{LOOPBACK}:{port}",
+               "--rate", str(rate_hz),
                "--duration", str(seconds + warmup_s + 60.0), *service_args]
     else:
         cmd = [sys.executable, "-c", ECHO, peer.split("-")[0], str(port), "spin" if peer.endswith("spin") else "block"]

@@ -12,6 +12,7 @@ import time
 import traceback
 
 from airship_fc.analysis.metrics import compute_metrics
+from airship_fc.campaign.journal import flight_code_sha256
 from airship_fc.errors import AirshipFcError
 from airship_fc.scenario import scenario_from_dict
 from airship_fc.simulation import simulate
@@ -58,6 +59,4 @@ def fly_batch(jobs: list[tuple[str, dict]]) -> tuple[str, list[dict]]:
 
 @functools.cache
 def _code() -> str:
-    from airship_fc.campaign.journal import flight_code_sha256
-
     return flight_code_sha256()
