@@ -2,8 +2,8 @@
 
 Both call the same equation functions; the compiled loop is their composition on arrays. Every
 recorded array of the compiled flight must equal the readable flight's within 1e-9 of that
-column's largest magnitude (on this machine FTSS, SM and PID are bit-identical; FT differs in
-the last bits of numpy's array power). The shared functions compiled alone must give what the
+column's largest magnitude (on this machine all four laws are bit-identical over the whole
+paper flight; docs/decisions.md §21). The shared functions compiled alone must give what the
 readable ones give."""
 
 from __future__ import annotations

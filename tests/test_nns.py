@@ -115,3 +115,15 @@ def test_the_scalar_gains_of_the_hot_path_are_the_numpy_functions(rng):
         fd = (c1 * sig(z + h * z_dot, n1, eps) + c2 * sig(z + h * z_dot, n2, eps)
               - c1 * sig(z - h * z_dot, n1, eps) - c2 * sig(z - h * z_dot, n2, eps)) / (2 * h)
         np.testing.assert_allclose(rho * float(z @ z_dot) * z + g * z_dot, fd, rtol=1e-6, atol=1e-9)
+
+
+def test_elementwise_power_is_the_c_library_pow_per_component(rng):
+    """|z_i|^n sign(z_i) with math.pow, bit for bit (the compiled loop calls the same pow), and
+    0 at 0 for every exponent; numpy's SIMD array power would differ in the last bit."""
+    import math
+
+    z = np.concatenate([rng.standard_normal(2000) * 3.0, [0.0, -0.0, 1e-300, -1e-300]])
+    for n in (0.6, 0.8571428571428571, 1.0, 2.0, 1.7):
+        got = sig_elementwise(z, n)
+        want = np.array([math.copysign(math.pow(abs(v), n), v) if v != 0.0 else 0.0 for v in z])
+        np.testing.assert_array_equal(got, want)

@@ -74,8 +74,17 @@ def sig_rate(z: np.ndarray, z_dot: np.ndarray, n: float, eps: float = 0.0) -> np
 
 
 def sig_elementwise(z: np.ndarray, n: float) -> np.ndarray:
-    """``|z_i|^n sign(z_i)`` per component: the classical (non-synchronising) power."""
-    return np.abs(z) ** n * np.sign(z)
+    """``|z_i|^n sign(z_i)`` per component: the classical (non-synchronising) power.
+
+    One scalar ``**`` (the C library's ``pow``) per component, not numpy's array power: on
+    AVX-512 machines numpy evaluates that with its own SIMD ``pow``, which differs from the C
+    library's in the last bit for ~5 % of arguments, and the compiled loop (numba) calls the C
+    library. Written this way both forms give the same bits (docs/decisions.md §21)."""
+    out = np.empty(z.shape[0])
+    for i in range(z.shape[0]):
+        v = z[i]
+        out[i] = abs(v) ** n * (1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0))
+    return out
 
 
 def lemma3_settling_bound(kappa1: float, kappa2: float, r: float, s: float) -> float:
