@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import time
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -85,8 +86,11 @@ class SimulationResult:
         return e
 
     def save_npz(self, path: str | Path) -> None:
-        """A compressed ``.npz`` (``numpy.load`` reads it) at zlib level 1: the same size as
-        numpy's ``savez_compressed`` on these arrays (21.6 MB for 600 s), in half its time."""
+        """An ``.npz`` (``numpy.load`` reads it), each array deflated at zlib level 1 only if
+        its first 256 KiB shrink below 80 %: the slowly varying columns (``t``, ``varpi``, the
+        flags) shrink to a fifth, the states and wrenches (full float64 mantissas) would shrink
+        by 5-15 % at ~110 MB/s and are stored. 2513 s paper flight: 99 MB in 0.45 s, against
+        85 MB in 2.6 s deflating everything (docs/performance.md)."""
         arrays = {k: getattr(self, k) for k in self.ARRAYS + self.OPTIONAL if getattr(self, k) is not None}
         arrays["meta"] = np.array(json.dumps(self.meta))
         path = Path(path)
@@ -94,14 +98,29 @@ class SimulationResult:
             path = path.with_name(path.name + ".npz")  # as numpy.savez names it
         with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as z:
             for key, a in arrays.items():
+                a = np.asanyarray(a)
+                z.compression = zipfile.ZIP_DEFLATED if _deflates(a) else zipfile.ZIP_STORED
                 with z.open(key + ".npy", "w", force_zip64=True) as fh:
-                    np.lib.format.write_array(fh, np.asanyarray(a), allow_pickle=False)
+                    np.lib.format.write_array(fh, a, allow_pickle=False)
 
     @classmethod
     def load_npz(cls, path: str | Path) -> "SimulationResult":
         with np.load(path) as z:
             return cls(**{k: z[k] for k in cls.ARRAYS}, **{k: z[k] for k in cls.OPTIONAL if k in z.files},
                        meta=json.loads(str(z["meta"])))
+
+
+def _deflates(a: np.ndarray, samples: int = 4, sample_bytes: int = 1 << 16, ratio: float = 0.8) -> bool:
+    """Whether deflating ``a`` is worth its time: ``samples`` slices of ``sample_bytes``
+    spread over it shrink below ``ratio`` at zlib level 1 (a flight's columns change character
+    along it: the bound decays, then holds)."""
+    flat = a.reshape(-1)
+    if a.dtype.kind not in "biufc" or a.nbytes <= samples * sample_bytes:
+        return True
+    width = sample_bytes // a.itemsize
+    starts = np.linspace(0, flat.size - width, samples).astype(int)
+    head = b"".join(np.ascontiguousarray(flat[i:i + width]).tobytes() for i in starts)
+    return len(zlib.compress(head, 1)) < ratio * len(head)
 
 
 ENGINES = ("auto", "compiled", "python")

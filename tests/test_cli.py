@@ -39,6 +39,29 @@ def test_simulate_writes_documented_timeseries_and_metrics(tmp_path):
     assert metrics["ft"]["max_normalized_error"] == pytest.approx(recomputed["max_normalized_error"])
 
 
+def test_timeseries_npz_is_lossless_and_deflates_only_what_shrinks(tmp_path):
+    """save_npz stores full-mantissa columns and deflates the compressible ones; numpy reads
+    every array back bit for bit either way."""
+    import zipfile
+
+    n = 40_000
+    rng = np.random.default_rng(3)
+    noisy, slow = rng.standard_normal((n, 6)), np.repeat(np.arange(n // 1000, dtype=float), 1000)[:, None] * np.ones(6)
+    r = SimulationResult(t=np.arange(n) * 0.01, y=noisy, x=noisy[::-1].copy(), y_ref=slow, y_ref_dot=slow, e1=noisy,
+                         e2=noisy, varpi=slow, wrench=noisy, disturbance=np.zeros((n, 6)), delta_hat=noisy,
+                         violation=np.zeros(n, dtype=bool), meta={"law": "ftss"})
+    r.save_npz(tmp_path / "r")  # numpy's naming: the suffix is added
+    with zipfile.ZipFile(tmp_path / "r.npz") as z:
+        kinds = {i.filename: i.compress_type for i in z.infolist()}
+        assert z.testzip() is None
+    assert kinds["y.npy"] == zipfile.ZIP_STORED and kinds["wrench.npy"] == zipfile.ZIP_STORED
+    assert kinds["varpi.npy"] == kinds["disturbance.npy"] == kinds["t.npy"] == zipfile.ZIP_DEFLATED
+    back = SimulationResult.load_npz(tmp_path / "r.npz")
+    for key in r.ARRAYS:
+        np.testing.assert_array_equal(getattr(back, key), getattr(r, key), err_msg=key)
+    assert back.meta == r.meta
+
+
 def test_reproduce_writes_14_figures_metrics_and_report(tmp_path):
     out = tmp_path / "rep"
     p = _run("reproduce", "--duration", "25", "--out", str(out))
