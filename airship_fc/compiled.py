@@ -12,7 +12,7 @@ on arrays instead of objects; ``tests/test_compiled.py`` flies both and compares
 **Where it is used.** Only by ``simulate()`` (``engine="auto"`` when numba is installed, or
 ``"compiled"``) for flights it covers: exact state (no sensors), no actuators, no wrench
 limits, the rose trajectory, any law and observer, the ``none`` / ``paper`` / ``sinusoid`` /
-``gust`` disturbances, still air. Everything else — and the real-time service, which never
+``gust`` disturbances, still air or a wind (mean, gusts, Dryden turbulence). Everything else — and the real-time service, which never
 imports numba (its memory and start-up budgets, docs/performance.md) — runs the readable code.
 
 **Compile once.** ``cache=True``: the machine code is kept in numba's cache (``__pycache__``
@@ -47,10 +47,11 @@ from airship_fc.core.laws import (
     pid_acceleration,
     sm_acceleration,
 )
-from airship_fc.core.model import forces_trig, still_air_derivative
+from airship_fc.core.model import air_derivative, forces_trig, still_air_derivative
 from airship_fc.core.observers import AccelFreeFTSDO, PaperFTSDO, accel_free_rates, paper_ftsdo_update
 from airship_fc.core.reference import RoseTrajectory, attitude_reference, rose_derivatives
 from airship_fc.sim.disturbance import GustDisturbance, NoDisturbance, SinusoidalDisturbance, gust_gain, sinusoid_list
+from airship_fc.sim.wind import add_turbulence, dryden_step, uniform_wind_at
 
 LAW_CODES = {FTSSLaw: 0, FTLaw: 1, SMLaw: 2, PIDLaw: 3}
 OBSERVER_CODES = {PaperFTSDO: 0, AccelFreeFTSDO: 1}
@@ -72,8 +73,6 @@ def unsupported(scenario, ctrl, plant) -> str | None:
         return "sensors"
     if ctrl.actuation is not None or ctrl.limiter is not None or ctrl.governor is not None:
         return "actuators or wrench limits"
-    if plant.wind is not None:
-        return "wind"
     if type(ctrl.reference) is not RoseTrajectory:
         return f"trajectory {type(ctrl.reference).__name__}"
     if type(ctrl.law) not in LAW_CODES:
@@ -207,9 +206,12 @@ def _acceleration(law_kind, lp, law_tuples, law_state, t, e1, e2, F, r2, wl, wdl
 
 
 def _plant_period(q, step_index, sub, h, tau, dist_kind, dist_rows, dist_freq, gust, consts, minv, g0, gm, g1, dd,
-                  qs, qn) -> int:
-    """Plant.advance(τ, sub): RK4, τ held, δ at every stage; 0, or 1 (non-finite) / 2 (pitch)."""
+                  qs, qn, wind) -> int:
+    """Plant.advance(τ, sub): RK4, τ held, δ at every stage, the wind (:func:`_wind_args`)
+    sampled once per step and held over it; 0, or 1 (non-finite) / 2 (pitch)."""
+    wind_kind, mean, gusts, coef, along, turb, wstep, normals, ni, air_consts = wind
     hh, h6 = 0.5 * h, h / 6.0
+    air_v, air_a = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
     for n in range(sub):
         ts = step_index[0] * h
         if n == 0:
@@ -224,16 +226,36 @@ def _plant_period(q, step_index, sub, h, tau, dist_kind, dist_rows, dist_freq, g
         _disturbance(dist_kind, dist_rows, dist_freq, gust, (step_index[0] + 1) * h, dd)
         for i in range(6):
             g1[i] = tau[i] + dd[i]
-        k1 = still_air_derivative(consts, minv, q, g0)
-        for i in range(12):
-            qs[i] = q[i] + hh * k1[i]
-        k2 = still_air_derivative(consts, minv, qs, gm)
-        for i in range(12):
-            qs[i] = q[i] + hh * k2[i]
-        k3 = still_air_derivative(consts, minv, qs, gm)
-        for i in range(12):
-            qs[i] = q[i] + h * k3[i]
-        k4 = still_air_derivative(consts, minv, qs, g1)
+        if wind_kind == 0:
+            k1 = still_air_derivative(consts, minv, q, g0)
+            for i in range(12):
+                qs[i] = q[i] + hh * k1[i]
+            k2 = still_air_derivative(consts, minv, qs, gm)
+            for i in range(12):
+                qs[i] = q[i] + hh * k2[i]
+            k3 = still_air_derivative(consts, minv, qs, gm)
+            for i in range(12):
+                qs[i] = q[i] + h * k3[i]
+            k4 = still_air_derivative(consts, minv, qs, g1)
+        else:  # WindField.at_step, then the four stages in that air
+            air_v, air_a = uniform_wind_at(mean, gusts, ts, -q[2])
+            if wind_kind == 2:
+                if wstep[0] > 0:
+                    x = dryden_step(turb, coef, normals[ni[0]])
+                    ni[0] += 1
+                    turb[0], turb[1], turb[2], turb[3], turb[4] = x
+                air_v = add_turbulence(air_v, turb, coef, along[0], along[1])
+            wstep[0] += 1
+            k1 = air_derivative(consts, minv, air_consts, q, g0, air_v, air_a)
+            for i in range(12):
+                qs[i] = q[i] + hh * k1[i]
+            k2 = air_derivative(consts, minv, air_consts, qs, gm, air_v, air_a)
+            for i in range(12):
+                qs[i] = q[i] + hh * k2[i]
+            k3 = air_derivative(consts, minv, air_consts, qs, gm, air_v, air_a)
+            for i in range(12):
+                qs[i] = q[i] + h * k3[i]
+            k4 = air_derivative(consts, minv, air_consts, qs, g1, air_v, air_a)
         for i in range(12):
             qn[i] = q[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
         q[:] = qn
@@ -251,7 +273,7 @@ def _plant_period(q, step_index, sub, h, tau, dist_kind, dist_rows, dist_freq, g
 
 def _loop(k0, k1, dt, sub, h, q, step_index, rose, bound_rows, origin_k,
           law_kind, lp, law_tuples, law_state, obs_kind, op, obs_state,
-          dist_kind, dist_rows, dist_freq, gust, consts_nom, minv_nom, M, Minv, consts_truth, minv_truth,
+          dist_kind, dist_rows, dist_freq, gust, consts_nom, minv_nom, M, Minv, consts_truth, minv_truth, wind,
           Y, X, YR, YRD, E1, E2, W, TAU, D, DH, VIOL):
     """Periods ``k0 .. k1-1`` of simulation._fly_exact: one Controller.step on the truth, the
     record, one Plant.advance. Returns (status, k): 0 when done, else :data:`STATUS`'s code at k."""
@@ -305,7 +327,7 @@ def _loop(k0, k1, dt, sub, h, q, step_index, rose, bound_rows, origin_k,
             E1[k, i], E2[k, i], W[k, i], TAU[k, i], D[k, i], DH[k, i] = e1[i], e2[i], wl[i], tau[i], dd[i], dh[i]
         VIOL[k] = ne >= MAX_NORMALIZED_ERROR
         status = _plant_period(q, step_index, sub, h, tau, dist_kind, dist_rows, dist_freq, gust, consts_truth,
-                               minv_truth, g0, gm, g1, dd, qs, qn)
+                               minv_truth, g0, gm, g1, dd, qs, qn, wind)
         if status:
             return status, k
     return 0, k1
@@ -376,6 +398,30 @@ def _disturbance_args(dist):
     return 0, dist._rows, dist.frequency_rad_s, gust
 
 
+def _wind_args(field, model):
+    """The plant's wind as the loop takes it: (kind 0 still / 1 mean and gusts / 2 with
+    turbulence, mean, gust rows, turbulence constants, along, turbulence state, steps taken,
+    normals (filled per chunk by :func:`_draw_normals`), their index, the model's air constants)."""
+    empty = np.zeros((0, 5))
+    if field is None:
+        return (0, (0.0,) * 11, empty, (0.0,) * 20, (1.0, 0.0), np.zeros(5), np.zeros(1, np.int64), empty,
+                np.zeros(1, np.int64), model.air_consts)
+    gusts = np.array(field.gusts, dtype=float).reshape(-1, 5)
+    turbulent = field.coef is not None
+    return (2 if turbulent else 1, field.mean, gusts, field.coef if turbulent else (0.0,) * 20, field.along,
+            np.array(field.x if turbulent else (0.0,) * 5), np.array([field.step], np.int64), empty,
+            np.zeros(1, np.int64), model.air_consts)
+
+
+def _draw_normals(field, wind, periods: int, sub: int) -> tuple:
+    """``wind`` with the normals the next ``periods`` control periods consume: one row per
+    physics step but the flight's first (WindField.at_step advances from the second on)."""
+    if wind[0] != 2:
+        return wind
+    rows = periods * sub - (1 if int(wind[6][0]) == 0 else 0)
+    return wind[:7] + (field.take_normals(rows), np.zeros(1, np.int64)) + wind[9:]
+
+
 def fly_exact(ctrl, plant, n, sub, dt, out, violation, progress=None, every=1) -> None:
     """:func:`airship_fc.simulation._fly_exact`, compiled: fills ``out`` and ``violation`` the
     same way (``plant.q`` and its step counter are advanced; the controller object is not)."""
@@ -395,16 +441,24 @@ def fly_exact(ctrl, plant, n, sub, dt, out, violation, progress=None, every=1) -
         law_t = ((0.0,) * 6,) * 5
     arrays = tuple(out[k] for k in ("y", "x", "y_ref", "y_ref_dot", "e1", "e2", "varpi", "wrench", "disturbance",
                                     "delta_hat"))
+    wind = _wind_args(plant.wind, truth)
     k = 0
     chunk = n if progress is None else max(1, every)  # the loop reports progress between its calls
+    if wind[0] == 2:
+        chunk = min(chunk, 20_000)  # the turbulence's normals are drawn per chunk (5 floats per physics step)
     while k < n:
         stop = min(n, k + chunk)
+        wind = _draw_normals(plant.wind, wind, stop - k, sub)
         status, at = loop(k, stop, dt, sub, plant.physics_dt, q, step_index, rose, ctrl.bound.rows,
                           ctrl.bound_origin_k, LAW_CODES[type(ctrl.law)], law_p, law_t, law_state,
                           OBSERVER_CODES[type(ctrl.observer)], obs_p, obs_state, kind, rows, freq, gust,
                           nominal.consts, nominal.minv_flat, nominal.M, nominal.M_inv, truth.consts, truth.minv_flat,
-                          *arrays, violation)
+                          wind, *arrays, violation)
         plant.q, plant.step_index = q.copy(), int(step_index[0])
+        if plant.wind is not None:  # the field where the compiled loop left it
+            plant.wind.step = int(wind[6][0])
+            if wind[0] == 2:
+                plant.wind.x = tuple(wind[5].tolist())
         if status == 1:
             raise PlantError(f"plant state became non-finite at t = {plant.t:.3f} s")
         if status == 2:

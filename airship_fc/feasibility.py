@@ -27,6 +27,7 @@ from airship_fc.core.feasibility import WrenchCheck, check_wrenches, reference_w
 from airship_fc.core.model import AirshipModel
 from airship_fc.errors import ScenarioError
 from airship_fc.scenario import Scenario
+from airship_fc.sim.wind import uniform_wind_at
 from airship_fc.simulation import simulate
 
 
@@ -34,12 +35,8 @@ def expected_air(scenario: Scenario, t: float, altitude_m: float):
     """The deterministic part of the scenario's wind at ``t``: mean (+ shear, variation) + gusts."""
     if scenario.wind is None:
         return None
-    v, a = scenario.wind.mean.at(t, altitude_m)
-    for g in scenario.wind.gusts:
-        gv, ga = g.at(t)
-        v = [x + y for x, y in zip(v, gv)]
-        a = [x + y for x, y in zip(a, ga)]
-    return v, a
+    v, a = uniform_wind_at(scenario.wind.mean.packed, tuple(g.packed for g in scenario.wind.gusts), t, altitude_m)
+    return list(v), list(a)
 
 
 def check_reference(scenario: Scenario, sample_s: float = 1.0, margin: float = 0.8,

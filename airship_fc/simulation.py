@@ -132,7 +132,7 @@ def simulate(scenario: Scenario, law: str | None = None, observer: str | None = 
     """Fly ``scenario`` in lockstep; ``progress(k, n)`` is called about 200 times.
 
     ``engine``: ``"python"`` the readable loop; ``"compiled"`` the compiled one
-    (:mod:`airship_fc.compiled`: numba, exact-state flights in still air; anything else is an
+    (:mod:`airship_fc.compiled`: numba, exact-state flights, in still air or wind; anything else is an
     error); ``"auto"`` (default) the compiled loop where it applies and numba is installed, the
     readable one otherwise. Both give the same flight (tests/test_compiled.py);
     ``meta["engine"]`` says which flew."""

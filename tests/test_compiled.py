@@ -15,11 +15,12 @@ import pytest
 
 from airship_fc import compiled
 from airship_fc.core.laws import ftss_virtual_control
-from airship_fc.core.model import AirshipModel, derivative_trig, forces_trig
+from airship_fc.core.model import AirshipModel, air_derivative, derivative_trig, forces_trig
 from airship_fc.core.observers import paper_ftsdo_update
 from airship_fc.errors import ScenarioError, read_toml
 from airship_fc.scenario import default_scenario_path, load_scenario, scenario_from_dict
 from airship_fc.sim.plant import PlantError
+from airship_fc.sim.wind import add_turbulence, dryden_step, uniform_wind_at
 from airship_fc.simulation import SimulationResult, simulate
 
 RTOL = 1e-9
@@ -62,6 +63,29 @@ def test_every_disturbance_the_compiled_loop_takes_is_the_readable_one(disturban
     _assert_same_flight(simulate(s, duration_s=20.0, engine="python"), simulate(s, duration_s=20.0, engine="compiled"))
 
 
+WIND = {"mean": {"velocity_ned_m_s": [1.0, -2.0, 0.1], "reference_altitude_m": 100.0,
+                 "shear_ned_m_s_per_km": [0.5, -1.0, 0.0], "variation_ned_m_s": [0.3, 0.2, 0.0],
+                 "variation_period_s": 60.0},
+        "turbulence": {"intensity_m_s": [0.5, 0.5, 0.25], "airspeed_m_s": 5.0, "seed": 3},
+        "gust": [{"amplitude_ned_m_s": [1.0, 0.5, 0.0], "start_s": 5.0, "duration_s": 4.0},
+                 {"amplitude_ned_m_s": [0.0, -1.0, 0.2], "start_s": 7.0, "duration_s": 6.0}]}
+
+
+@pytest.mark.parametrize("law", ["ftss", "pid"])
+@pytest.mark.parametrize("parts", [("mean",), ("mean", "gust"), ("mean", "turbulence", "gust")])
+def test_a_windy_compiled_flight_is_the_readable_flight(law, parts):
+    """The truth in a wind: the mean wind with shear and variation, two gusts, Dryden turbulence
+    (its normals drawn per chunk of the loop: the progress callback makes 200 chunks)."""
+    doc = _paper_doc()
+    doc["wind"] = {k: WIND[k] for k in parts}
+    s = scenario_from_dict(doc, base_dir=default_scenario_path().parent)
+    a = simulate(s, law=law, duration_s=20.0, engine="python")
+    b = simulate(s, law=law, duration_s=20.0, engine="compiled", progress=lambda k, n: None)
+    _assert_same_flight(a, b)
+    calm = simulate(load_scenario(), law=law, duration_s=20.0, engine="compiled")
+    assert np.abs(b.y - calm.y).max() > 1e-3  # the wind moved the airship (by 1.5 cm in the mean wind alone)
+
+
 def test_a_vehicle_leaving_the_model_domain_fails_the_same_way_in_both():
     doc = _paper_doc()
     doc["initial"]["attitude_rad"] = [0.0, 1.4, 0.5]  # 80° nose up, pitching up at 30°/s
@@ -82,6 +106,7 @@ def test_what_the_compiled_loop_does_not_fly_is_named_and_auto_flies_it_readably
     assert simulate(s, duration_s=1.0).meta["engine"] == "python"
     doc = _paper_doc()
     doc["sensors"] = {"seed": 1}
+    doc["wind"] = WIND
     sensed = scenario_from_dict(doc, base_dir=default_scenario_path().parent)
     with pytest.raises(ValueError, match="sensors"):
         simulate(sensed, duration_s=1.0, engine="compiled")
@@ -114,3 +139,25 @@ def test_the_shared_equations_compiled_alone_equal_the_readable_ones():
         pargs = (*six, 0.999, 0.01, 0.01, 0.05, 2.0, 0.65, 2.0, 1.1, 1e-6)
         ref = paper_ftsdo_update(*[a.tolist() for a in six], *pargs[9:])
         assert [list(v) for v in compiled.jit(paper_ftsdo_update)(*pargs)] == [list(v) for v in ref]
+        q = np.concatenate([rng.normal(0, 50, 3), ang, x])
+        air = tuple(rng.normal(0, 5, 3)), tuple(rng.normal(0, 0.1, 3))
+        assert compiled.jit(air_derivative)(m.consts, m.minv_flat, m.air_consts, q, g, *air) == \
+            m.derivative_list(q.tolist(), g.tolist(), air)
+
+
+def test_the_wind_equations_compiled_alone_equal_the_readable_ones():
+    s = scenario_from_dict({**_paper_doc(), "wind": WIND}, base_dir=default_scenario_path().parent)
+    field = s.wind.field(0.01)
+    gusts = np.array(field.gusts)
+    uniform, step = compiled.jit(uniform_wind_at), compiled.jit(dryden_step)
+    turbulent = compiled.jit(add_turbulence)
+    rng = np.random.default_rng(5)
+    for t in np.linspace(0.0, 15.0, 301):
+        alt = float(rng.uniform(0.0, 300.0))
+        assert uniform(field.mean, gusts, t, alt) == uniform_wind_at(field.mean, field.gusts, t, alt)
+        e = rng.standard_normal(5)
+        x = step(np.array(field.x), field.coef, e)
+        assert x == dryden_step(field.x, field.coef, e.tolist())
+        v = tuple(rng.normal(0, 3, 3))
+        assert turbulent(v, np.array(x), field.coef, *field.along) == add_turbulence(v, x, field.coef, *field.along)
+        field.x = x

@@ -204,3 +204,33 @@ def test_lockstep_over_mavlink_with_wind_is_bit_identical_to_the_in_process_run(
     # the wind really blew: the paper's stiff law holds the track to millimetres, by commanding
     # tens of kilonewtons more than in still air
     assert np.abs(ref.wrench[:, :3] - still.wrench[:, :3]).max() > 1e4
+
+
+def test_normals_taken_for_the_compiled_loop_are_the_stream_the_field_would_draw():
+    """take_normals(m) hands out the next m rows of the turbulence's noise and leaves the field
+    drawing the rows after them, across its 4096-row blocks: a field that gives rows away and
+    steps the rest itself reproduces one that drew every row."""
+    from airship_fc.sim.wind import dryden_step
+
+    spec = WindSpec(MeanWind(velocity_ned_m_s=(3.0, 4.0, 0.0)), DrydenTurbulence(SIGMA, LENGTHS, seed=9))
+    whole, split = spec.field(DT), spec.field(DT)
+    ref = []
+    for k in range(9000):
+        ref.append(whole.at_step(k * DT, 19000.0)[0])
+    got, k = [], 0
+    for rows in (10, 0, 5000, 3):  # give rows away, then let the field draw some itself
+        if k > 0:
+            for e in split.take_normals(rows):
+                split.x = dryden_step(split.x, split.coef, e.tolist())
+                split.step += 1
+                got.append(None)
+                k += 1
+        for _ in range(700):
+            got.append(split.at_step(k * DT, 19000.0)[0])
+            k += 1
+    while k < 9000:
+        got.append(split.at_step(k * DT, 19000.0)[0])
+        k += 1
+    for a, b in zip(ref, got):
+        assert b is None or a == b
+    assert got[-1] == ref[-1] and split.x == whole.x

@@ -140,6 +140,32 @@ def still_air_derivative(consts, minv, q, wrench_body):
                            math.sin(psi), math.cos(psi), u, v, w, p, qq, r, g0, g1, g2, g3, g4, g5, 0.0, 0.0, 0.0)
 
 
+def air_derivative(consts, minv, air_consts, q, wrench_body, air_v, air_a):
+    """:func:`derivative_trig` in a moving air mass (docs/model.md, "Wind") for the 12-state
+    ``q``, the wrench (6 floats), the air's velocity ``air_v`` and acceleration ``air_a`` NED
+    (m/s, m/s²); ``air_consts`` = (M_O diagonal, ρV) as :attr:`AirshipModel.air_consts`.
+
+    The added-mass and aerodynamic terms take the air-relative velocity, and the air mass's
+    acceleration Ẇ acts through the displaced air and the added mass,
+    ``(ρV + M_O) Rᵀ Ẇ - M_O (ω × ν_c)`` with ``ν_c = Rᵀ W`` the air's velocity in body axes
+    (the second term is M_O times the body-axes rate of ν_c)."""
+    _, _, _, phi, theta, psi, u, v, w, p, qq, r = q
+    sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
+    sp, cp = math.sin(psi), math.cos(psi)
+    g0, g1, g2, g3, g4, g5 = wrench_body
+    wn, we, wd = air_v
+    an, ae, ad = air_a
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot_zeta_entries(sf, cf, st, ct, sp, cp)
+    cu, cv, cw = r00 * wn + r10 * we + r20 * wd, r01 * wn + r11 * we + r21 * wd, r02 * wn + r12 * we + r22 * wd
+    au, av, aw = r00 * an + r10 * ae + r20 * ad, r01 * an + r11 * ae + r21 * ad, r02 * an + r12 * ae + r22 * ad
+    ma1, ma2, ma3, rv = air_consts
+    g0 += (rv + ma1) * au - ma1 * (qq * cw - r * cv)
+    g1 += (rv + ma2) * av - ma2 * (r * cu - p * cw)
+    g2 += (rv + ma3) * aw - ma3 * (p * cv - qq * cu)
+    return derivative_trig(consts, minv, sf, cf, st, ct, sp, cp, u, v, w, p, qq, r, g0, g1, g2, g3, g4, g5,
+                           cu, cv, cw)
+
+
 class AirshipModel:
     """Evaluates eq. (12)-(16) for one parameter set. Constants are precomputed once.
 
@@ -170,6 +196,7 @@ class AirshipModel:
         self._kp = p.roll_damping_n_m_s_rad
         self._minv_flat = tuple(self.M_inv.ravel().tolist())
         self._rho_v = p.air_density_kg_m3 * p.volume_m3  # the mass of the displaced air
+        self._air_consts = (*self._ma, self._rho_v)
         # every constant of forces_trig in one tuple: one attribute load per call, not fifteen
         self._consts = (self._m, self._xg, self._yg, self._zg, *self._mv, *self._J, *self._ma, self._W,
                         self._W - self._B, self._cx, self._cyz, self._kp, self._cqr)
@@ -218,6 +245,11 @@ class AirshipModel:
         return self._consts
 
     @property
+    def air_consts(self) -> tuple:
+        """(M_O diagonal, ρV): the constants :func:`air_derivative` adds (4 floats)."""
+        return self._air_consts
+
+    @property
     def minv_flat(self) -> tuple:
         """M⁻¹ row by row (36 floats), as :func:`derivative_trig` takes it."""
         return self._minv_flat
@@ -225,29 +257,12 @@ class AirshipModel:
     def derivative_list(self, q: list, wrench_body: list, air=None) -> tuple:
         """:meth:`derivative` on plain floats (12 and 6), as a 12-tuple: the plant's fast path.
 
-        ``air`` = (velocity, acceleration) of the air mass, NED, m/s and m/s² (wind; None: still
-        air). With wind (docs/model.md, "Wind"): the added-mass and aerodynamic terms take the
-        air-relative velocity, and the air mass's acceleration Ẇ acts through the displaced air
-        and the added mass, ``(ρV + M_O) Rᵀ Ẇ - M_O (ω × ν_c)`` with ``ν_c = Rᵀ W`` the air's
-        velocity in body axes (the second term is M_O times the body-axes rate of ν_c).
+        ``air`` = (velocity, acceleration) of the air mass, NED, m/s and m/s² (wind,
+        :func:`air_derivative`; None: still air, :func:`still_air_derivative`).
         """
         if air is None:
             return still_air_derivative(self._consts, self._minv_flat, q, wrench_body)
-        _, _, _, phi, theta, psi, u, v, w, p, qq, r = q
-        sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
-        sp, cp = math.sin(psi), math.cos(psi)
-        g0, g1, g2, g3, g4, g5 = wrench_body
-        (wn, we, wd), (an, ae, ad) = air
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot_zeta_entries(sf, cf, st, ct, sp, cp)
-        cu, cv, cw = r00 * wn + r10 * we + r20 * wd, r01 * wn + r11 * we + r21 * wd, r02 * wn + r12 * we + r22 * wd
-        au, av, aw = r00 * an + r10 * ae + r20 * ad, r01 * an + r11 * ae + r21 * ad, r02 * an + r12 * ae + r22 * ad
-        ma1, ma2, ma3 = self._ma
-        rv = self._rho_v
-        g0 += (rv + ma1) * au - ma1 * (qq * cw - r * cv)
-        g1 += (rv + ma2) * av - ma2 * (r * cu - p * cw)
-        g2 += (rv + ma3) * aw - ma3 * (p * cv - qq * cu)
-        return derivative_trig(self._consts, self._minv_flat, sf, cf, st, ct, sp, cp, u, v, w, p, qq, r,
-                               g0, g1, g2, g3, g4, g5, cu, cv, cw)
+        return air_derivative(self._consts, self._minv_flat, self._air_consts, q, wrench_body, air[0], air[1])
 
     def derivative(self, q: np.ndarray, wrench_body: np.ndarray) -> np.ndarray:
         """eq. (16): ``[ẏ; ẋ]`` for the 12-state ``q = [y; x]`` under a total external wrench

@@ -76,6 +76,65 @@ def _discrete_filter(sigma: float, tau: float, dt: float, longitudinal: bool):
     return phi.tolist(), chol.tolist(), c, np.linalg.cholesky(0.5 * (stationary + stationary.T)).tolist()
 
 
+def mean_wind_at(mean, t, altitude_m):
+    """:meth:`MeanWind.at` on its packed constants ``mean`` = (v₀ NED, shear NED per km,
+    variation NED, reference altitude m, 2π/period): ((vn, ve, vd), (an, ae, ad))."""
+    v0, v1, v2, s0, s1, s2, a0, a1, a2, ref, w = mean
+    h = (altitude_m - ref) * 1e-3
+    s, c = math.sin(w * t), math.cos(w * t)
+    return ((v0 + s0 * h + a0 * s, v1 + s1 * h + a1 * s, v2 + s2 * h + a2 * s),
+            (a0 * w * c, a1 * w * c, a2 * w * c))
+
+
+def gust_at(gust, t):
+    """:meth:`Gust.at` on its packed constants ``gust`` = (amplitude NED, start s, duration s)."""
+    g0, g1, g2, start, duration = gust[0], gust[1], gust[2], gust[3], gust[4]
+    a = t - start
+    if a <= 0.0 or a >= duration:
+        return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    w = 2.0 * math.pi / duration
+    g, gd = 0.5 * (1.0 - math.cos(w * a)), 0.5 * w * math.sin(w * a)
+    return (g * g0, g * g1, g * g2), (gd * g0, gd * g1, gd * g2)
+
+
+def uniform_wind_at(mean, gusts, t, altitude_m):
+    """The mean wind and every gust at ``t``: (velocity, acceleration) NED of the air mass's
+    uniform parts. ``gusts`` rows as :func:`gust_at` takes them."""
+    (v0, v1, v2), (a0, a1, a2) = mean_wind_at(mean, t, altitude_m)
+    for g in gusts:
+        (x0, x1, x2), (b0, b1, b2) = gust_at(g, t)
+        v0, v1, v2 = v0 + x0, v1 + x1, v2 + x2
+        a0, a1, a2 = a0 + b0, a1 + b1, a2 + b2
+    return (v0, v1, v2), (a0, a1, a2)
+
+
+def dryden_step(x, coef, e):
+    """One step of the three Dryden filters (exact discretisation, :func:`_discrete_filter`):
+    state ``x`` = (u, v₀, v₁, w₀, w₁), white normals ``e`` (5), ``coef`` as
+    :attr:`WindField.turbulence_coefficients` packs them; returns the new state."""
+    pu, lu, a, b, c, d, la, lc, ld, aw, bw, cw, dw, law, lcw, ldw = (coef[0], coef[1], coef[2], coef[3], coef[4],
+                                                                    coef[5], coef[6], coef[7], coef[8], coef[9],
+                                                                    coef[10], coef[11], coef[12], coef[13],
+                                                                    coef[14], coef[15])
+    u, v0, v1, w0, w1 = x[0], x[1], x[2], x[3], x[4]
+    e0, e1, e2, e3, e4 = e[0], e[1], e[2], e[3], e[4]
+    return (pu * u + lu * e0,
+            a * v0 + b * v1 + la * e1, c * v0 + d * v1 + lc * e1 + ld * e2,
+            aw * w0 + bw * w1 + law * e3, cw * w0 + dw * w1 + lcw * e3 + ldw * e4)
+
+
+def dryden_components(x, coef):
+    """The filters' outputs (longitudinal, lateral, vertical) m/s for the state ``x``."""
+    return x[0], coef[16] * x[1] + coef[17] * x[2], coef[18] * x[3] + coef[19] * x[4]
+
+
+def add_turbulence(v, x, coef, along_n, along_e):
+    """The air velocity ``v`` NED plus the turbulence of state ``x``: longitudinal along the
+    mean wind's horizontal direction (``along_n``, ``along_e``), lateral across it, vertical down."""
+    lo, la, ve = dryden_components(x, coef)
+    return v[0] + along_n * lo - along_e * la, v[1] + along_e * lo + along_n * la, v[2] + ve
+
+
 @dataclass(frozen=True)
 class MeanWind:
     """``velocity_ned_m_s`` at ``reference_altitude_m``, changing by ``shear_ned_m_s_per_km`` per km
@@ -90,14 +149,16 @@ class MeanWind:
     def __post_init__(self) -> None:
         check_fields(self, "wind.mean.", ScenarioError)
 
-    def at(self, t: float, altitude_m: float) -> tuple[list[float], list[float]]:
+    @property
+    def packed(self) -> tuple:
+        """The constants :func:`mean_wind_at` takes (11 floats)."""
+        return (*map(float, self.velocity_ned_m_s), *map(float, self.shear_ned_m_s_per_km),
+                *map(float, self.variation_ned_m_s), float(self.reference_altitude_m),
+                2.0 * math.pi / self.variation_period_s)
+
+    def at(self, t: float, altitude_m: float) -> tuple[tuple, tuple]:
         """(velocity, ∂/∂t velocity) NED at time ``t`` and ``altitude_m``."""
-        h = (altitude_m - self.reference_altitude_m) * 1e-3
-        w = 2.0 * math.pi / self.variation_period_s
-        s, c = math.sin(w * t), math.cos(w * t)
-        v = [v0 + sh * h + a * s for v0, sh, a in zip(self.velocity_ned_m_s, self.shear_ned_m_s_per_km,
-                                                        self.variation_ned_m_s)]
-        return v, [a * w * c for a in self.variation_ned_m_s]
+        return mean_wind_at(self.packed, t, altitude_m)
 
 
 @dataclass(frozen=True)
@@ -127,13 +188,13 @@ class Gust:
     def __post_init__(self) -> None:
         check_fields(self, "wind.gust.", ScenarioError)
 
-    def at(self, t: float) -> tuple[list[float], list[float]]:
-        a = t - self.start_s
-        if a <= 0.0 or a >= self.duration_s:
-            return [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
-        w = 2.0 * math.pi / self.duration_s
-        g, gd = 0.5 * (1.0 - math.cos(w * a)), 0.5 * w * math.sin(w * a)
-        return [g * v for v in self.amplitude_ned_m_s], [gd * v for v in self.amplitude_ned_m_s]
+    @property
+    def packed(self) -> tuple:
+        """The constants :func:`gust_at` takes (5 floats)."""
+        return (*map(float, self.amplitude_ned_m_s), float(self.start_s), float(self.duration_s))
+
+    def at(self, t: float) -> tuple[tuple, tuple]:
+        return gust_at(self.packed, t)
 
 
 @dataclass(frozen=True)
@@ -150,69 +211,74 @@ class WindSpec:
 
 class WindField:
     """The wind of one flight at physics step ``physics_dt``: stateful (the turbulence filters
-    advance one step per call), so each plant owns its own."""
+    advance one step per call), so each plant owns its own. The equations are the module
+    functions above (the compiled loop calls them too, airship_fc.compiled)."""
 
     def __init__(self, spec: WindSpec, physics_dt: float):
         self.spec = spec
         self.dt = float(physics_dt)
         self.step = 0
+        self.mean = spec.mean.packed
+        self.gusts = tuple(g.packed for g in spec.gusts)
         t = spec.turbulence
-        self._turb = None
+        self.coef = None
+        self.x = None
         if t is not None and any(s > 0 for s in t.intensity_m_s):
-            self._turb = [_discrete_filter(s, L / t.airspeed_m_s, self.dt, i == 0)
-                          for i, (s, L) in enumerate(zip(t.intensity_m_s, t.scale_length_m))]
+            f = [_discrete_filter(s, L / t.airspeed_m_s, self.dt, i == 0)
+                 for i, (s, L) in enumerate(zip(t.intensity_m_s, t.scale_length_m))]
+            (((pu,),), ((lu,),)), ((a, b), (c, d)), ((la, _), (lc, ld)) = (f[0][0], f[0][1]), f[1][0], f[1][1]
+            ((aw, bw), (cw, dw)), ((law, _), (lcw, ldw)) = f[2][0], f[2][1]
+            #: the filters' constants as :func:`dryden_step` and :func:`dryden_components` take them
+            self.coef = (pu, lu, a, b, c, d, la, lc, ld, aw, bw, cw, dw, law, lcw, ldw, *f[1][2], *f[2][2])
             self._rng = np.random.default_rng(t.seed)
-            self._noise, self._used = None, _NOISE_BLOCK
+            self._noise, self._used = None, 0
             # a stationary start: the filters' states drawn from their steady distribution
-            self._x = [(np.asarray(f[3]) @ self._rng.standard_normal(len(f[3]))).tolist() for f in self._turb]
+            x = [(np.asarray(g[3]) @ self._rng.standard_normal(len(g[3]))).tolist() for g in f]
+            #: the filters' state (u, v₀, v₁, w₀, w₁)
+            self.x = (x[0][0], x[1][0], x[1][1], x[2][0], x[2][1])
         mn, me = spec.mean.velocity_ned_m_s[0], spec.mean.velocity_ned_m_s[1]
         h = math.hypot(mn, me)
-        self._along = (mn / h, me / h) if h > 0 else (1.0, 0.0)  # the turbulence's longitudinal axis
+        self.along = (mn / h, me / h) if h > 0 else (1.0, 0.0)  # the turbulence's longitudinal axis
 
-    def _normals(self) -> np.ndarray:
-        if self._used >= _NOISE_BLOCK:
+    def _normals(self) -> list:
+        if self._noise is None or self._used >= len(self._noise):
             self._noise = self._rng.standard_normal((_NOISE_BLOCK, 5)).tolist()
             self._used = 0
         row = self._noise[self._used]
         self._used += 1
         return row
 
-    def turbulence_components(self) -> list[float]:
+    def take_normals(self, rows: int) -> np.ndarray:
+        """The next ``rows`` rows of white normals (5 each) the turbulence would draw, as one
+        array, and the field's own stream moved past them: the compiled loop's noise."""
+        pending = self._noise[self._used:] if self._noise is not None else []
+        out = np.empty((rows, 5))
+        kept = min(rows, len(pending))
+        if kept:
+            out[:kept] = pending[:kept]
+        if rows > kept:
+            out[kept:] = self._rng.standard_normal((rows - kept, 5))
+        if kept < len(pending):  # rows left in the block: the field draws them next
+            self._noise, self._used = pending[kept:], 0
+        else:
+            self._noise, self._used = None, 0
+        return out
+
+    def turbulence_components(self) -> tuple:
         """The current turbulence (longitudinal, lateral, vertical: along the mean wind, across
         it horizontally, down) in m/s."""
-        if self._turb is None:
-            return [0.0, 0.0, 0.0]
-        (u,), (v0, v1), (w0, w1) = self._x
-        cv, cw = self._turb[1][2], self._turb[2][2]
-        return [u, cv[0] * v0 + cv[1] * v1, cw[0] * w0 + cw[1] * w1]
+        if self.coef is None:
+            return 0.0, 0.0, 0.0
+        return dryden_components(self.x, self.coef)
 
-    def _advance_turbulence(self) -> None:
-        """One step of the three filters (written out: this runs at the physics rate)."""
-        e0, e1, e2, e3, e4 = self._normals()
-        (pu,), (lu,) = self._turb[0][0][0], self._turb[0][1][0]
-        (u,), (v0, v1), (w0, w1) = self._x
-        (a, b), (c, d) = self._turb[1][0]
-        (la, _), (lc, ld) = self._turb[1][1]
-        (aw, bw), (cw, dw) = self._turb[2][0]
-        (law, _), (lcw, ldw) = self._turb[2][1]
-        self._x = [[pu * u + lu * e0],
-                   [a * v0 + b * v1 + la * e1, c * v0 + d * v1 + lc * e1 + ld * e2],
-                   [aw * w0 + bw * w1 + law * e3, cw * w0 + dw * w1 + lcw * e3 + ldw * e4]]
-
-    def at_step(self, t: float, altitude_m: float) -> tuple[list[float], list[float]]:
+    def at_step(self, t: float, altitude_m: float) -> tuple[tuple, tuple]:
         """(air velocity, air-mass acceleration), NED, to hold over the physics step starting at
         ``t`` (one call per step: the turbulence advances here)."""
-        v, a = self.spec.mean.at(t, altitude_m)
-        for g in self.spec.gusts:
-            gv, ga = g.at(t)
-            v = [x + y for x, y in zip(v, gv)]
-            a = [x + y for x, y in zip(a, ga)]
-        if self._turb is not None:
+        v, a = uniform_wind_at(self.mean, self.gusts, t, altitude_m)
+        if self.coef is not None:
             if self.step > 0:
-                self._advance_turbulence()
-            lo, la, ve = self.turbulence_components()
-            cn, ce = self._along
-            v = [v[0] + cn * lo - ce * la, v[1] + ce * lo + cn * la, v[2] + ve]
+                self.x = dryden_step(self.x, self.coef, self._normals())
+            v = add_turbulence(v, self.x, self.coef, self.along[0], self.along[1])
         self.step += 1
         return v, a
 
