@@ -67,6 +67,24 @@ def test_spline_passes_through_waypoints_with_continuous_derivatives():
     np.testing.assert_allclose(below, above, atol=1e-9)
 
 
+def test_spline_pieces_are_scipys_bspline_to_a_few_ulps():
+    """The Horner pieces against scipy's own B-spline evaluation (de Boor; another algorithm)
+    and its derivatives, everywhere on the path and exactly at the breaks and the ends."""
+    from scipy.interpolate import make_interp_spline
+
+    t, pts = _climbing_spline()
+    s = SplineTrajectory(t, pts)
+    b = make_interp_spline(t, pts, k=5)
+    splines = [b, b.derivative(1), b.derivative(2), b.derivative(3)]
+    times = np.concatenate([np.linspace(t[0], t[-1], 2001), s.breaks, np.array(s.breaks[1:]) - 1e-9])
+    for tt in times:
+        got = s.position_derivatives(float(tt))
+        for d, spl in enumerate(splines):
+            want = spl(tt)
+            scale = np.abs(spl(t)).max()
+            np.testing.assert_allclose(got[d], want, rtol=0, atol=1e-13 * scale, err_msg=f"derivative {d} at {tt}")
+
+
 def test_spline_rejects_bad_input_and_times_outside():
     t, pts = _climbing_spline()
     s = SplineTrajectory(t, pts)

@@ -121,6 +121,32 @@ class RoseTrajectory(PathTrajectory):
         return rose_derivatives(self.A, self.w1, self.w2, self.h0, self.climb, t)
 
 
+def _horner6(c, x):
+    """``c[0] x⁵ + c[1] x⁴ + ... + c[5]`` by Horner's rule."""
+    return ((((c[0] * x + c[1]) * x + c[2]) * x + c[3]) * x + c[4]) * x + c[5]
+
+
+def spline_derivatives(breaks, coef, t) -> tuple:
+    """A piecewise quintic's NED position, velocity, acceleration and jerk at ``t`` (3-tuples):
+    the piece ``i`` with ``breaks[i] <= t`` (the last one up to its end), and per derivative
+    ``d`` and axis ``a`` the Horner coefficients ``coef[i][d][a]`` (6, highest power first) in
+    ``t - breaks[i]``, as :class:`SplineTrajectory` builds them."""
+    lo, hi = 0, len(breaks) - 2
+    while lo < hi:  # the last break at or before t
+        mid = (lo + hi + 1) // 2
+        if breaks[mid] <= t:
+            lo = mid
+        else:
+            hi = mid - 1
+    x = t - breaks[lo]
+    c = coef[lo]
+    p, v, a, j = c[0], c[1], c[2], c[3]
+    return ((_horner6(p[0], x), _horner6(p[1], x), _horner6(p[2], x)),
+            (_horner6(v[0], x), _horner6(v[1], x), _horner6(v[2], x)),
+            (_horner6(a[0], x), _horner6(a[1], x), _horner6(a[2], x)),
+            (_horner6(j[0], x), _horner6(j[1], x), _horner6(j[2], x)))
+
+
 class SplineTrajectory(PathTrajectory):
     """A quintic (C⁴) interpolating spline through timed NED waypoints.
 
@@ -152,8 +178,7 @@ class SplineTrajectory(PathTrajectory):
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(pts))):
             raise ScenarioError("waypoints must be finite numbers", key="trajectory.positions_ned_m")
         self.t0, self.t1 = float(t[0]), float(t[-1])
-        spl = make_interp_spline(t, pts, k=5)
-        self._splines = [spl, spl.derivative(1), spl.derivative(2), spl.derivative(3)]
+        self.breaks, self.coef = _pieces(make_interp_spline(t, pts, k=5))
         if heading_rad is not None and not math.isfinite(heading_rad):
             raise ScenarioError(f"expected a finite heading, got {heading_rad!r}", key="trajectory.heading_rad")
         self.heading_rad = None if heading_rad is None else float(heading_rad)
@@ -189,4 +214,27 @@ class SplineTrajectory(PathTrajectory):
     def position_derivatives(self, t: float):
         if not (self.t0 <= t <= self.t1):
             raise ScenarioError(f"t = {t} s is outside the waypoint spline [{self.t0}, {self.t1}] s")
-        return tuple(s(t).tolist() for s in self._splines)
+        return spline_derivatives(self.breaks, self.coef, t)
+
+
+def _pieces(spline) -> tuple[list, list]:
+    """A quintic B-spline as pieces for :func:`spline_derivatives`: the breaks (its distinct
+    interior knots) and per piece the Taylor coefficients at its left break, from the
+    B-spline's own derivatives there (evaluated on the piece to the right). Equal to scipy's
+    evaluation within a few ulps (tests/test_reference.py)."""
+    k = spline.k
+    breaks = np.unique(spline.t[k:-k])
+    ders = [spline] + [spline.derivative(m) for m in range(1, k + 1)]
+    taylor = np.array([[d(x) / math.factorial(m) for m, d in enumerate(ders)] for x in breaks[:-1]])  # (piece, m, 3)
+    coef = []
+    for c in taylor:
+        piece = []
+        for d in range(4):  # position, velocity, acceleration, jerk
+            rows = []
+            for axis in range(3):
+                # d-th derivative of Σ c_m x^m: Σ_{m≥d} c_m m!/(m-d)! x^(m-d), highest power first, padded to 6
+                row = [c[m, axis] * math.factorial(m) / math.factorial(m - d) for m in range(k, d - 1, -1)]
+                rows.append([0.0] * d + [float(v) for v in row])
+            piece.append(rows)
+        coef.append(piece)
+    return breaks.tolist(), coef
