@@ -26,7 +26,7 @@ ALLOWED = {
     "telemetry": {"runtime", "errors", "validate"},
     "compiled": {"core", "sim"},
     "simulation": {"compiled", "core", "sim", "scenario", "errors"},
-    "feasibility": {"core", "scenario", "simulation", "errors"},
+    "feasibility": {"core", "scenario", "sim", "simulation", "errors"},  # sim: the scenario wind's deterministic part
     "analysis": {"core", "simulation", "scenario", "mavlink", "telemetry", "errors", "validate"},
     "service": {"core", "scenario", "mavlink", "telemetry", "runtime", "errors", "validate"},
     "demo": {"analysis", "mavlink", "progress", "runtime", "scenario", "simulation", "errors"},
