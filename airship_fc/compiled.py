@@ -15,17 +15,21 @@ limits, the rose trajectory, any law and observer, the ``none`` / ``paper`` / ``
 ``gust`` disturbances, still air or a wind (mean, gusts, Dryden turbulence). Everything else — and the real-time service, which never
 imports numba (its memory and start-up budgets, docs/performance.md) — runs the readable code.
 
-**Compile once.** ``cache=True``: the machine code is kept in numba's cache (``__pycache__``
-beside the sources, or ``NUMBA_CACHE_DIR``) and a new process loads it instead of compiling.
+**Compile once.** ``cache=True``: the machine code is kept in numba's cache, in a folder named
+by a hash of the sources (:func:`cache_dir`), and a new process loads it instead of compiling.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
 import types
+from pathlib import Path
 
 import numpy as np
 
+from airship_fc.core import linalg
 from airship_fc.core.bounds import MAX_NORMALIZED_ERROR, bound_lists
 from airship_fc.core.kinematics import (
     MAX_PITCH_RAD,
@@ -335,6 +339,9 @@ def _loop(k0, k1, dt, sub, h, q, step_index, rose, bound_rows, origin_k,
 
 # -- compiling the shared functions and the loop -------------------------------------------------
 _COMPILED: dict = {}
+#: readable helpers whose compiled form calls a numba builtin of the same library routine
+#: (core/linalg.py says why they round alike)
+_NATIVE = {linalg.solve: linalg.solve_compiled}
 
 
 def _code_names(code) -> set:
@@ -355,14 +362,34 @@ def jit(fn):
     table = {}
     for name in _code_names(fn.__code__):
         obj = fn.__globals__.get(name)
-        if isinstance(obj, types.FunctionType) and obj.__module__.startswith("airship_fc."):
-            table[name] = jit(obj)
+        if not (isinstance(obj, types.FunctionType) and obj.__module__.startswith("airship_fc.")):
+            continue
+        target = _NATIVE.get(obj, obj)
+        if target is not fn:  # (co_names holds attribute names too: np.linalg.solve names the helper `solve`)
+            table[name] = jit(target)
     g = dict(fn.__globals__)
     g.update(table)
     clone = types.FunctionType(fn.__code__, g, fn.__name__, fn.__defaults__, fn.__closure__)
     clone.__qualname__, clone.__module__, clone.__doc__ = fn.__qualname__, fn.__module__, fn.__doc__
+    if not _COMPILED:
+        numba.config.CACHE_DIR = str(cache_dir())  # before the first cached function is made
     _COMPILED[fn] = numba.njit(cache=True, error_model="numpy")(clone)
     return _COMPILED[fn]
+
+
+def cache_dir() -> Path:
+    """Where the compiled code is kept: ``$NUMBA_CACHE_DIR`` (or ``~/.cache/airship_fc/numba``)
+    under a hash of every source a compiled function may come from (core/, sim/, this file).
+    numba keys its cache on the source file of each function only, so a function compiled with
+    a callee from another file would be loaded stale after that file changed; under the hash,
+    changed sources never meet code compiled from the old ones."""
+    pkg = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for path in [Path(__file__).resolve(), *sorted((pkg / "core").glob("*.py")), *sorted((pkg / "sim").glob("*.py"))]:
+        h.update(path.name.encode() + b"\0" + path.read_bytes())
+    root = os.environ.get("NUMBA_CACHE_DIR") or Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / \
+        "airship_fc" / "numba"
+    return Path(root) / h.hexdigest()[:16]
 
 
 def _law_args(law):

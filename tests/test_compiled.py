@@ -161,3 +161,53 @@ def test_the_wind_equations_compiled_alone_equal_the_readable_ones():
         v = tuple(rng.normal(0, 3, 3))
         assert turbulent(v, np.array(x), field.coef, *field.along) == add_turbulence(v, x, field.coef, *field.along)
         field.x = x
+
+
+def test_the_actuator_and_allocation_equations_compiled_alone_equal_the_readable_ones():
+    """Allocation (both stages, the active-set QP and its solves), the actuators' dynamics and
+    wrench: the same bits compiled as read, over random demands, airspeeds and positions (one
+    ulp of difference would grow to percents in a closed-loop flight: core/linalg.py)."""
+    from airship_fc.core.actuators import (
+        ActuatorState,
+        actuator_step,
+        actuator_wrench,
+        commands_from_virtual_inputs,
+        virtual_inputs,
+    )
+    from airship_fc.core.allocation import Allocator, allocate_wrench, solve_box_qp
+    from airship_fc.core.linalg import gram, solve, solve_compiled
+
+    s = load_scenario(default_scenario_path().parent / "stratosphere_wind.toml")
+    acts = s.actuators
+    alloc = Allocator(acts)
+    fns = {f: compiled.jit(f) for f in (allocate_wrench, solve_box_qp, actuator_step, actuator_wrench,
+                                        commands_from_virtual_inputs, virtual_inputs, gram, solve_compiled)}
+    rng = np.random.default_rng(11)
+    dyn = ActuatorState(acts)
+    state = (np.zeros(0), np.zeros(0), np.zeros(0), 0)
+    pos = np.zeros(acts.n_commands)
+    for k in range(300):
+        tau = rng.normal(0.0, 1.0, 6) * acts.authority(8.0) * rng.uniform(0.1, 1.5)
+        va = float(rng.uniform(0.0, 12.0))
+        args = (tau, alloc.effectiveness(va), alloc.scale, alloc.lo, alloc.hi, alloc.axis_weights, alloc.damping,
+                alloc.tolerance, True, alloc.tilt_every, acts.layout, alloc._prop_vi, alloc._prop_ci, alloc._thrust_lo,
+                alloc._thrust_hi, alloc._fin_v, alloc._fin_c, pos, *state)
+        ref, got = allocate_wrench(*args), fns[allocate_wrench](*args)
+        for a, b in zip(ref, got):
+            np.testing.assert_array_equal(a, b)
+        state = ref[5:]
+        step = (pos, ref[0], dyn.lo, dyn.hi, dyn._tau, dyn._rate, 0.005)
+        new = actuator_step(*step)
+        np.testing.assert_array_equal(new, fns[actuator_step](*step))
+        pos = new
+        v = virtual_inputs(pos, acts.layout[0])
+        np.testing.assert_array_equal(v, fns[virtual_inputs](pos, acts.layout[0]))
+        props, fins = acts._unit_columns()
+        np.testing.assert_array_equal(actuator_wrench(props, fins, v, 3.2), fns[actuator_wrench](props, fins, v, 3.2))
+        u = rng.normal(0.0, 1.0, len(pos)) * alloc.scale
+        np.testing.assert_array_equal(commands_from_virtual_inputs(u, *acts.layout),
+                                      fns[commands_from_virtual_inputs](u, *acts.layout))
+        A, b = rng.normal(size=(9, 9)) + 9 * np.eye(9), rng.normal(size=9)
+        np.testing.assert_array_equal(solve(A, b), fns[solve_compiled](A, b))
+        np.testing.assert_array_equal(gram(A[:6]), fns[gram](A[:6]))
+    assert alloc.allocate(tau, 8.0, pos).commands.shape == pos.shape

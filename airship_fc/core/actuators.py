@@ -40,22 +40,86 @@ def _unit(v, key: str) -> tuple[float, float, float]:
     return tuple(c / n for c in v)
 
 
-def _thrust_and_tilt(a: float, b: float, lo: float, hi: float, tilt_max: float) -> list:
+def thrust_and_tilt(a: float, b: float, lo: float, hi: float, tilt_max: float) -> tuple[float, float]:
     """Thrust and tilt that come closest to the force (a along the axis, b along the tilt
     direction) within the thrust range [lo, hi] and ±tilt_max: forward thrust at atan2(b, a) or
     reversed thrust at atan2(-b, -a), each clamped, whichever lands nearer (a reversed propeller
-    gives less, so near the tilt plane's normal the forward one usually wins)."""
-    mag = math.hypot(a, b)
+    gives less, so near the tilt plane's normal the forward one usually wins; a tie: forward)."""
+    mag = math.sqrt(a * a + b * b)  # not math.hypot: CPython's rounds differently from the C library's (numba)
     if mag == 0.0:
-        return [0.0, 0.0]
-    best = None
-    for t, lam in ((mag, math.atan2(b, a)), (-mag, math.atan2(-b, -a))):
-        lam = min(max(lam, -tilt_max), tilt_max)
-        t = min(max(t, lo), hi)
-        err = (t * math.cos(lam) - a) ** 2 + (t * math.sin(lam) - b) ** 2
-        if best is None or err < best[0]:
-            best = (err, t, lam)
-    return [best[1], best[2]]
+        return 0.0, 0.0
+    lam1 = min(max(math.atan2(b, a), -tilt_max), tilt_max)
+    t1 = min(max(mag, lo), hi)
+    err1 = (t1 * math.cos(lam1) - a) ** 2 + (t1 * math.sin(lam1) - b) ** 2
+    lam2 = min(max(math.atan2(-b, -a), -tilt_max), tilt_max)
+    t2 = min(max(-mag, lo), hi)
+    err2 = (t2 * math.cos(lam2) - a) ** 2 + (t2 * math.sin(lam2) - b) ** 2
+    return (t2, lam2) if err2 < err1 else (t1, lam1)
+
+
+def commands_from_virtual_inputs(u, vectored, thrust_lo, thrust_hi, tilt_max, fin_max) -> np.ndarray:
+    """:meth:`ActuatorSet.commands_from_virtual` on the set's layout arrays: per propeller
+    ``vectored`` (0/1), its thrust range and tilt limit; per fin its deflection limit."""
+    out = np.empty(len(u))
+    i = 0
+    for n in range(len(vectored)):
+        if vectored[n]:
+            out[i], out[i + 1] = thrust_and_tilt(u[i], u[i + 1], thrust_lo[n], thrust_hi[n], tilt_max[n])
+            i += 2
+        else:
+            out[i] = min(max(u[i], thrust_lo[n]), thrust_hi[n])
+            i += 1
+    for f in range(len(fin_max)):
+        out[i] = min(max(u[i], -fin_max[f]), fin_max[f])
+        i += 1
+    return out
+
+
+def virtual_inputs(c, vectored) -> np.ndarray:
+    """:meth:`ActuatorSet.virtual_from_commands`: a vectored propeller's (thrust, tilt) becomes
+    (T cos λ, T sin λ); the other commands are their own virtual inputs."""
+    out = np.empty(len(c))
+    i = 0
+    for n in range(len(vectored)):
+        if vectored[n]:
+            t, lam = c[i], c[i + 1]
+            out[i], out[i + 1] = t * math.cos(lam), t * math.sin(lam)
+            i += 2
+        else:
+            out[i] = c[i]
+            i += 1
+    for j in range(i, len(c)):
+        out[j] = c[j]
+    return out
+
+
+def effectiveness_matrix(props, fins, q):
+    """B (6, n_virtual) at dynamic pressure ``q``: the propellers' static columns, then the
+    fins' columns per unit q·δ times q."""
+    return np.ascontiguousarray(np.hstack((props, q * fins)))
+
+
+def actuator_wrench(props, fins, v, q):
+    """Body FRD wrench (6,) of the virtual inputs ``v``: the propellers' static columns times
+    their inputs plus the fins' columns per unit q·δ times the dynamic pressure ``q``."""
+    n = props.shape[1]
+    return props @ v[:n] + q * (fins @ v[n:])
+
+
+def actuator_step(pos, c, lo, hi, tau, rate, dt) -> np.ndarray:
+    """:meth:`ActuatorState.step` without the faults: ``dt`` s of each actuator toward its
+    command (clamped to its limits): a first-order lag of time constant ``tau`` (exact), or a
+    slew at ``rate`` where ``tau`` is 0."""
+    out = np.empty(len(pos))
+    for i in range(len(pos)):
+        target = min(max(c[i], lo[i]), hi[i])
+        if tau[i] > 0.0:
+            p = pos[i] + (target - pos[i]) * (1.0 - math.exp(-dt / tau[i]))
+        else:
+            d = rate[i] * dt
+            p = pos[i] + min(max(target - pos[i], -d), d)
+        out[i] = min(max(p, lo[i]), hi[i])
+    return out
 
 
 def _cross(a, b):
@@ -184,6 +248,9 @@ class ActuatorSet:
     fins: tuple = ()
     air_density_kg_m3: float = 0.104
     _columns: tuple = field(default=(), repr=False, compare=False)
+    #: (vectored 0/1, thrust low, thrust high, tilt limit) per propeller and the fins'
+    #: deflection limits, as arrays: what the module functions above take
+    layout: tuple = field(default=(), repr=False, compare=False)
 
     def __post_init__(self):
         names = [a.name for a in self.propellers + self.fins]
@@ -192,6 +259,11 @@ class ActuatorSet:
         if not names:
             raise ParameterError("an actuator set needs at least one propeller or fin", key="actuators")
         object.__setattr__(self, "_columns", self._build_columns())
+        object.__setattr__(self, "layout", (np.array([1 if p.vectored else 0 for p in self.propellers], dtype=np.int64),
+                                            np.array([p.thrust_range_n[0] for p in self.propellers], dtype=float),
+                                            np.array([p.thrust_range_n[1] for p in self.propellers], dtype=float),
+                                            np.array([p.tilt_max_rad for p in self.propellers], dtype=float),
+                                            np.array([f.deflection_max_rad for f in self.fins], dtype=float)))
 
     @classmethod
     def from_table(cls, table: dict, air_density_kg_m3: float) -> "ActuatorSet":
@@ -276,59 +348,30 @@ class ActuatorSet:
             k = f.area_m2 * f.lift_slope_per_rad
             d = tuple(k * c for c in f.force_axis_frd)
             fins.append(d + _cross(f.position_frd_m, d))
-        return np.array(props).T.reshape(6, -1), np.array(fins).T.reshape(6, -1)
+        # C order: numpy and numba then hand the same layouts to BLAS, and round alike (core/linalg.py)
+        return np.ascontiguousarray(np.array(props).T.reshape(6, -1)), np.ascontiguousarray(np.array(fins).T.reshape(6, -1))
 
     def effectiveness(self, airspeed_m_s: float) -> np.ndarray:
         """B (6, n_virtual): the wrench (N, N·m) per unit of each virtual input at airspeed V_a."""
         props, fins = self._unit_columns()
-        q = 0.5 * self.air_density_kg_m3 * airspeed_m_s * airspeed_m_s
-        return np.hstack([props, q * fins])
+        return effectiveness_matrix(props, fins, 0.5 * self.air_density_kg_m3 * airspeed_m_s * airspeed_m_s)
 
     # -- virtual inputs <-> commands <-> wrench -------------------------------------------
     def commands_from_virtual(self, u) -> np.ndarray:
         """Commands each actuator can take for virtual inputs ``u``: a vectored propeller's
         force (a, b) becomes the thrust and tilt within their ranges that come closest to it
         (forward or reversed thrust, never tilting past ±tilt_max); fins clamped."""
-        u = np.asarray(u, dtype=float).tolist()
-        out = []
-        i = 0
-        for p in self.propellers:
-            lo, hi = p.thrust_range_n
-            if p.vectored:
-                a, b = u[i], u[i + 1]
-                i += 2
-                out += _thrust_and_tilt(a, b, lo, hi, p.tilt_max_rad)
-            else:
-                out.append(min(max(u[i], lo), hi))
-                i += 1
-        for f in self.fins:
-            out.append(min(max(u[i], -f.deflection_max_rad), f.deflection_max_rad))
-            i += 1
-        return np.array(out)
+        return commands_from_virtual_inputs(np.asarray(u, dtype=float), *self.layout)
 
     def virtual_from_commands(self, c) -> np.ndarray:
         """The virtual inputs actuator positions ``c`` (thrust, tilt, deflection) amount to."""
-        c = np.asarray(c, dtype=float).tolist()
-        out = []
-        i = 0
-        for p in self.propellers:
-            if p.vectored:
-                t, lam = c[i], c[i + 1]
-                out += [t * math.cos(lam), t * math.sin(lam)]
-                i += 2
-            else:
-                out.append(c[i])
-                i += 1
-        out += c[i:i + len(self.fins)]
-        return np.array(out)
+        return virtual_inputs(np.asarray(c, dtype=float), self.layout[0])
 
     def wrench(self, positions, airspeed_m_s: float) -> np.ndarray:
         """Body FRD wrench (6,) N, N·m of actuator positions (thrust N, tilt rad, deflection rad)."""
         props, fins = self._columns
-        v = self.virtual_from_commands(positions)
-        n = props.shape[1]
         q = 0.5 * self.air_density_kg_m3 * airspeed_m_s * airspeed_m_s
-        return props @ v[:n] + q * (fins @ v[n:])
+        return actuator_wrench(props, fins, self.virtual_from_commands(positions), q)
 
     def thrusts(self, positions) -> list:
         """The propellers' thrusts (N) in ``positions``."""
@@ -380,25 +423,15 @@ class ActuatorState:
         for f in actuators.fins:
             tau.append(0.0)
             rate.append(f.rate_rad_s)
-        self._tau = tau
-        self._rate = rate
+        self._tau = np.array(tau)
+        self._rate = np.array(rate)
         self.faults: dict[int, float] = {}
 
     def step(self, commands, dt: float) -> np.ndarray:
         """Advance ``dt`` s toward ``commands``; returns the new positions (and keeps them)."""
-        c = np.asarray(commands, dtype=float).tolist()
-        pos = self.positions.tolist()
-        lo, hi = self.lo.tolist(), self.hi.tolist()
-        for i in range(len(pos)):
-            target = min(max(c[i], lo[i]), hi[i])
-            tau = self._tau[i]
-            if tau > 0.0:
-                p = pos[i] + (target - pos[i]) * (1.0 - math.exp(-dt / tau))
-            else:
-                d = self._rate[i] * dt
-                p = pos[i] + min(max(target - pos[i], -d), d)
-            pos[i] = min(max(p, lo[i]), hi[i])
+        pos = actuator_step(self.positions, np.asarray(commands, dtype=float), self.lo, self.hi, self._tau,
+                            self._rate, dt)
         for i, v in self.faults.items():
             pos[i] = v
-        self.positions = np.array(pos)
+        self.positions = pos
         return self.positions

@@ -14,42 +14,68 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from airship_fc.core.actuators import AXES, ActuatorSet
+from airship_fc.core.actuators import (
+    AXES,
+    ActuatorSet,
+    commands_from_virtual_inputs,
+    effectiveness_matrix,
+    virtual_inputs,
+)
+from airship_fc.core.linalg import gram, matvec, solve
 from airship_fc.errors import ParameterError
 
+NO_START = np.zeros(0)  #: "no warm start" for :func:`solve_box_qp` (an empty array: one type for both forms)
 
-def solve_box_qp(H: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, z0=None,
-                 max_iter: int | None = None) -> tuple[np.ndarray, int]:
+
+def solve_box_qp(H: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, z0=NO_START,
+                 max_iter: int = 0) -> tuple[np.ndarray, int]:
     """min ½ zᵀ H z − gᵀ z subject to lo ≤ z ≤ hi, H symmetric positive definite (n ≤ ~20).
 
     Primal active-set method (Nocedal & Wright, Numerical Optimization, §16.5) from the
-    feasible start ``clip(z0)``: solve the free variables with the others at their bounds; if
-    that leaves the box, step to the first bound hit and fix it; else release the fixed
-    variable whose multiplier has the wrong sign. Returns (z, iterations). A warm start from the
-    previous period's solution usually ends in one or two solves.
+    feasible start ``clip(z0)`` (``z0`` empty or None: from 0): solve the free variables with
+    the others at their bounds; if that leaves the box, step to the first bound hit and fix
+    it; else release the fixed variable whose multiplier has the wrong sign. Returns (z,
+    iterations). A warm start from the previous period's solution usually ends in one or two
+    solves. ``max_iter`` 0: 4n + 10. Written on index arrays and scalar loops so that the
+    compiled loop (airship_fc.compiled) runs this very function.
     """
-    n = len(g)
-    z = np.clip(np.zeros(n) if z0 is None else np.asarray(z0, dtype=float), lo, hi)
-    span = hi - lo
-    at_lo = z <= lo + 1e-12 * span
-    at_hi = (z >= hi - 1e-12 * span) & ~at_lo
-    tol = 1e-10 * (1.0 + float(np.abs(g).max()))
+    n = g.shape[0]
+    if z0 is None:
+        z0 = NO_START
+    z = np.empty(n)
+    at_lo = np.zeros(n, dtype=np.bool_)
+    at_hi = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        z[i] = min(max(0.0 if z0.shape[0] == 0 else z0[i], lo[i]), hi[i])
+        span = hi[i] - lo[i]
+        at_lo[i] = z[i] <= lo[i] + 1e-12 * span
+        at_hi[i] = z[i] >= hi[i] - 1e-12 * span and not at_lo[i]
+    tol = 1e-10 * (1.0 + np.abs(g).max())
     it = 0
-    for it in range(1, (max_iter or 4 * n + 10) + 1):
+    for it in range(1, (max_iter if max_iter > 0 else 4 * n + 10) + 1):
         fixed = at_lo | at_hi
-        free = ~fixed
-        if free.any():
-            rhs = g[free] - H[np.ix_(free, fixed)] @ z[fixed] if fixed.any() else g[free]
-            zf = np.linalg.solve(H[np.ix_(free, free)], rhs)
-            lf, hf, cur = lo[free], hi[free], z[free]
-            if np.any(zf < lf) or np.any(zf > hf):
-                d = zf - cur
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    a = np.where(d < 0, (lf - cur) / d, np.where(d > 0, (hf - cur) / d, np.inf))
+        fi = np.flatnonzero(~fixed)
+        if fi.shape[0] > 0:
+            fx = np.flatnonzero(fixed)
+            Hf = H[fi]  # (numpy's a[:, idx] is Fortran-ordered, numba's C-ordered: one layout for both)
+            rhs = g[fi] - matvec(np.ascontiguousarray(Hf[:, fx]), z[fx]) if fx.shape[0] > 0 else g[fi]
+            zf = solve(np.ascontiguousarray(Hf[:, fi]), rhs)
+            outside = False
+            for m in range(fi.shape[0]):
+                if zf[m] < lo[fi[m]] or zf[m] > hi[fi[m]]:
+                    outside = True
+            if outside:  # step to the first bound on the way, and fix it there
+                d = np.empty(fi.shape[0])
+                a = np.empty(fi.shape[0])
+                for m in range(fi.shape[0]):
+                    cur = z[fi[m]]
+                    d[m] = zf[m] - cur
+                    a[m] = (lo[fi[m]] - cur) / d[m] if d[m] < 0 else ((hi[fi[m]] - cur) / d[m] if d[m] > 0 else np.inf)
                 j = int(np.argmin(a))
                 alpha = min(max(float(a[j]), 0.0), 1.0)
-                z[free] = cur + alpha * d
-                idx = np.flatnonzero(free)[j]
+                for m in range(fi.shape[0]):
+                    z[fi[m]] = z[fi[m]] + alpha * d[m]
+                idx = fi[j]
                 if d[j] < 0:
                     z[idx] = lo[idx]
                     at_lo[idx] = True
@@ -57,14 +83,87 @@ def solve_box_qp(H: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, z
                     z[idx] = hi[idx]
                     at_hi[idx] = True
                 continue
-            z[free] = zf
+            for m in range(fi.shape[0]):
+                z[fi[m]] = zf[m]
         grad = H @ z - g
-        wrong = np.where(at_lo, -grad, 0.0) + np.where(at_hi, grad, 0.0)  # > 0: moving inward lowers the cost
+        wrong = np.empty(n)  # > 0: moving that bound variable inward lowers the cost
+        for i in range(n):
+            wrong[i] = (-grad[i] if at_lo[i] else 0.0) + (grad[i] if at_hi[i] else 0.0)
         j = int(np.argmax(wrong))
         if wrong[j] <= tol:
             return z, it
-        at_lo[j] = at_hi[j] = False
+        at_lo[j] = False
+        at_hi[j] = False
     return z, it
+
+
+def box_stage(B, lo, hi, scale, tau, w, damping, warm):
+    """The bounded weighted least squares of :class:`Allocator` on the effectiveness ``B``:
+    ``min ‖W (B u − τ)‖² + damping ‖u/s‖²`` over ``lo ≤ u ≤ hi``, solved in the scaled inputs
+    ``z = u/s`` from the warm start ``warm`` (scaled; empty: none); returns (z, iterations)."""
+    A = np.ascontiguousarray((w.reshape(-1, 1) * B) * scale.reshape(1, -1))  # one layout in both forms
+    H = gram(A)
+    for i in range(H.shape[0]):
+        H[i, i] += damping
+    g = A.T @ (w * tau)
+    return solve_box_qp(H, g, lo / scale, hi / scale, warm)
+
+
+def thrust_stage(B, tau, w, commands, positions, vectored, prop_vi, prop_ci, thrust_lo, thrust_hi, lo, hi, fin_v,
+                 fin_c, damping, warm):
+    """Stage 2 of :meth:`Allocator.allocate`: thrusts and fins along the present tilts (a
+    vectored propeller's two columns combined at its tilt in ``positions``); writes the thrust
+    and fin commands into ``commands``; returns (the wrench they give, iterations, z)."""
+    n_p = vectored.shape[0]
+    n_f = B.shape[1] - fin_v
+    B2 = np.empty((6, n_p + n_f))
+    for n in range(n_p):
+        vi = prop_vi[n]
+        if vectored[n]:
+            lam = positions[prop_ci[n] + 1]
+            B2[:, n] = math.cos(lam) * B[:, vi] + math.sin(lam) * B[:, vi + 1]
+        else:
+            B2[:, n] = B[:, vi]
+    B2[:, n_p:] = B[:, fin_v:]
+    lo2 = np.concatenate((thrust_lo, lo[fin_v:]))
+    hi2 = np.concatenate((thrust_hi, hi[fin_v:]))
+    scale = np.maximum(np.maximum(np.abs(lo2), np.abs(hi2)), 1e-12)
+    z, it = box_stage(B2, lo2, hi2, scale, tau, w, damping, warm)
+    v = z * scale
+    for n in range(n_p):
+        commands[prop_ci[n]] = v[n]
+    commands[fin_c:] = v[n_p:]
+    return B2 @ v, it, z
+
+
+def allocate_wrench(tau, B, scale, lo, hi, axis_weights, damping, tolerance, staged, tilt_every, layout, prop_vi,
+                    prop_ci, thrust_lo, thrust_hi, fin_v, fin_c, positions, z, z2, tilt_commands, since_tilt):
+    """One :meth:`Allocator.allocate` on arrays: the effectiveness ``B`` at this airspeed, the
+    allocator's bounds and settings, the set's ``layout`` (ActuatorSet.layout), its state
+    (warm starts ``z``, ``z2``, the tilts' targets, periods since the box stage; empty arrays:
+    none yet). Returns (commands, virtual inputs or empty, achieved wrench, the axes missed,
+    iterations, and the new state z, z2, tilt targets, periods since)."""
+    auth = np.abs(B) @ scale
+    w = axis_weights / np.maximum(auth, 1e-9)
+    it = 0
+    u = NO_START
+    if not staged or tilt_commands.shape[0] == 0 or since_tilt >= tilt_every:
+        z, it = box_stage(B, lo, hi, scale, tau, w, damping, z)
+        u = z * scale
+        commands = commands_from_virtual_inputs(u, layout[0], layout[1], layout[2], layout[3], layout[4])
+        tilt_commands = commands.copy()
+        since_tilt = 1
+    else:  # the tilts' targets move slowly: the box stage every tilt_every periods
+        commands = tilt_commands.copy()
+        since_tilt += 1
+    if staged:
+        achieved, it2, z2 = thrust_stage(B, tau, w, commands, positions, layout[0], prop_vi, prop_ci, thrust_lo,
+                                         thrust_hi, lo, hi, fin_v, fin_c, damping, z2)
+        it += it2
+    else:
+        achieved = B @ virtual_inputs(commands, layout[0])
+    miss = np.abs(achieved - tau) > tolerance * np.maximum(auth, 1e-9)
+    return commands, u, achieved, miss, it, z, z2, tilt_commands, since_tilt
 
 
 @dataclass(frozen=True)
@@ -109,11 +208,11 @@ class Allocator:
         self.scale = np.maximum(np.maximum(np.abs(self.lo), np.abs(self.hi)), 1e-12)
         self._props, self._fins = actuators._unit_columns()
         self._q_half = 0.5 * actuators.air_density_kg_m3
-        self._z = None
-        self._z2 = None
+        self._z = NO_START
+        self._z2 = NO_START
         self.tilt_every = int(tilt_every)
         self._since_tilt = 0
-        self._tilt_commands = None
+        self._tilt_commands = NO_START
         # stage 2 (thrust along the tilts as they are): per propeller its virtual and command
         # indices and thrust range, then the fins
         self._layout = []
@@ -124,8 +223,10 @@ class Allocator:
             vi += k
             ci += k
         self._fin_v, self._fin_c = vi, ci
-        self._thrust_lo = np.array([lay[4] for lay in self._layout])
-        self._thrust_hi = np.array([lay[5] for lay in self._layout])
+        self._thrust_lo = np.array([lay[4] for lay in self._layout], dtype=float)
+        self._thrust_hi = np.array([lay[5] for lay in self._layout], dtype=float)
+        self._prop_vi = np.array([lay[2] for lay in self._layout], dtype=np.int64)
+        self._prop_ci = np.array([lay[3] for lay in self._layout], dtype=np.int64)
         self.vectored = any(p.vectored for p in actuators.propellers)
 
     def set_failed(self, name: str, positions: dict[int, float] | None = None) -> None:
@@ -143,7 +244,7 @@ class Allocator:
         for n, lay in enumerate(self._layout):
             if lay[0] == name:
                 self._thrust_lo[n] = self._thrust_hi[n] = fixed[idx[0]]
-        self._z = self._z2 = self._tilt_commands = None
+        self._z = self._z2 = self._tilt_commands = NO_START
 
     def _virtual_index(self, name: str) -> list[int]:
         i = 0
@@ -159,16 +260,7 @@ class Allocator:
         raise ParameterError(f"no actuator named {name!r}", key="actuators")
 
     def effectiveness(self, airspeed_m_s: float) -> np.ndarray:
-        q = self._q_half * airspeed_m_s * airspeed_m_s
-        return np.hstack([self._props, q * self._fins])
-
-    def _solve(self, B, lo, hi, scale, tau, w, warm):
-        A = (w[:, None] * B) * scale[None, :]
-        H = A.T @ A
-        H[np.diag_indices_from(H)] += self.damping
-        g = A.T @ (w * tau)
-        z, it = solve_box_qp(H, g, lo / scale, hi / scale, warm)
-        return z, it
+        return effectiveness_matrix(self._props, self._fins, self._q_half * airspeed_m_s * airspeed_m_s)
 
     def allocate(self, tau, airspeed_m_s: float, positions=None) -> Allocation:
         """Share ``tau`` (6,) at airspeed V_a. With ``positions`` (the actuators' present
@@ -177,52 +269,13 @@ class Allocator:
         the tilts *as they are* — a tilt slews at a few degrees per second, so within one
         period a vectored propeller is a fixed-direction one; the wrench returned is what the
         thrusts give at the present tilts. The box stage (the tilts' targets) runs every
-        ``tilt_every`` periods, the thrust stage every period."""
-        tau = np.asarray(tau, dtype=float)
-        B = self.effectiveness(airspeed_m_s)
-        auth = np.abs(B) @ self.scale
-        w = self.axis_weights / np.maximum(auth, 1e-9)
+        ``tilt_every`` periods, the thrust stage every period (:func:`allocate_wrench`)."""
         staged = positions is not None and self.vectored
-        it = 0
-        if not staged or self._tilt_commands is None or self._since_tilt >= self.tilt_every:
-            z, it = self._solve(B, self.lo, self.hi, self.scale, tau, w, self._z)
-            self._z = z
-            u = z * self.scale
-            commands = self.actuators.commands_from_virtual(u)
-            self._tilt_commands = commands.copy()
-            self._since_tilt = 1
-        else:  # the tilts' targets move slowly: the box stage every tilt_every periods
-            u = None
-            commands = self._tilt_commands.copy()
-            self._since_tilt += 1
-        if staged:
-            achieved, it2 = self._thrust_stage(B, tau, w, commands, np.asarray(positions, dtype=float))
-            it += it2
-        else:
-            achieved = B @ self.actuators.virtual_from_commands(commands)
-        miss = np.abs(achieved - tau) > self.tolerance * np.maximum(auth, 1e-9)
-        unmet = tuple(a for a, m in zip(AXES, miss) if m)
-        return Allocation(commands, u, achieved, unmet, it)
-
-    def _thrust_stage(self, B, tau, w, commands, positions):
-        """Stage 2 of :meth:`allocate`: thrusts and fins along the present tilts; writes the
-        thrust and fin commands into ``commands`` and returns the wrench they give."""
-        cols, lo, hi = [], [], []
-        for n, (name, vec, vi, ci, _, _) in enumerate(self._layout):
-            if vec:
-                lam = positions[ci + 1]
-                cols.append(math.cos(lam) * B[:, vi] + math.sin(lam) * B[:, vi + 1])
-            else:
-                cols.append(B[:, vi])
-        fins = B[:, self._fin_v:]
-        B2 = np.column_stack(cols + ([fins] if fins.shape[1] else []))
-        lo = np.concatenate([self._thrust_lo, self.lo[self._fin_v:]])
-        hi = np.concatenate([self._thrust_hi, self.hi[self._fin_v:]])
-        scale = np.maximum(np.maximum(np.abs(lo), np.abs(hi)), 1e-12)
-        z, it = self._solve(B2, lo, hi, scale, tau, w, self._z2)
-        self._z2 = z
-        v = z * scale
-        for n, (_, _, _, ci, _, _) in enumerate(self._layout):
-            commands[ci] = v[n]
-        commands[self._fin_c:] = v[len(self._layout):]
-        return B2 @ v, it
+        pos = np.asarray(positions, dtype=float) if staged else NO_START
+        commands, u, achieved, miss, it, self._z, self._z2, self._tilt_commands, self._since_tilt = allocate_wrench(
+            np.asarray(tau, dtype=float), self.effectiveness(airspeed_m_s), self.scale, self.lo, self.hi,
+            self.axis_weights, self.damping, self.tolerance, staged, self.tilt_every, self.actuators.layout,
+            self._prop_vi, self._prop_ci, self._thrust_lo, self._thrust_hi, self._fin_v, self._fin_c, pos, self._z,
+            self._z2, self._tilt_commands, self._since_tilt)
+        unmet = tuple(a for a, m in zip(AXES, miss.tolist()) if m)
+        return Allocation(commands, u if u.shape[0] else None, achieved, unmet, it)
