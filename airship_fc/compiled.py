@@ -30,11 +30,21 @@ from pathlib import Path
 import numpy as np
 
 from airship_fc.core import linalg
-from airship_fc.core.bounds import MAX_NORMALIZED_ERROR, bound_lists
+from airship_fc.core.actuators import (
+    actuator_step,
+    actuator_wrench,
+    effectiveness_matrix,
+    propeller_power_w,
+    virtual_inputs,
+)
+from airship_fc.core.allocation import allocate_wrench
+from airship_fc.core.bounds import MAX_NORMALIZED_ERROR, bound_lists, bound_rows, containing_initial
+from airship_fc.core.controller import governed_bound
 from airship_fc.core.kinematics import (
     MAX_PITCH_RAD,
     euler_rate_derivative_times_omega,
     euler_rates,
+    ned_to_frd,
     rot_gamma_entries,
     rot_gamma_inv_entries,
     rot_zeta_entries,
@@ -53,14 +63,27 @@ from airship_fc.core.laws import (
 )
 from airship_fc.core.model import air_derivative, forces_trig, still_air_derivative
 from airship_fc.core.observers import AccelFreeFTSDO, PaperFTSDO, accel_free_rates, paper_ftsdo_update
-from airship_fc.core.reference import RoseTrajectory, attitude_reference, rose_derivatives
+from airship_fc.core.reference import (
+    RoseTrajectory,
+    SplineTrajectory,
+    attitude_reference,
+    into_wind_heading,
+    rose_derivatives,
+    spline_derivatives,
+)
 from airship_fc.sim.disturbance import GustDisturbance, NoDisturbance, SinusoidalDisturbance, gust_gain, sinusoid_list
 from airship_fc.sim.wind import add_turbulence, dryden_step, uniform_wind_at
 
 LAW_CODES = {FTSSLaw: 0, FTLaw: 1, SMLaw: 2, PIDLaw: 3}
 OBSERVER_CODES = {PaperFTSDO: 0, AccelFreeFTSDO: 1}
 #: what the loop returns besides "done" (0): the readable code's errors, raised by :func:`fly_exact`
-STATUS = {1: "non-finite", 2: "pitch", 3: "reference"}
+STATUS = {1: "non-finite", 2: "pitch", 3: "reference", 4: "actuator failure detected"}
+
+
+class NeedsReadable(Exception):
+    """The compiled loop met what only the readable one handles (an actuator declared failed:
+    the re-check of the schedule runs the readable feasibility code); simulate() flies the
+    flight again readably."""
 
 
 def available() -> bool:
@@ -71,14 +94,18 @@ def available() -> bool:
     return True
 
 
-def unsupported(scenario, ctrl, plant) -> str | None:
+def unsupported(scenario, ctrl, plant, vehicle=None) -> str | None:
     """Why the compiled loop cannot fly this flight (None: it can)."""
     if scenario.sensors is not None:
         return "sensors"
-    if ctrl.actuation is not None or ctrl.limiter is not None or ctrl.governor is not None:
-        return "actuators or wrench limits"
-    if type(ctrl.reference) is not RoseTrajectory:
-        return f"trajectory {type(ctrl.reference).__name__}"
+    if ctrl.limiter is not None:
+        return "wrench limits"
+    if ctrl.governor is not None and ctrl.actuation is None:
+        return "a bound governor without actuators"
+    if vehicle is not None and vehicle._faults:
+        return "actuator faults"
+    if type(ctrl.reference) not in ((RoseTrajectory,) if ctrl.actuation is None else (RoseTrajectory, SplineTrajectory)):
+        return f"trajectory {type(ctrl.reference).__name__}" + (" without actuators" if ctrl.actuation is None else "")
     if type(ctrl.law) not in LAW_CODES:
         return f"law {ctrl.law.name}"
     if type(ctrl.law) is FTSSLaw and ctrl.law.gains.anti_windup_rate > 0.0:
@@ -186,9 +213,9 @@ def _advance_observer(obs_kind, op, obs_state, e2, F, tau, dt, RMinv, tmp) -> No
         obs_state[6 + i] = obs_state[6 + i] + dt * z2_dot[i]
 
 
-def _acceleration(law_kind, lp, law_tuples, law_state, t, e1, e2, F, r2, wl, wdl, wddl, acc_a) -> None:
+def _acceleration(law_kind, lp, law_tuples, law_state, t, e1, e2, F, r2, wl, wdl, wddl, acc_a, saturated) -> None:
     """law.command(ctx, δ̂) before ``M R⁻¹ acc - δ̂``: the acceleration ``acc_a``. ``law_state``:
-    PID [integral 6, t_prev, has_t_prev]."""
+    PID [integral 6, t_prev, has_t_prev]; ``saturated``: the last allocation left an axis unmet."""
     if law_kind == 0:
         e2s, e2s_dot, xi1, xi2, om, omd, psi1, psi1d, viol = ftss_virtual_control(
             e1.copy(), e2, wl, wdl, wddl, lp[0], lp[1], lp[2], lp[3], lp[8])
@@ -203,7 +230,7 @@ def _acceleration(law_kind, lp, law_tuples, law_state, t, e1, e2, F, r2, wl, wdl
         dt_pid = 0.0 if law_state[7] == 0.0 else t - law_state[6]
         law_state[6], law_state[7] = t, 1.0
         pos_p, vel_p, vel_i, vel_imax, vel_max = law_tuples
-        acc = pid_acceleration(e1, e2, r2, law_state[0:6], dt_pid, False, pos_p, vel_p, vel_i, vel_imax, vel_max,
+        acc = pid_acceleration(e1, e2, r2, law_state[0:6], dt_pid, saturated, pos_p, vel_p, vel_i, vel_imax, vel_max,
                                lp[0])
         for i in range(6):
             acc_a[i] = acc[i]
@@ -213,7 +240,7 @@ def _plant_period(q, step_index, sub, h, tau, dist_kind, dist_rows, dist_freq, g
                   qs, qn, wind) -> int:
     """Plant.advance(τ, sub): RK4, τ held, δ at every stage, the wind (:func:`_wind_args`)
     sampled once per step and held over it; 0, or 1 (non-finite) / 2 (pitch)."""
-    wind_kind, mean, gusts, coef, along, turb, wstep, normals, ni, air_consts = wind
+    wind_kind, mean, gusts, coef, along, turb, wstep, normals, ni, air_consts, last_air = wind
     hh, h6 = 0.5 * h, h / 6.0
     air_v, air_a = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
     for n in range(sub):
@@ -250,6 +277,8 @@ def _plant_period(q, step_index, sub, h, tau, dist_kind, dist_rows, dist_freq, g
                     turb[0], turb[1], turb[2], turb[3], turb[4] = x
                 air_v = add_turbulence(air_v, turb, coef, along[0], along[1])
             wstep[0] += 1
+            last_air[0], last_air[1], last_air[2] = air_v
+            last_air[3], last_air[4], last_air[5] = air_a
             k1 = air_derivative(consts, minv, air_consts, q, g0, air_v, air_a)
             for i in range(12):
                 qs[i] = q[i] + hh * k1[i]
@@ -314,7 +343,7 @@ def _loop(k0, k1, dt, sub, h, q, step_index, rose, bound_rows, origin_k,
         for i in range(6):
             F[i] = tmp[i] + rdot_x[i] - r2[i]  # eq. (24)
         _estimate(obs_kind, op, obs_state, e2, F, dt, RMinv, MRinv, tmp, acc_a, dh)
-        _acceleration(law_kind, lp, law_tuples, law_state, t, e1, e2, F, r2, wl, wdl, wddl, acc_a)
+        _acceleration(law_kind, lp, law_tuples, law_state, t, e1, e2, F, r2, wl, wdl, wddl, acc_a, False)
         _matvec6(MRinv, acc_a, tau)
         fin = 0.0
         for i in range(6):
@@ -334,6 +363,177 @@ def _loop(k0, k1, dt, sub, h, q, step_index, rose, bound_rows, origin_k,
                                minv_truth, g0, gm, g1, dd, qs, qn, wind)
         if status:
             return status, k
+    return 0, k1
+
+
+# -- the actuated composition: Controller.step with actuation + _ActuatorRecord.period ----------
+def _spline_reference(ref, t, r0, r1, r2) -> bool:
+    """SplineTrajectory.evaluate(t) into the rows; False outside the spline or where its heading
+    is undefined (the readable code then raises). ``ref`` = (kind 1 eq. 62 / 2 fixed heading /
+    3 into the wind, breaks, pieces, t0, t1, heading, wind north, wind east)."""
+    kind, breaks, coef, t0, t1, heading, wn, we = ref
+    if not (t0 <= t <= t1):
+        return False
+    p, v, a, j = spline_derivatives(breaks, coef, t)
+    if kind == 3:
+        psi, psi_dot, psi_ddot, hh = into_wind_heading(v, a, j, wn, we)
+        if hh < 0.01:
+            return False
+        th, thd, thdd = 0.0, 0.0, 0.0
+    elif kind == 2:
+        th, thd, thdd, psi, psi_dot, psi_ddot = 0.0, 0.0, 0.0, heading, 0.0, 0.0
+    else:
+        if v[0] * v[0] + v[1] * v[1] < 1e-12:
+            return False
+        th, thd, thdd, psi, psi_dot, psi_ddot = attitude_reference(v, a, j)
+    r0[0], r0[1], r0[2], r0[3], r0[4], r0[5] = p[0], p[1], p[2], 0.0, th, psi
+    r1[0], r1[1], r1[2], r1[3], r1[4], r1[5] = v[0], v[1], v[2], 0.0, thd, psi_dot
+    r2[0], r2[1], r2[2], r2[3], r2[4], r2[5] = a[0], a[1], a[2], 0.0, thdd, psi_ddot
+    return True
+
+
+def _loop_actuated(k0, k1, dt, sub, h, q, step_index, ref, rose, bound, gov, law_kind, lp, law_tuples, law_state,
+                   obs_kind, op, obs_state, dist_kind, dist_rows, dist_freq, gust, consts_nom, minv_nom, M, Minv,
+                   consts_truth, minv_truth, wind, act, act_state, Y, X, YR, YRD, E1, E2, W, TAU, D, DH, VIOL,
+                   DEM, CMD, POS, UNMET, AIRSPD, POWER, WTRUE):
+    """Periods ``k0 .. k1-1`` of simulation._fly_exact with actuators: Controller.step on the
+    truth and its air-relative velocity (the bound governor, the allocation, the predicted
+    actuators), the record, _ActuatorRecord.period (the truth's actuators and RK4 per physics
+    step, the fault monitor). Returns (status, k): :data:`STATUS`'s code, 4 when the monitor
+    declares an actuator failed (the readable loop flies such flights)."""
+    base_initial, final, rates, rows, origin = bound
+    gov_on, gov_tc, gov_threshold, gov_rearm, gs = gov
+    (props, fins, q_half, scale, alo, ahi, axis_w, damping, tolerance, staged, tilt_every, layout, prop_vi, prop_ci,
+     thrust_lo, thrust_hi, fin_v, fin_c, cmd_lo, cmd_hi, dyn_tau, dyn_rate, thrust_index, power_p, rho, tol,
+     group, n_groups, fault_periods) = act
+    pred, true_pos, zbuf, z2buf, tiltbuf, st, suspects = act_state
+    last_air = wind[10]
+    R, Ri = np.zeros((6, 6)), np.zeros((6, 6))
+    R[3, 3] = Ri[3, 3] = 1.0
+    RMinv, MRinv = np.empty((6, 6)), np.empty((6, 6))
+    work = np.empty((17, 6))
+    y_dot, rdot_x, e1, e2, F, net, tau, dh, tmp, acc_a = (work[0], work[1], work[2], work[3], work[4], work[5],
+                                                           work[6], work[7], work[8], work[9])
+    r0, r1, r2, g0, gm, g1, dd = work[10], work[11], work[12], work[13], work[14], work[15], work[16]
+    qs, qn, total = np.empty(12), np.empty(12), np.empty(6)
+    for k in range(k0, k1):
+        t = k * dt
+        ok = _reference(rose, t, r0, r1, r2) if ref[0] == 0 else _spline_reference(ref, t, r0, r1, r2)
+        if not ok:
+            return 3, k
+        # the truth's air-relative velocity at the last physics step (_ActuatorRecord.air_frd)
+        cu, cv, cw = ned_to_frd(q[3], q[4], q[5], (last_air[0], last_air[1], last_air[2]))
+        ur, vr, wr = q[6] - cu, q[7] - cv, q[8] - cw
+        sf, cf, st_, ct = _frame(q, R, Ri, y_dot, rdot_x)
+        for i in range(6):
+            e1[i] = q[i] - r0[i]
+        e1[3], e1[4], e1[5] = wrap_angle(e1[3]), wrap_angle(e1[4]), wrap_angle(e1[5])
+        if gov_on:
+            if gs[4] >= gov_rearm:  # the previous step's error: restart the funnel here (Controller.rearm_bound)
+                rows[:, :] = bound_rows(containing_initial(base_initial, e1, 1.25), final, rates)
+                origin[0] = k
+                gs[0], gs[1], gs[2] = 0.0, 1.0, 0.0
+                gs[3] += 1.0
+            starving = gs[5] != 0.0 and gs[4] > gov_threshold
+            wl, wdl, wddl, gs[0], held, gs[1] = governed_bound(rows, gs[0], gs[1], gov_tc, starving, dt)
+            gs[2] += held
+        else:
+            wl, wdl, wddl = bound_lists(rows, (k - origin[0]) * dt)
+        ne = 0.0
+        for i in range(6):
+            ai = abs(e1[i]) / wl[i]
+            if ai > ne:
+                ne = ai
+            e2[i] = y_dot[i] - r1[i]
+        _matmul6(R, Minv, RMinv)
+        _matmul6(M, Ri, MRinv)
+        f, n = forces_trig(consts_nom, sf, cf, st_, ct, q[6], q[7], q[8], q[9], q[10], q[11],
+                           q[6] - ur, q[7] - vr, q[8] - wr)
+        for i in range(6):
+            net[i] = f[i] - n[i]
+        _matvec6(RMinv, net, tmp)
+        for i in range(6):
+            F[i] = tmp[i] + rdot_x[i] - r2[i]
+        _estimate(obs_kind, op, obs_state, e2, F, dt, RMinv, MRinv, tmp, acc_a, dh)
+        _acceleration(law_kind, lp, law_tuples, law_state, t, e1, e2, F, r2, wl, wdl, wddl, acc_a, gs[5] != 0.0)
+        _matvec6(MRinv, acc_a, tau)
+        fin = 0.0
+        for i in range(6):
+            if law_kind != 3:
+                tau[i] = tau[i] - dh[i]
+            fin += tau[i]
+        if not math.isfinite(fin):
+            tau[:] = 0.0
+        for i in range(6):
+            DEM[k, i] = tau[i]
+        # Actuation.apply: allocate at the airspeed, step the predicted actuators, the mean wrench
+        va = math.sqrt(ur * ur + vr * vr + wr * wr)
+        qd = q_half * va * va
+        B = effectiveness_matrix(props, fins, qd)
+        commands, u, achieved, miss, it, z, z2, tilt, since = allocate_wrench(
+            tau.copy(), B, scale, alo, ahi, axis_w, damping, tolerance, staged, tilt_every, layout, prop_vi, prop_ci,
+            thrust_lo, thrust_hi, fin_v, fin_c, pred.copy() if staged else pred[:0], zbuf if st[0] else zbuf[:0],
+            z2buf if st[1] else z2buf[:0],
+            tiltbuf if st[2] else tiltbuf[:0], int(st[3]))
+        zbuf[:] = z
+        z2buf[:] = z2
+        tiltbuf[:] = tilt
+        st[0], st[1], st[2], st[3] = 1.0, 1.0, 1.0, since
+        before = actuator_wrench(props, fins, virtual_inputs(pred, layout[0]), qd)
+        pred[:] = actuator_step(pred, commands, cmd_lo, cmd_hi, dyn_tau, dyn_rate, dt)
+        after = actuator_wrench(props, fins, virtual_inputs(pred, layout[0]), qd)
+        unmet = False
+        for i in range(6):
+            tau[i] = 0.5 * (before[i] + after[i])
+            unmet = unmet or miss[i]
+        st[4] += 1.0
+        if unmet:
+            st[5] += 1.0
+        gs[4], gs[5] = ne, 1.0 if unmet else 0.0
+        _advance_observer(obs_kind, op, obs_state, e2, F, tau, dt, RMinv, tmp)
+        # the record (simulation._fly_exact, _ActuatorRecord.period)
+        _disturbance(dist_kind, dist_rows, dist_freq, gust, t, dd)
+        for i in range(6):
+            Y[k, i], X[k, i], YR[k, i], YRD[k, i] = q[i], q[6 + i], r0[i], r1[i]
+            E1[k, i], E2[k, i], W[k, i], TAU[k, i], D[k, i], DH[k, i] = e1[i], e2[i], wl[i], tau[i], dd[i], dh[i]
+        VIOL[k] = ne >= MAX_NORMALIZED_ERROR
+        power = 0.0
+        for n_ in range(thrust_index.shape[0]):
+            power += propeller_power_w(true_pos[thrust_index[n_]], power_p[n_, 0], power_p[n_, 1], power_p[n_, 2], rho)
+        for i in range(true_pos.shape[0]):
+            POS[k, i], CMD[k, i] = true_pos[i], commands[i]
+        AIRSPD[k], POWER[k], UNMET[k] = st[6], power, unmet
+        # ActuatedPlant.advance: the truth's actuators and the plant, one physics step at a time
+        va_truth = st[6]
+        qt = q_half * va_truth * va_truth
+        wb = actuator_wrench(props, fins, virtual_inputs(true_pos, layout[0]), qt)
+        total[:] = 0.0
+        for _ in range(sub):
+            true_pos[:] = actuator_step(true_pos, commands, cmd_lo, cmd_hi, dyn_tau, dyn_rate, h)
+            wa = actuator_wrench(props, fins, virtual_inputs(true_pos, layout[0]), qt)
+            for i in range(6):
+                g0[i] = 0.5 * (wb[i] + wa[i])
+                total[i] += g0[i]
+            acc_a[:] = g0
+            status = _plant_period(q, step_index, 1, h, acc_a, dist_kind, dist_rows, dist_freq, gust, consts_truth,
+                                   minv_truth, g0, gm, g1, dd, qs, qn, wind)
+            if status:
+                return status, k
+            wb = wa
+        cu, cv, cw = ned_to_frd(q[3], q[4], q[5], (last_air[0], last_air[1], last_air[2]))
+        ur, vr, wr = q[6] - cu, q[7] - cv, q[8] - cw
+        st[6] = math.sqrt(ur * ur + vr * vr + wr * wr)
+        for i in range(6):
+            WTRUE[k, i] = total[i] / sub
+        # Actuation.report: an actuator off its prediction for fault_periods periods in a row
+        for g in range(n_groups):
+            off = False
+            for i in range(true_pos.shape[0]):
+                if group[i] == g and abs(true_pos[i] - pred[i]) > tol[i]:
+                    off = True
+            suspects[g] = suspects[g] + 1 if off else 0
+            if suspects[g] >= fault_periods:
+                return 4, k
     return 0, k1
 
 
@@ -428,16 +628,17 @@ def _disturbance_args(dist):
 def _wind_args(field, model):
     """The plant's wind as the loop takes it: (kind 0 still / 1 mean and gusts / 2 with
     turbulence, mean, gust rows, turbulence constants, along, turbulence state, steps taken,
-    normals (filled per chunk by :func:`_draw_normals`), their index, the model's air constants)."""
+    normals (filled per chunk by :func:`_draw_normals`), their index, the model's air constants,
+    the last physics step's air: velocity and acceleration NED, ``plant.air``)."""
     empty = np.zeros((0, 5))
     if field is None:
         return (0, (0.0,) * 11, empty, (0.0,) * 20, (1.0, 0.0), np.zeros(5), np.zeros(1, np.int64), empty,
-                np.zeros(1, np.int64), model.air_consts)
+                np.zeros(1, np.int64), model.air_consts, np.zeros(6))
     gusts = np.array(field.gusts, dtype=float).reshape(-1, 5)
     turbulent = field.coef is not None
     return (2 if turbulent else 1, field.mean, gusts, field.coef if turbulent else (0.0,) * 20, field.along,
             np.array(field.x if turbulent else (0.0,) * 5), np.array([field.step], np.int64), empty,
-            np.zeros(1, np.int64), model.air_consts)
+            np.zeros(1, np.int64), model.air_consts, np.zeros(6))
 
 
 def _draw_normals(field, wind, periods: int, sub: int) -> tuple:
@@ -496,3 +697,104 @@ def fly_exact(ctrl, plant, n, sub, dt, out, violation, progress=None, every=1) -
         k = stop
         if progress is not None:
             progress(k, n)
+
+
+def _reference_args(reference):
+    """(kind, breaks, pieces, t0, t1, heading, wind north, wind east) of a SplineTrajectory
+    (kind 0, placeholders, for the rose)."""
+    if not isinstance(reference, SplineTrajectory):
+        return 0, np.zeros(2), np.zeros((1, 4, 3, 6)), 0.0, 0.0, 0.0, 0.0, 0.0
+    kind = 3 if reference.wind is not None else (2 if reference.heading_rad is not None else 1)
+    wind = reference.wind or (0.0, 0.0, 0.0)
+    return (kind, np.array(reference.breaks), np.array(reference.coef), reference.t0, reference.t1,
+            reference.heading_rad or 0.0, float(wind[0]), float(wind[1]))
+
+
+def _actuation_args(act, vehicle):
+    acts, alloc = act.actuators, act.allocator
+    props, fins = acts._unit_columns()
+    thrust_index, i = [], 0
+    for p in acts.propellers:
+        thrust_index.append(i)
+        i += 2 if p.vectored else 1
+    group = np.zeros(acts.n_commands, dtype=np.int64)
+    for g, name in enumerate(acts.names):
+        for c in acts.command_index(name):
+            group[c] = g
+    return (props, fins, 0.5 * acts.air_density_kg_m3, alloc.scale, alloc.lo.copy(), alloc.hi.copy(),
+            alloc.axis_weights, alloc.damping, alloc.tolerance, bool(alloc.vectored), alloc.tilt_every, acts.layout,
+            alloc._prop_vi, alloc._prop_ci, alloc._thrust_lo.copy(), alloc._thrust_hi.copy(), alloc._fin_v,
+            alloc._fin_c, act.predicted.lo, act.predicted.hi, act.predicted._tau, act.predicted._rate,
+            np.array(thrust_index, dtype=np.int64),
+            np.array([[p.diameter_m, p.figure_of_merit, p.motor_efficiency] for p in acts.propellers]).reshape(-1, 3),
+            acts.air_density_kg_m3, np.array(act._tol), group, len(acts.names), act.fault_periods)
+
+
+def fly_actuated(ctrl, vehicle, rec, n, sub, dt, out, violation, progress=None, every=1) -> None:
+    """simulation._fly_exact with actuators (``rec`` its _ActuatorRecord), compiled: fills
+    ``out``, ``violation`` and the record's arrays the same way, and leaves the plant, the
+    actuation's counters and the governor's where the readable loop would. Raises
+    :class:`NeedsReadable` if the fault monitor declares an actuator failed."""
+    from airship_fc.sim.plant import PlantError
+
+    plant, act, gov = vehicle.plant, ctrl.actuation, ctrl.governor
+    loop = jit(_loop_actuated)
+    law_p, law_t = _law_args(ctrl.law)
+    obs_p, obs_state = _observer_args(ctrl.observer)
+    kind, rows, freq, gust = _disturbance_args(plant.disturbance)
+    ref = ctrl.reference
+    rose = np.array([ref.A, ref.w1, ref.w2, ref.h0, ref.climb]) if isinstance(ref, RoseTrajectory) else np.zeros(5)
+    base = ctrl.base_bound
+    bound = (np.array(base.initial), np.array(base.final), np.array(base.decay_rate_per_s), np.array(ctrl.bound.rows),
+             np.array([ctrl.bound_origin_k], dtype=np.int64))
+    gov_args = (gov is not None, 2.0 if gov is None else gov.time_constant_s, 0.5 if gov is None else gov.threshold,
+                0.95 if gov is None else gov.rearm_at, np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0]))
+    nominal, truth = ctrl.model, plant.model
+    q = np.array(plant.q, dtype=float)
+    step_index = np.array([plant.step_index], dtype=np.int64)
+    law_state = np.zeros(8)
+    if law_t is None:
+        law_t = ((0.0,) * 6,) * 5
+    nv, nc = act.actuators.n_virtual, act.actuators.n_commands
+    n2 = len(act.actuators.propellers) + len(act.actuators.fins)
+    act_state = (act.predicted.positions.copy(), vehicle.state.positions.copy(), np.zeros(nv), np.zeros(n2),
+                 np.zeros(nc), np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, vehicle.airspeed_m_s]),
+                 np.zeros(len(act.actuators.names), dtype=np.int64))
+    act_args = _actuation_args(act, vehicle)
+    arrays = tuple(out[k] for k in ("y", "x", "y_ref", "y_ref_dot", "e1", "e2", "varpi", "wrench", "disturbance",
+                                    "delta_hat"))
+    records = (rec.demand, rec.commands, rec.positions, rec.unmet, rec.airspeed, rec.power, rec.wrench)
+    wind = _wind_args(plant.wind, truth)
+    ref_args = _reference_args(ref)
+    k = 0
+    chunk = n if progress is None else max(1, every)
+    if wind[0] == 2:
+        chunk = min(chunk, 20_000)
+    while k < n:
+        stop = min(n, k + chunk)
+        wind = _draw_normals(plant.wind, wind, stop - k, sub)
+        status, at = loop(k, stop, dt, sub, plant.physics_dt, q, step_index, ref_args, rose, bound, gov_args,
+                          LAW_CODES[type(ctrl.law)], law_p, law_t, law_state, OBSERVER_CODES[type(ctrl.observer)], obs_p,
+                          obs_state, kind, rows, freq, gust, nominal.consts, nominal.minv_flat, nominal.M, nominal.M_inv,
+                          truth.consts, truth.minv_flat, wind, act_args, act_state, *arrays, violation, *records)
+        plant.q, plant.step_index = q.copy(), int(step_index[0])
+        if status == 4:
+            raise NeedsReadable(f"an actuator was declared failed at t = {at * dt:.2f} s")
+        if status == 1:
+            raise PlantError(f"plant state became non-finite at t = {plant.t:.3f} s")
+        if status == 2:
+            raise PlantError(f"pitch {math.degrees(q[4]):.1f}° at t = {plant.t:.3f} s: beyond the model's "
+                             f"Euler-angle domain (|pitch| < {math.degrees(MAX_PITCH_RAD):.0f}°)")
+        if status == 3:
+            ctrl.reference.evaluate(at * dt)  # raises the readable ScenarioError
+        k = stop
+        if progress is not None:
+            progress(k, n)
+    st = act_state[5]
+    act.periods, act.unmet_periods = act.periods + int(st[4]), act.unmet_periods + int(st[5])
+    act.predicted.positions = act_state[0].copy()
+    vehicle.state.positions = act_state[1].copy()
+    vehicle.airspeed_m_s = float(st[6])
+    if gov is not None:
+        gov.s, gov.sigma, gov.held_s, gov.rearms = float(gov_args[4][0]), float(gov_args[4][1]), \
+            float(gov_args[4][2]), gov.rearms + int(gov_args[4][3])

@@ -155,13 +155,19 @@ def simulate(scenario: Scenario, law: str | None = None, observer: str | None = 
     every = max(1, n // 200)
     wall0 = time.perf_counter()
     rec = None if vehicle is None else _ActuatorRecord(n, ctrl, vehicle)
-    used = "compiled" if _compiled_applies(engine, scenario, ctrl, plant, rec) else "python"
+    used = "compiled" if _compiled_applies(engine, scenario, ctrl, plant, vehicle) else "python"
     if scenario.sensors is None:
         schedule = _schedule(ctrl.bound, 0.0)
         if used == "compiled":
             from airship_fc import compiled
 
-            compiled.fly_exact(ctrl, plant, n, sub, dt, out, violation, progress, every)
+            try:
+                if rec is None:
+                    compiled.fly_exact(ctrl, plant, n, sub, dt, out, violation, progress, every)
+                else:
+                    compiled.fly_actuated(ctrl, vehicle, rec, n, sub, dt, out, violation, progress, every)
+            except compiled.NeedsReadable:  # the flight again from its start, readably (same result)
+                return simulate(scenario, law, observer, None, progress, "python")
         else:
             _fly_exact(ctrl, plant, n, sub, dt, dist, out, violation, progress, every, rec)
         estimated = {}
@@ -191,12 +197,12 @@ def simulate(scenario: Scenario, law: str | None = None, observer: str | None = 
     return SimulationResult(t=np.arange(n) * dt, violation=violation, meta=meta, **out, **estimated, **extra)
 
 
-def _compiled_applies(engine: str, scenario, ctrl, plant, rec) -> bool:
+def _compiled_applies(engine: str, scenario, ctrl, plant, vehicle) -> bool:
     if engine == "python":
         return False
     from airship_fc import compiled
 
-    why = "actuators" if rec is not None else compiled.unsupported(scenario, ctrl, plant)
+    why = compiled.unsupported(scenario, ctrl, plant, vehicle)
     if why is None and compiled.available():
         return True
     if engine == "compiled":

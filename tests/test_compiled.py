@@ -86,6 +86,38 @@ def test_a_windy_compiled_flight_is_the_readable_flight(law, parts):
     assert np.abs(b.y - calm.y).max() > 1e-3  # the wind moved the airship (by 1.5 cm in the mean wind alone)
 
 
+def _exact_state_stratosphere(**trajectory) -> object:
+    """stratosphere_wind.toml with the truth's state given to the controller: its propellers and
+    fins, the allocation and governor, wind, turbulence and the gust, the into-wind spline."""
+    doc = read_toml(default_scenario_path().parent / "stratosphere_wind.toml", ScenarioError, "scenario")
+    del doc["sensors"]
+    doc["trajectory"].update(trajectory)
+    for k, v in list(doc["trajectory"].items()):
+        if v is None:
+            del doc["trajectory"][k]
+    return scenario_from_dict(doc, base_dir=default_scenario_path().parent)
+
+
+@pytest.mark.parametrize("law", ["ftss", "pid"])
+@pytest.mark.parametrize("heading", ["into-wind", "fixed"])
+def test_an_actuated_compiled_flight_is_the_readable_flight(law, heading):
+    """Propellers and fins, the two-stage allocation, the predicted actuators, the governor,
+    the fault monitor, the truth's actuators per physics step: every array and the actuators'
+    meta (allocation calls, bound time held, rearms) the same. PID reads the allocation's
+    saturation; the fixed heading holds station where eq. (62) is undefined."""
+    s = _exact_state_stratosphere(**({} if heading == "into-wind" else
+                                     {"heading_into_wind_ned_m_s": None, "heading_rad": 1.5}))
+    a = simulate(s, law=law, duration_s=30.0, engine="python")
+    b = simulate(s, law=law, duration_s=30.0, engine="compiled", progress=lambda k, n: None)
+    _assert_same_flight(a, b)
+    for key in a.OPTIONAL:
+        if getattr(a, key) is not None:
+            np.testing.assert_array_equal(getattr(a, key), getattr(b, key), err_msg=key)
+    assert a.meta["actuators"] == b.meta["actuators"] and a.meta["actuators"]["allocation_calls"] == 3000
+    if law == "pid":  # its integrator freezes while the allocation is short: that input is exercised
+        assert b.unmet.any()
+
+
 def test_a_vehicle_leaving_the_model_domain_fails_the_same_way_in_both():
     doc = _paper_doc()
     doc["initial"]["attitude_rad"] = [0.0, 1.4, 0.5]  # 80° nose up, pitching up at 30°/s
@@ -101,9 +133,15 @@ def test_a_vehicle_leaving_the_model_domain_fails_the_same_way_in_both():
 
 def test_what_the_compiled_loop_does_not_fly_is_named_and_auto_flies_it_readably():
     s = load_scenario(default_scenario_path().parent / "stratosphere_wind.toml")
-    with pytest.raises(ValueError, match="actuators"):
+    with pytest.raises(ValueError, match="sensors"):
         simulate(s, duration_s=1.0, engine="compiled")
     assert simulate(s, duration_s=1.0).meta["engine"] == "python"
+    doc = read_toml(default_scenario_path().parent / "stratosphere_prop_failure.toml", ScenarioError, "scenario")
+    del doc["sensors"]
+    failing = scenario_from_dict(doc, base_dir=default_scenario_path().parent)
+    with pytest.raises(ValueError, match="actuator faults"):
+        simulate(failing, duration_s=1.0, engine="compiled")
+    assert simulate(failing, duration_s=1.0).meta["engine"] == "python"
     doc = _paper_doc()
     doc["sensors"] = {"seed": 1}
     doc["wind"] = WIND

@@ -122,6 +122,12 @@ def actuator_step(pos, c, lo, hi, tau, rate, dt) -> np.ndarray:
     return out
 
 
+def propeller_power_w(thrust_n, diameter_m, figure_of_merit, motor_efficiency, air_density_kg_m3):
+    """Momentum theory (static, no inflow): P = |T|^1.5 / (FM η √(2ρA)), A the disc area."""
+    area = math.pi * 0.25 * diameter_m ** 2
+    return abs(thrust_n) ** 1.5 / (figure_of_merit * motor_efficiency * math.sqrt(2.0 * air_density_kg_m3 * area))
+
+
 def _cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
@@ -159,9 +165,8 @@ class Propeller:
     def electric_power_w(self, thrust_n: float, air_density_kg_m3: float) -> float:
         """Momentum theory (static, no inflow): P = |T|^1.5 / (FM η √(2ρA)); conservative in
         forward flight, where the inflow lowers the induced power (docs/model.md)."""
-        area = math.pi * 0.25 * self.diameter_m ** 2
-        return abs(thrust_n) ** 1.5 / (self.figure_of_merit * self.motor_efficiency
-                                       * math.sqrt(2.0 * air_density_kg_m3 * area))
+        return propeller_power_w(thrust_n, self.diameter_m, self.figure_of_merit, self.motor_efficiency,
+                                 air_density_kg_m3)
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,23 @@ def bound_lists(rows, t: float) -> tuple[list, list, list]:
     return w, wd, wdd
 
 
+def containing_initial(initial, e1, margin):
+    """Ω_0 raised to ``margin·|e1_i|`` wherever ``|e1_i|`` would not be strictly inside it
+    (:meth:`PrescribedBound.containing`), as a (6,) array."""
+    out = np.empty(6)
+    for i in range(6):
+        out[i] = max(initial[i], margin * abs(e1[i]))
+    return out
+
+
+def bound_rows(initial, final, decay_rate_per_s):
+    """Per component ``(Ω_t, Ω_0 - Ω_t, λ)`` as a (6, 3) array: what :func:`bound_lists` takes."""
+    out = np.empty((6, 3))
+    for i in range(6):
+        out[i, 0], out[i, 1], out[i, 2] = final[i], initial[i] - final[i], decay_rate_per_s[i]
+    return out
+
+
 @dataclass(frozen=True)
 class PrescribedBound:
     """``ϖ(t)`` for the six components [north, east, down (m); roll, pitch, yaw (rad)].
@@ -55,8 +72,8 @@ class PrescribedBound:
         if any(v < 0 for v in self.decay_rate_per_s):
             raise ScenarioError(f"decay rates must be >= 0, got {self.decay_rate_per_s}", key="bounds.decay_rate_per_s")
         # (Ω_t, Ω_0 - Ω_t, λ) per component, for evaluate_lists
-        object.__setattr__(self, "_rows", tuple((wt, w0 - wt, lam) for w0, wt, lam
-                                                in zip(self.initial, self.final, self.decay_rate_per_s)))
+        object.__setattr__(self, "_rows", tuple(tuple(r) for r in bound_rows(self.initial, self.final,
+                                                                             self.decay_rate_per_s).tolist()))
 
     @classmethod
     def paper(cls) -> "PrescribedBound":
@@ -67,7 +84,7 @@ class PrescribedBound:
     def containing(self, e1: np.ndarray, margin: float = 1.25) -> "PrescribedBound":
         """This bound with Ω_0 raised to ``margin·|e1_i|`` wherever ``|e1_i|`` would not be
         strictly inside it (for a start from an arbitrary state; eq. 33 needs |e1(0)| < ϖ(0))."""
-        initial = tuple(max(w, margin * abs(float(e))) for w, e in zip(self.initial, e1))
+        initial = tuple(containing_initial(self.initial, np.asarray(e1, dtype=float), margin).tolist())
         return PrescribedBound(initial, self.final, self.decay_rate_per_s)
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

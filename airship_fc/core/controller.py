@@ -13,7 +13,7 @@ import numpy as np
 
 from airship_fc.core.actuation import Actuation
 from airship_fc.core.allocation import Allocator
-from airship_fc.core.bounds import MAX_NORMALIZED_ERROR, PrescribedBound
+from airship_fc.core.bounds import MAX_NORMALIZED_ERROR, PrescribedBound, bound_lists
 from airship_fc.core.feasibility import check_wrenches, reference_wrench
 from airship_fc.core.kinematics import FrameTerms, wrap_angle
 from airship_fc.core.laws import ControlLaw
@@ -55,6 +55,16 @@ class StepContext:
         self.deficit = [0.0] * 6
 
 
+def governed_bound(rows, s, sigma, time_constant_s, starving, dt):
+    """One period of :class:`BoundGovernor`: the bound at its own time ``s`` with the chain
+    rule's derivatives, and the clock advanced; returns (ϖ, ϖ̇, ϖ̈, s', held time, σ')."""
+    w, wp, wpp = bound_lists(rows, s)
+    sigma_dot = ((0.0 if starving else 1.0) - sigma) / time_constant_s
+    wd = [sigma * v for v in wp]
+    wdd = [sigma * sigma * wpp[i] + sigma_dot * wp[i] for i in range(6)]
+    return w, wd, wdd, s + sigma * dt, (1.0 - sigma) * dt, min(1.0, max(0.0, sigma + sigma_dot * dt))
+
+
 class BoundGovernor:
     """Slows the prescribed bound's clock while the actuators cannot deliver (ours, not the
     paper's: docs/decisions.md §17).
@@ -84,14 +94,9 @@ class BoundGovernor:
         self.held_s = 0.0  # how much bound time has been held back in all
 
     def evaluate(self, bound: PrescribedBound, dt: float, starving: bool) -> tuple[list, list, list]:
-        w, wp, wpp = bound.evaluate_lists(self.s)
-        sigma = self.sigma
-        sigma_dot = ((0.0 if starving else 1.0) - sigma) / self.time_constant_s
-        wd = [sigma * v for v in wp]
-        wdd = [sigma * sigma * a + sigma_dot * b for a, b in zip(wpp, wp)]
-        self.s += sigma * dt
-        self.held_s += (1.0 - sigma) * dt
-        self.sigma = min(1.0, max(0.0, sigma + sigma_dot * dt))
+        w, wd, wdd, self.s, held, self.sigma = governed_bound(bound.rows, self.s, self.sigma, self.time_constant_s,
+                                                              starving, dt)
+        self.held_s += held
         return w, wd, wdd
 
 

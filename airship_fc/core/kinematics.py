@@ -102,7 +102,7 @@ def _trig(*angles) -> list[float]:
 
 def ned_to_frd(roll: float, pitch: float, yaw: float, v_ned) -> tuple:
     """``R_ζᵀ v``: a NED vector (3 floats) in body FRD axes at attitude (roll, pitch, yaw) rad."""
-    r = rot_zeta_entries(*_trig(roll, pitch, yaw))
+    r = rot_zeta_entries(math.sin(roll), math.cos(roll), math.sin(pitch), math.cos(pitch), math.sin(yaw), math.cos(yaw))
     n, e, d = v_ned
     return r[0] * n + r[3] * e + r[6] * d, r[1] * n + r[4] * e + r[7] * d, r[2] * n + r[5] * e + r[8] * d
 

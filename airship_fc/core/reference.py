@@ -197,12 +197,10 @@ class SplineTrajectory(PathTrajectory):
     def evaluate(self, t: float) -> np.ndarray:
         if self.wind is not None:
             p, v, a, j = self.position_derivatives(t)
-            hx, hy = v[0] - self.wind[0], v[1] - self.wind[1]
-            hh = hx * hx + hy * hy
+            psi, psi_dot, psi_ddot, hh = into_wind_heading(v, a, j, self.wind[0], self.wind[1])
             if hh < 0.01:
                 raise ScenarioError(f"the airspeed of the reference is {math.sqrt(hh):.3g} m/s at t = {t} s: "
                                     "the into-wind heading is undefined", key="trajectory.heading_into_wind_ned_m_s")
-            psi, psi_dot, psi_ddot = heading_derivatives(hx, hy, a[0], a[1], j[0], j[1], hh)
             return np.array([[p[0], p[1], p[2], 0.0, 0.0, psi], [v[0], v[1], v[2], 0.0, 0.0, psi_dot],
                              [a[0], a[1], a[2], 0.0, 0.0, psi_ddot]])
         if self.heading_rad is None:
@@ -215,6 +213,18 @@ class SplineTrajectory(PathTrajectory):
         if not (self.t0 <= t <= self.t1):
             raise ScenarioError(f"t = {t} s is outside the waypoint spline [{self.t0}, {self.t1}] s")
         return spline_derivatives(self.breaks, self.coef, t)
+
+
+def into_wind_heading(v, a, j, wind_n, wind_e):
+    """The into-wind heading reference of :class:`SplineTrajectory` from the path's NED
+    velocity, acceleration and jerk and the forecast wind's north and east components:
+    (ψ, ψ̇, ψ̈, airspeed² of the reference)."""
+    hx, hy = v[0] - wind_n, v[1] - wind_e
+    hh = hx * hx + hy * hy
+    if hh < 0.01:
+        return 0.0, 0.0, 0.0, hh
+    psi, psi_dot, psi_ddot = heading_derivatives(hx, hy, a[0], a[1], j[0], j[1], hh)
+    return psi, psi_dot, psi_ddot, hh
 
 
 def _pieces(spline) -> tuple[list, list]:
