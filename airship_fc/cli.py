@@ -52,7 +52,7 @@ def _parser(command: str | None = None) -> argparse.ArgumentParser:
     s = sub.add_parser("simulate", help="fly one law in the lockstep simulation; write time series and metrics")
     s.add_argument("--controller", choices=sorted(LAWS), default=None, help="control law (default: the scenario's)")
     s.add_argument("--engine", choices=ENGINES, default="auto",
-                   help="auto (default): the compiled loop where it applies (exact state, no actuators; "
+                   help="auto (default): the compiled loop where it applies (exact state, no sensors; "
                         "needs numba), else the readable one; python: always the readable one; compiled: refuse "
                         "what it cannot fly")
     common(s)

@@ -10,10 +10,13 @@ and :meth:`~airship_fc.sim.plant.Plant.advance` make of them (their order of ope
 on arrays instead of objects; ``tests/test_compiled.py`` flies both and compares every array.
 
 **Where it is used.** Only by ``simulate()`` (``engine="auto"`` when numba is installed, or
-``"compiled"``) for flights it covers: exact state (no sensors), no actuators, no wrench
-limits, the rose trajectory, any law and observer, the ``none`` / ``paper`` / ``sinusoid`` /
-``gust`` disturbances, still air or a wind (mean, gusts, Dryden turbulence). Everything else — and the real-time service, which never
-imports numba (its memory and start-up budgets, docs/performance.md) — runs the readable code.
+``"compiled"``) for flights it covers (:func:`unsupported` names what it does not): exact state
+(no sensors), no wrench limits, any law and observer, the ``none`` / ``paper`` / ``sinusoid``
+/ ``gust`` disturbances, still air or a wind (mean, gusts, Dryden turbulence); the rose
+(:func:`fly_exact`), or with the airship's actuators the rose or the spline
+(:func:`fly_actuated`). Everything else — and the real-time service, which never imports numba
+(its memory and start-up budgets, docs/performance.md) — runs the readable code. The shared
+functions round alike in both executions (core/linalg.py, docs/decisions.md §21).
 
 **Compile once.** ``cache=True``: the machine code is kept in numba's cache, in a folder named
 by a hash of the sources (:func:`cache_dir`), and a new process loads it instead of compiling.

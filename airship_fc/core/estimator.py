@@ -38,7 +38,8 @@ from typing import NamedTuple
 import numpy as np
 
 from airship_fc.core.kinematics import frd_to_ned, ned_to_frd, rot_zeta, wrap_angle
-from airship_fc.core.model import AirshipModel
+from airship_fc.core.linalg import solve
+from airship_fc.core.model import AirshipModel, air_derivative, still_air_derivative
 from airship_fc.errors import ConfigError
 from airship_fc.validate import Flag, Number, Numbers, Text, check, check_fields
 
@@ -107,9 +108,92 @@ def make_estimator(spec: EstimatorSpec, model: AirshipModel, dt: float):
 
 def _initial_state(gnss_values, ahrs_values) -> np.ndarray:
     """q from one GNSS and one AHRS output: body velocity = R_ζ(η)ᵀ v_ned."""
-    eta = np.array(ahrs_values[:3])
-    nu = rot_zeta(*eta).T @ np.array(gnss_values[3:6])
-    return np.concatenate([gnss_values[:3], eta, nu, ahrs_values[3:6]])
+    return initial_state(np.asarray(gnss_values, dtype=float), np.asarray(ahrs_values, dtype=float))
+
+
+def initial_state(gnss, ahrs) -> np.ndarray:
+    """:func:`_initial_state` on two (6,) arrays (the compiled loop calls this)."""
+    nu = rot_zeta(ahrs[0], ahrs[1], ahrs[2]).T @ gnss[3:6].copy()
+    return np.array([gnss[0], gnss[1], gnss[2], ahrs[0], ahrs[1], ahrs[2], nu[0], nu[1], nu[2], ahrs[3], ahrs[4],
+                     ahrs[5]])
+
+
+def model_derivative(consts, minv, air_consts, q, wrench, has_air, wind_ned):
+    """The nominal model's ``[ẏ; ẋ]`` for the EKF: in still air, or in an air mass moving at
+    ``wind_ned`` (NED m/s, no acceleration) when ``has_air``."""
+    if has_air:
+        return air_derivative(consts, minv, air_consts, q, wrench, wind_ned, (0.0, 0.0, 0.0))
+    return still_air_derivative(consts, minv, q, wrench)
+
+
+def ekf_predict(consts, minv, air_consts, q, wrench, has_air, wind_ned, dt) -> np.ndarray:
+    """One Heun step of the nominal model over ``dt`` under the applied wrench (yaw wrapped)."""
+    k1 = model_derivative(consts, minv, air_consts, q, wrench, has_air, wind_ned)
+    mid = np.empty(12)
+    for i in range(12):
+        mid[i] = q[i] + dt * k1[i]
+    k2 = model_derivative(consts, minv, air_consts, mid, wrench, has_air, wind_ned)
+    out = np.empty(12)
+    for i in range(12):
+        out[i] = q[i] + 0.5 * dt * (k1[i] + k2[i])
+    out[5] = wrap_angle(out[5])
+    return out
+
+
+def ekf_transition(consts, minv, air_consts, q, wrench, has_air, wind_ned, dt) -> np.ndarray:
+    """``F = I + A dt``, ``A = ∂f/∂q`` by forward differences of the nominal model at ``q``."""
+    f0 = np.array(model_derivative(consts, minv, air_consts, q, wrench, has_air, wind_ned))
+    A = np.empty((12, 12))
+    for j in range(12):
+        eps = 1e-6 * max(1.0, abs(q[j]))
+        qj = q.copy()
+        qj[j] += eps
+        A[:, j] = (np.array(model_derivative(consts, minv, air_consts, qj, wrench, has_air, wind_ned)) - f0) / eps
+    return np.eye(12) + A * dt
+
+
+def ekf_covariance(F, P, Q) -> np.ndarray:
+    """The prior covariance ``F P Fᵀ + Q``."""
+    return F @ P @ F.T + Q
+
+
+def ekf_fuse_ahrs(q, P, z, R_ahrs) -> tuple[np.ndarray, np.ndarray]:
+    """An AHRS output ``z = [η; ω]`` fused (linear; the yaw innovation wrapped)."""
+    innov = np.array([z[0] - q[3], z[1] - q[4], z[2] - q[5], z[3] - q[9], z[4] - q[10], z[5] - q[11]])
+    innov[2] = wrap_angle(innov[2])
+    PHt = np.ascontiguousarray(P[:, _AHRS_IDX])  # one layout in both forms (core/linalg.py)
+    S = np.ascontiguousarray(PHt[_AHRS_IDX]) + R_ahrs
+    K = np.ascontiguousarray(solve(S, PHt.T.copy()).T)
+    q = q + K @ innov
+    q[5] = wrap_angle(q[5])
+    P = P - K @ PHt.T
+    return q, 0.5 * (P + P.T)
+
+
+def ekf_fuse_gnss(q, P, z, R_gnss) -> tuple[np.ndarray, np.ndarray]:
+    """A GNSS output ``z = [p; v_ned]`` fused: ``h(q) = [p; R_ζ(η) ν]`` (eq. 11), its Jacobian
+    in η by central differences."""
+    nu = q[6:9].copy()
+    R = rot_zeta(q[3], q[4], q[5])
+    H = np.zeros((6, 12))
+    for i in range(3):
+        H[i, i] = 1.0
+        for j in range(3):
+            H[3 + i, 6 + j] = R[i, j]
+    for j in range(3):
+        d = np.zeros(3)
+        d[j] = 1e-6
+        H[3:6, 3 + j] = (rot_zeta(q[3] + d[0], q[4] + d[1], q[5] + d[2]) @ nu
+                         - rot_zeta(q[3] - d[0], q[4] - d[1], q[5] - d[2]) @ nu) / 2e-6
+    v = R @ nu
+    innov = np.array([z[0] - q[0], z[1] - q[1], z[2] - q[2], z[3] - v[0], z[4] - v[1], z[5] - v[2]])
+    S = H @ P @ H.T + R_gnss
+    PHt = P @ H.T
+    K = np.ascontiguousarray(solve(S, PHt.T.copy()).T)
+    q = q + K @ innov
+    q[5] = wrap_angle(q[5])
+    P = P - K @ (H @ P)
+    return q, 0.5 * (P + P.T)
 
 
 class RawEstimator:
@@ -199,61 +283,28 @@ class ModelEkf:
 
     # -- the model ---------------------------------------------------------------------
     def _predict(self, q: np.ndarray, wrench, air) -> np.ndarray:
-        f = self.model.derivative_list
-        ql = q.tolist()
-        h = self.dt
-        k1 = f(ql, wrench, air)
-        k2 = f([ql[i] + h * k1[i] for i in range(12)], wrench, air)
-        out = np.array([ql[i] + 0.5 * h * (k1[i] + k2[i]) for i in range(12)])
-        out[5] = wrap_angle(out[5])
-        return out
+        m = self.model
+        return ekf_predict(m.consts, m.minv_flat, m.air_consts, q, wrench, air is not None,
+                           (0.0, 0.0, 0.0) if air is None else air[0], self.dt)
 
     def _transition(self, q: np.ndarray, wrench, air) -> np.ndarray:
         if self._F is None or self._F_age >= self.spec.relinearize_steps:
-            f = self.model.derivative_list
-            ql = q.tolist()
-            f0 = np.array(f(ql, wrench, air))
-            A = np.empty((12, 12))
-            for j in range(12):
-                eps = 1e-6 * max(1.0, abs(ql[j]))
-                qj = list(ql)
-                qj[j] += eps
-                A[:, j] = (np.array(f(qj, wrench, air)) - f0) / eps
-            self._F = np.eye(12) + A * self.dt
+            m = self.model
+            self._F = ekf_transition(m.consts, m.minv_flat, m.air_consts, q, wrench, air is not None,
+                                     (0.0, 0.0, 0.0) if air is None else air[0], self.dt)
             self._F_age = 0
         self._F_age += 1
         return self._F
 
     # -- updates -----------------------------------------------------------------------
     def _fuse(self, q: np.ndarray, P: np.ndarray, m) -> tuple[np.ndarray, np.ndarray]:
-        z = np.array(m[2])
+        z = np.array(m[2], dtype=float)
         if m[0] == AHRS:
-            innov = z - q[_AHRS_IDX]
-            innov[2] = wrap_angle(innov[2])
-            S = P[np.ix_(_AHRS_IDX, _AHRS_IDX)] + self.R_ahrs
-            PHt = P[:, _AHRS_IDX]
+            q, P = ekf_fuse_ahrs(q, P, z, self.R_ahrs)
         else:
-            eta, nu = q[3:6], q[6:9]
-            R = rot_zeta(*eta)
-            H = np.zeros((6, 12))
-            H[0:3, 0:3] = np.eye(3)
-            H[3:6, 6:9] = R
-            for j in range(3):
-                d = np.zeros(3)
-                d[j] = 1e-6
-                H[3:6, 3 + j] = (rot_zeta(*(eta + d)) @ nu - rot_zeta(*(eta - d)) @ nu) / 2e-6
-            innov = z - np.concatenate([q[:3], R @ nu])
-            S = H @ P @ H.T + self.R_gnss
-            PHt = P @ H.T
-        K = np.linalg.solve(S, PHt.T).T
-        q = q + K @ innov
-        q[5] = wrap_angle(q[5])
-        if m[0] == AHRS:
-            P = P - K @ PHt.T
-        else:
-            P = P - K @ (H @ P)
+            q, P = ekf_fuse_gnss(q, P, z, self.R_gnss)
         self.fused[m[0]] += 1
-        return q, 0.5 * (P + P.T)
+        return q, P
 
     def _initialize(self) -> bool:
         g, a = self._first[GNSS], self._first[AHRS]
@@ -317,7 +368,7 @@ class ModelEkf:
         """Posterior at step j -> prior at j + 1, under the wrench applied over [j, j+1)."""
         w, air = self._input.get(j, _NO_INPUT)
         F = self._transition(q, w, air)
-        return self._predict(q, w, air), F @ P @ F.T + self.Q
+        return self._predict(q, w, air), ekf_covariance(F, P, self.Q)
 
 
 class WindEstimator:

@@ -116,7 +116,8 @@ def frd_to_ned(roll: float, pitch: float, yaw: float, v_frd) -> tuple:
 
 def rot_zeta(phi: float, theta: float, psi: float) -> np.ndarray:
     """eq. (11): rotation body FRD -> earth NED, ``ζ̇ = R_ζ v`` (3, 3)."""
-    return np.array(rot_zeta_entries(*_trig(phi, theta, psi))).reshape(3, 3)
+    return np.array(rot_zeta_entries(math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta), math.sin(psi),
+                                     math.cos(psi))).reshape(3, 3)
 
 
 def rot_gamma(phi: float, theta: float) -> np.ndarray:

@@ -133,6 +133,50 @@ def make_sensors(table: dict | None) -> SensorSpec | None:
                       gnss=gnss, ahrs=ahrs, air_data=air)
 
 
+def single(values) -> np.ndarray:
+    """Rounded to IEEE single precision (as MAVLink's float fields carry them), as float64."""
+    out = np.empty(len(values))
+    for i in range(len(values)):
+        out[i] = np.float32(values[i])
+    return out
+
+
+def gauss_markov_step(value, a, gain, noise) -> np.ndarray:
+    """One sample of first-order Gauss–Markov processes: b ← a b + σ√(1 − a²) n (``gain``)."""
+    return a * value + gain * noise
+
+
+def gnss_output(q, n, white, bias) -> np.ndarray:
+    """A GNSS output of the true state ``q`` (12,): NED position + the bias (3) + white noise,
+    NED velocity R_ζ(η) ν + white noise; ``n`` its 6 white normals, ``white`` their 1-σ."""
+    phi, theta, psi, u, v, w = q[3], q[4], q[5], q[6], q[7], q[8]
+    # v_ned = R_ζ(η) ν (eq. 11, the kinematics' one definition of its entries)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot_zeta_entries(
+        math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta), math.sin(psi), math.cos(psi))
+    true = np.array([q[0], q[1], q[2], r00 * u + r01 * v + r02 * w, r10 * u + r11 * v + r12 * w,
+                     r20 * u + r21 * v + r22 * w])
+    err = white * n[:6]
+    err[:3] += bias
+    return single(true + err)
+
+
+def ahrs_output(q, n, white, attitude_bias, rate_bias) -> np.ndarray:
+    """An AHRS output of the true state: roll, pitch, yaw (wrapped to [-π, π)) and the body
+    rates, each + its bias + white noise (``n`` the 6 white normals)."""
+    err = white * n[:6]
+    err[:3] += attitude_bias
+    err[3:] += rate_bias
+    z = np.array([q[3], q[4], q[5], q[9], q[10], q[11]]) + err
+    z[2] = (z[2] + math.pi) % (2.0 * math.pi) - math.pi
+    return single(z)
+
+
+def air_data_output(air_velocity_frd_m_s, std, n) -> np.ndarray:
+    """An air-data output: the true air-relative velocity (body FRD) + white noise."""
+    return single(np.array([air_velocity_frd_m_s[0] + std[0] * n[0], air_velocity_frd_m_s[1] + std[1] * n[1],
+                            air_velocity_frd_m_s[2] + std[2] * n[2]]))
+
+
 class _GaussMarkov:
     """First-order Gauss–Markov processes sampled every ``dt_s``: b ← a b + σ √(1 − a²) n,
     a = exp(−dt/τ), started from their stationary distribution N(0, σ²)."""
@@ -144,13 +188,8 @@ class _GaussMarkov:
         self.value = self.sigma * rng.standard_normal(len(self.sigma))
 
     def advance(self, noise: np.ndarray) -> np.ndarray:
-        self.value = self.a * self.value + self.gain * noise
+        self.value = gauss_markov_step(self.value, self.a, self.gain, noise)
         return self.value
-
-
-def _single(values) -> tuple:
-    """Rounded to IEEE single precision (as MAVLink's float fields carry them), back as floats."""
-    return tuple(np.asarray(values, dtype=np.float32).astype(float).tolist())
 
 
 class SensorSuite:
@@ -187,24 +226,12 @@ class SensorSuite:
     def _gnss(self, k: int, q: np.ndarray) -> Measurement:
         n = self._gnss_rng.standard_normal(9)
         bias = self._pos_bias.advance(n[6:])
-        phi, theta, psi, u, v, w = q[3:9].tolist()
-        # v_ned = R_ζ(η) ν (eq. 11, the kinematics' one definition of its entries)
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot_zeta_entries(
-            math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta), math.sin(psi), math.cos(psi))
-        v_ned = (r00 * u + r01 * v + r02 * w, r10 * u + r11 * v + r12 * w, r20 * u + r21 * v + r22 * w)
-        true = np.array([q[0], q[1], q[2], *v_ned])
-        err = self._gnss_white * n[:6]
-        err[:3] += bias
-        return Measurement(GNSS, self.time_ms(k), _single(true + err))
+        return Measurement(GNSS, self.time_ms(k), tuple(gnss_output(q, n, self._gnss_white, bias).tolist()))
 
     def _ahrs(self, k: int, q: np.ndarray) -> Measurement:
         n = self._ahrs_rng.standard_normal(12)
-        err = self._ahrs_white * n[:6]
-        err[:3] += self._att_bias.advance(n[6:9])
-        err[3:] += self._rate_bias.advance(n[9:])
-        z = np.concatenate([q[3:6], q[9:12]]) + err
-        z[2] = (z[2] + math.pi) % (2.0 * math.pi) - math.pi
-        return Measurement(AHRS, self.time_ms(k), _single(z))
+        z = ahrs_output(q, n, self._ahrs_white, self._att_bias.advance(n[6:9]), self._rate_bias.advance(n[9:]))
+        return Measurement(AHRS, self.time_ms(k), tuple(z.tolist()))
 
     def air_data(self, k: int, air_velocity_frd_m_s) -> tuple | None:
         """The air-data unit, called once per control step with the true air-relative velocity
@@ -213,8 +240,8 @@ class SensorSuite:
         pending = self._air_pending
         if k % self.air_every == 0:
             n = self._air_rng.standard_normal(3)
-            z = [v + s * e for v, s, e in zip(air_velocity_frd_m_s, self.spec.air_data.velocity_std_m_s, n.tolist())]
-            pending.append((k + self.air_lag, _single(z)))
+            z = air_data_output(air_velocity_frd_m_s, self.spec.air_data.velocity_std_m_s, n)
+            pending.append((k + self.air_lag, tuple(z.tolist())))
         while pending and pending[0][0] <= k:
             step, self.air_velocity = pending.popleft()
             self.air_delivered_step = k
