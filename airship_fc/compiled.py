@@ -25,6 +25,7 @@ by a hash of the sources (:func:`cache_dir`), and a new process loads it instead
 from __future__ import annotations
 
 import hashlib
+import logging
 import math
 import os
 import types
@@ -43,10 +44,19 @@ from airship_fc.core.actuators import (
 from airship_fc.core.allocation import allocate_wrench
 from airship_fc.core.bounds import MAX_NORMALIZED_ERROR, bound_lists, bound_rows, containing_initial
 from airship_fc.core.controller import governed_bound
+from airship_fc.core.estimator import (
+    ekf_covariance,
+    ekf_fuse_ahrs,
+    ekf_fuse_gnss,
+    ekf_predict,
+    ekf_transition,
+    initial_state,
+)
 from airship_fc.core.kinematics import (
     MAX_PITCH_RAD,
     euler_rate_derivative_times_omega,
     euler_rates,
+    frd_to_ned,
     ned_to_frd,
     rot_gamma_entries,
     rot_gamma_inv_entries,
@@ -75,8 +85,10 @@ from airship_fc.core.reference import (
     spline_derivatives,
 )
 from airship_fc.sim.disturbance import GustDisturbance, NoDisturbance, SinusoidalDisturbance, gust_gain, sinusoid_list
+from airship_fc.sim.sensors import ahrs_output, air_data_output, gauss_markov_step, gnss_output
 from airship_fc.sim.wind import add_turbulence, dryden_step, uniform_wind_at
 
+log = logging.getLogger(__name__)
 LAW_CODES = {FTSSLaw: 0, FTLaw: 1, SMLaw: 2, PIDLaw: 3}
 OBSERVER_CODES = {PaperFTSDO: 0, AccelFreeFTSDO: 1}
 #: what the loop returns besides "done" (0): the readable code's errors, raised by :func:`fly_exact`
@@ -99,8 +111,10 @@ def available() -> bool:
 
 def unsupported(scenario, ctrl, plant, vehicle=None) -> str | None:
     """Why the compiled loop cannot fly this flight (None: it can)."""
-    if scenario.sensors is not None:
-        return "sensors"
+    if scenario.sensors is not None and ctrl.actuation is None:
+        return "sensors without actuators"
+    if scenario.sensors is not None and scenario.estimator.kind != "ekf":
+        return f"estimator {scenario.estimator.kind}"
     if ctrl.limiter is not None:
         return "wrench limits"
     if ctrl.governor is not None and ctrl.actuation is None:
@@ -395,140 +409,148 @@ def _spline_reference(ref, t, r0, r1, r2) -> bool:
     return True
 
 
-def _loop_actuated(k0, k1, dt, sub, h, q, step_index, ref, rose, bound, gov, law_kind, lp, law_tuples, law_state,
-                   obs_kind, op, obs_state, dist_kind, dist_rows, dist_freq, gust, consts_nom, minv_nom, M, Minv,
-                   consts_truth, minv_truth, wind, act, act_state, Y, X, YR, YRD, E1, E2, W, TAU, D, DH, VIOL,
-                   DEM, CMD, POS, UNMET, AIRSPD, POWER, WTRUE):
-    """Periods ``k0 .. k1-1`` of simulation._fly_exact with actuators: Controller.step on the
-    truth and its air-relative velocity (the bound governor, the allocation, the predicted
-    actuators), the record, _ActuatorRecord.period (the truth's actuators and RK4 per physics
-    step, the fault monitor). Returns (status, k): :data:`STATUS`'s code, 4 when the monitor
-    declares an actuator failed (the readable loop flies such flights)."""
+def _work():
+    """The period's scratch: R, R⁻¹, R M⁻¹, M R⁻¹ (6, 6) and seventeen 6-vectors."""
+    R, Ri = np.zeros((6, 6)), np.zeros((6, 6))
+    R[3, 3] = Ri[3, 3] = 1.0
+    return R, Ri, np.empty((6, 6)), np.empty((6, 6)), np.empty((17, 6))
+
+
+def _control_actuated(k, dt, qe, air_known, ur, vr, wr, ref, rose, bound, gov, law_kind, lp, law_tuples, law_state,
+                      obs_kind, op, obs_state, consts_nom, M, Minv, act, act_state, scratch, DEM, CMD):
+    """Controller.step(k, y, x, air) with actuation on the state ``qe`` (12,) and, when
+    ``air_known``, the air-relative velocity (ur, vr, wr) body FRD: the bound (governed), the
+    law, Actuation.apply, the observer advanced with the achieved wrench (left in ``tau``).
+    Returns (status 0 / 3 reference, ne, unmet)."""
     base_initial, final, rates, rows, origin = bound
     gov_on, gov_tc, gov_threshold, gov_rearm, gs = gov
     (props, fins, q_half, scale, alo, ahi, axis_w, damping, tolerance, staged, tilt_every, layout, prop_vi, prop_ci,
      thrust_lo, thrust_hi, fin_v, fin_c, cmd_lo, cmd_hi, dyn_tau, dyn_rate, thrust_index, power_p, rho, tol,
      group, n_groups, fault_periods) = act
     pred, true_pos, zbuf, z2buf, tiltbuf, st, suspects = act_state
-    last_air = wind[10]
-    R, Ri = np.zeros((6, 6)), np.zeros((6, 6))
-    R[3, 3] = Ri[3, 3] = 1.0
-    RMinv, MRinv = np.empty((6, 6)), np.empty((6, 6))
-    work = np.empty((17, 6))
+    R, Ri, RMinv, MRinv, work = scratch
     y_dot, rdot_x, e1, e2, F, net, tau, dh, tmp, acc_a = (work[0], work[1], work[2], work[3], work[4], work[5],
                                                            work[6], work[7], work[8], work[9])
-    r0, r1, r2, g0, gm, g1, dd = work[10], work[11], work[12], work[13], work[14], work[15], work[16]
-    qs, qn, total = np.empty(12), np.empty(12), np.empty(6)
-    for k in range(k0, k1):
-        t = k * dt
-        ok = _reference(rose, t, r0, r1, r2) if ref[0] == 0 else _spline_reference(ref, t, r0, r1, r2)
-        if not ok:
-            return 3, k
-        # the truth's air-relative velocity at the last physics step (_ActuatorRecord.air_frd)
-        cu, cv, cw = ned_to_frd(q[3], q[4], q[5], (last_air[0], last_air[1], last_air[2]))
-        ur, vr, wr = q[6] - cu, q[7] - cv, q[8] - cw
-        sf, cf, st_, ct = _frame(q, R, Ri, y_dot, rdot_x)
-        for i in range(6):
-            e1[i] = q[i] - r0[i]
-        e1[3], e1[4], e1[5] = wrap_angle(e1[3]), wrap_angle(e1[4]), wrap_angle(e1[5])
-        if gov_on:
-            if gs[4] >= gov_rearm:  # the previous step's error: restart the funnel here (Controller.rearm_bound)
-                rows[:, :] = bound_rows(containing_initial(base_initial, e1, 1.25), final, rates)
-                origin[0] = k
-                gs[0], gs[1], gs[2] = 0.0, 1.0, 0.0
-                gs[3] += 1.0
-            starving = gs[5] != 0.0 and gs[4] > gov_threshold
-            wl, wdl, wddl, gs[0], held, gs[1] = governed_bound(rows, gs[0], gs[1], gov_tc, starving, dt)
-            gs[2] += held
-        else:
-            wl, wdl, wddl = bound_lists(rows, (k - origin[0]) * dt)
-        ne = 0.0
-        for i in range(6):
-            ai = abs(e1[i]) / wl[i]
-            if ai > ne:
-                ne = ai
-            e2[i] = y_dot[i] - r1[i]
-        _matmul6(R, Minv, RMinv)
-        _matmul6(M, Ri, MRinv)
-        f, n = forces_trig(consts_nom, sf, cf, st_, ct, q[6], q[7], q[8], q[9], q[10], q[11],
-                           q[6] - ur, q[7] - vr, q[8] - wr)
-        for i in range(6):
-            net[i] = f[i] - n[i]
-        _matvec6(RMinv, net, tmp)
-        for i in range(6):
-            F[i] = tmp[i] + rdot_x[i] - r2[i]
-        _estimate(obs_kind, op, obs_state, e2, F, dt, RMinv, MRinv, tmp, acc_a, dh)
-        _acceleration(law_kind, lp, law_tuples, law_state, t, e1, e2, F, r2, wl, wdl, wddl, acc_a, gs[5] != 0.0)
-        _matvec6(MRinv, acc_a, tau)
-        fin = 0.0
-        for i in range(6):
-            if law_kind != 3:
-                tau[i] = tau[i] - dh[i]
-            fin += tau[i]
-        if not math.isfinite(fin):
-            tau[:] = 0.0
-        for i in range(6):
-            DEM[k, i] = tau[i]
-        # Actuation.apply: allocate at the airspeed, step the predicted actuators, the mean wrench
+    r0, r1, r2 = work[10], work[11], work[12]
+    t = k * dt
+    ok = _reference(rose, t, r0, r1, r2) if ref[0] == 0 else _spline_reference(ref, t, r0, r1, r2)
+    if not ok:
+        return 3, 0.0, False
+    sf, cf, st_, ct = _frame(qe, R, Ri, y_dot, rdot_x)
+    for i in range(6):
+        e1[i] = qe[i] - r0[i]
+    e1[3], e1[4], e1[5] = wrap_angle(e1[3]), wrap_angle(e1[4]), wrap_angle(e1[5])
+    if gov_on:
+        if gs[4] >= gov_rearm:  # the previous step's error: restart the funnel here (Controller.rearm_bound)
+            rows[:, :] = bound_rows(containing_initial(base_initial, e1, 1.25), final, rates)
+            origin[0] = k
+            gs[0], gs[1], gs[2] = 0.0, 1.0, 0.0
+            gs[3] += 1.0
+        starving = gs[5] != 0.0 and gs[4] > gov_threshold
+        wl, wdl, wddl, gs[0], held, gs[1] = governed_bound(rows, gs[0], gs[1], gov_tc, starving, dt)
+        gs[2] += held
+    else:
+        wl, wdl, wddl = bound_lists(rows, (k - origin[0]) * dt)
+    ne = 0.0
+    for i in range(6):
+        ai = abs(e1[i]) / wl[i]
+        if ai > ne:
+            ne = ai
+        e2[i] = y_dot[i] - r1[i]
+        work[13, i], work[14, i] = wl[i], 0.0  # ϖ for the record
+    _matmul6(R, Minv, RMinv)
+    _matmul6(M, Ri, MRinv)
+    if air_known:
+        f, n = forces_trig(consts_nom, sf, cf, st_, ct, qe[6], qe[7], qe[8], qe[9], qe[10], qe[11],
+                           qe[6] - ur, qe[7] - vr, qe[8] - wr)
         va = math.sqrt(ur * ur + vr * vr + wr * wr)
-        qd = q_half * va * va
-        B = effectiveness_matrix(props, fins, qd)
-        commands, u, achieved, miss, it, z, z2, tilt, since = allocate_wrench(
-            tau.copy(), B, scale, alo, ahi, axis_w, damping, tolerance, staged, tilt_every, layout, prop_vi, prop_ci,
-            thrust_lo, thrust_hi, fin_v, fin_c, pred.copy() if staged else pred[:0], zbuf if st[0] else zbuf[:0],
-            z2buf if st[1] else z2buf[:0],
-            tiltbuf if st[2] else tiltbuf[:0], int(st[3]))
-        zbuf[:] = z
-        z2buf[:] = z2
-        tiltbuf[:] = tilt
-        st[0], st[1], st[2], st[3] = 1.0, 1.0, 1.0, since
-        before = actuator_wrench(props, fins, virtual_inputs(pred, layout[0]), qd)
-        pred[:] = actuator_step(pred, commands, cmd_lo, cmd_hi, dyn_tau, dyn_rate, dt)
-        after = actuator_wrench(props, fins, virtual_inputs(pred, layout[0]), qd)
-        unmet = False
+    else:
+        f, n = forces_trig(consts_nom, sf, cf, st_, ct, qe[6], qe[7], qe[8], qe[9], qe[10], qe[11], 0.0, 0.0, 0.0)
+        va = math.sqrt(qe[6] * qe[6] + qe[7] * qe[7] + qe[8] * qe[8])
+    for i in range(6):
+        net[i] = f[i] - n[i]
+    _matvec6(RMinv, net, tmp)
+    for i in range(6):
+        F[i] = tmp[i] + rdot_x[i] - r2[i]
+    _estimate(obs_kind, op, obs_state, e2, F, dt, RMinv, MRinv, tmp, acc_a, dh)
+    _acceleration(law_kind, lp, law_tuples, law_state, t, e1, e2, F, r2, wl, wdl, wddl, acc_a, gs[5] != 0.0)
+    _matvec6(MRinv, acc_a, tau)
+    fin = 0.0
+    for i in range(6):
+        if law_kind != 3:
+            tau[i] = tau[i] - dh[i]
+        fin += tau[i]
+    if not math.isfinite(fin):
+        tau[:] = 0.0
+    for i in range(6):
+        DEM[k, i] = tau[i]
+    # Actuation.apply: allocate at the airspeed, step the predicted actuators, the mean wrench
+    qd = q_half * va * va
+    B = effectiveness_matrix(props, fins, qd)
+    commands, u, achieved, miss, it, z, z2, tilt, since = allocate_wrench(
+        tau.copy(), B, scale, alo, ahi, axis_w, damping, tolerance, staged, tilt_every, layout, prop_vi, prop_ci,
+        thrust_lo, thrust_hi, fin_v, fin_c, pred.copy() if staged else pred[:0], zbuf if st[0] else zbuf[:0],
+        z2buf if st[1] else z2buf[:0], tiltbuf if st[2] else tiltbuf[:0], int(st[3]))
+    zbuf[:] = z
+    z2buf[:] = z2
+    tiltbuf[:] = tilt
+    st[0], st[1], st[2], st[3] = 1.0, 1.0, 1.0, since
+    before = actuator_wrench(props, fins, virtual_inputs(pred, layout[0]), qd)
+    pred[:] = actuator_step(pred, commands, cmd_lo, cmd_hi, dyn_tau, dyn_rate, dt)
+    after = actuator_wrench(props, fins, virtual_inputs(pred, layout[0]), qd)
+    unmet = False
+    for i in range(6):
+        tau[i] = 0.5 * (before[i] + after[i])
+        unmet = unmet or miss[i]
+    for i in range(commands.shape[0]):
+        CMD[k, i] = commands[i]
+    st[4] += 1.0
+    if unmet:
+        st[5] += 1.0
+    gs[4], gs[5] = ne, 1.0 if unmet else 0.0
+    _advance_observer(obs_kind, op, obs_state, e2, F, tau, dt, RMinv, tmp)
+    return 0, ne, unmet
+
+
+def _truth_actuated(k, sub, h, q, step_index, commands, tracking, dist_kind, dist_rows, dist_freq, gust,
+                    consts_truth, minv_truth, wind, act, act_state, scratch, qs, qn, total, POS, AIRSPD, POWER, WTRUE):
+    """_ActuatorRecord.period: the record of the truth's actuators, ActuatedPlant.advance (the
+    actuators and the plant one physics step at a time), the fault monitor when ``tracking``.
+    Returns 0, 1 / 2 (PlantError) or 4 (an actuator declared failed)."""
+    (props, fins, q_half, scale, alo, ahi, axis_w, damping, tolerance, staged, tilt_every, layout, prop_vi, prop_ci,
+     thrust_lo, thrust_hi, fin_v, fin_c, cmd_lo, cmd_hi, dyn_tau, dyn_rate, thrust_index, power_p, rho, tol,
+     group, n_groups, fault_periods) = act
+    pred, true_pos, zbuf, z2buf, tiltbuf, st, suspects = act_state
+    work = scratch[4]
+    g0, gm, g1, dd, acc_a = work[13], work[14], work[15], work[16], work[9]
+    last_air = wind[10]
+    power = 0.0
+    for n_ in range(thrust_index.shape[0]):
+        power += propeller_power_w(true_pos[thrust_index[n_]], power_p[n_, 0], power_p[n_, 1], power_p[n_, 2], rho)
+    for i in range(true_pos.shape[0]):
+        POS[k, i] = true_pos[i]
+    AIRSPD[k], POWER[k] = st[6], power
+    va_truth = st[6]
+    qt = q_half * va_truth * va_truth
+    wb = actuator_wrench(props, fins, virtual_inputs(true_pos, layout[0]), qt)
+    total[:] = 0.0
+    for _ in range(sub):
+        true_pos[:] = actuator_step(true_pos, commands, cmd_lo, cmd_hi, dyn_tau, dyn_rate, h)
+        wa = actuator_wrench(props, fins, virtual_inputs(true_pos, layout[0]), qt)
         for i in range(6):
-            tau[i] = 0.5 * (before[i] + after[i])
-            unmet = unmet or miss[i]
-        st[4] += 1.0
-        if unmet:
-            st[5] += 1.0
-        gs[4], gs[5] = ne, 1.0 if unmet else 0.0
-        _advance_observer(obs_kind, op, obs_state, e2, F, tau, dt, RMinv, tmp)
-        # the record (simulation._fly_exact, _ActuatorRecord.period)
-        _disturbance(dist_kind, dist_rows, dist_freq, gust, t, dd)
-        for i in range(6):
-            Y[k, i], X[k, i], YR[k, i], YRD[k, i] = q[i], q[6 + i], r0[i], r1[i]
-            E1[k, i], E2[k, i], W[k, i], TAU[k, i], D[k, i], DH[k, i] = e1[i], e2[i], wl[i], tau[i], dd[i], dh[i]
-        VIOL[k] = ne >= MAX_NORMALIZED_ERROR
-        power = 0.0
-        for n_ in range(thrust_index.shape[0]):
-            power += propeller_power_w(true_pos[thrust_index[n_]], power_p[n_, 0], power_p[n_, 1], power_p[n_, 2], rho)
-        for i in range(true_pos.shape[0]):
-            POS[k, i], CMD[k, i] = true_pos[i], commands[i]
-        AIRSPD[k], POWER[k], UNMET[k] = st[6], power, unmet
-        # ActuatedPlant.advance: the truth's actuators and the plant, one physics step at a time
-        va_truth = st[6]
-        qt = q_half * va_truth * va_truth
-        wb = actuator_wrench(props, fins, virtual_inputs(true_pos, layout[0]), qt)
-        total[:] = 0.0
-        for _ in range(sub):
-            true_pos[:] = actuator_step(true_pos, commands, cmd_lo, cmd_hi, dyn_tau, dyn_rate, h)
-            wa = actuator_wrench(props, fins, virtual_inputs(true_pos, layout[0]), qt)
-            for i in range(6):
-                g0[i] = 0.5 * (wb[i] + wa[i])
-                total[i] += g0[i]
-            acc_a[:] = g0
-            status = _plant_period(q, step_index, 1, h, acc_a, dist_kind, dist_rows, dist_freq, gust, consts_truth,
-                                   minv_truth, g0, gm, g1, dd, qs, qn, wind)
-            if status:
-                return status, k
-            wb = wa
-        cu, cv, cw = ned_to_frd(q[3], q[4], q[5], (last_air[0], last_air[1], last_air[2]))
-        ur, vr, wr = q[6] - cu, q[7] - cv, q[8] - cw
-        st[6] = math.sqrt(ur * ur + vr * vr + wr * wr)
-        for i in range(6):
-            WTRUE[k, i] = total[i] / sub
-        # Actuation.report: an actuator off its prediction for fault_periods periods in a row
+            acc_a[i] = 0.5 * (wb[i] + wa[i])
+            total[i] += acc_a[i]
+        status = _plant_period(q, step_index, 1, h, acc_a, dist_kind, dist_rows, dist_freq, gust, consts_truth,
+                               minv_truth, g0, gm, g1, dd, qs, qn, wind)
+        if status:
+            return status
+        wb = wa
+    cu, cv, cw = ned_to_frd(q[3], q[4], q[5], (last_air[0], last_air[1], last_air[2]))
+    ur, vr, wr = q[6] - cu, q[7] - cv, q[8] - cw
+    st[6] = math.sqrt(ur * ur + vr * vr + wr * wr)
+    for i in range(6):
+        WTRUE[k, i] = total[i] / sub
+    if tracking:  # Actuation.report: an actuator off its prediction for fault_periods periods in a row
         for g in range(n_groups):
             off = False
             for i in range(true_pos.shape[0]):
@@ -536,7 +558,336 @@ def _loop_actuated(k0, k1, dt, sub, h, q, step_index, ref, rose, bound, gov, law
                     off = True
             suspects[g] = suspects[g] + 1 if off else 0
             if suspects[g] >= fault_periods:
-                return 4, k
+                return 4
+    return 0
+
+
+def _loop_actuated(k0, k1, dt, sub, h, q, step_index, ref, rose, bound, gov, law_kind, lp, law_tuples, law_state,
+                   obs_kind, op, obs_state, dist_kind, dist_rows, dist_freq, gust, consts_nom, minv_nom, M, Minv,
+                   consts_truth, minv_truth, wind, act, act_state, Y, X, YR, YRD, E1, E2, W, TAU, D, DH, VIOL,
+                   DEM, CMD, POS, UNMET, AIRSPD, POWER, WTRUE):
+    """Periods ``k0 .. k1-1`` of simulation._fly_exact with actuators: Controller.step on the
+    truth and its air-relative velocity (:func:`_control_actuated`), the record,
+    _ActuatorRecord.period (:func:`_truth_actuated`). Returns (status, k): :data:`STATUS`'s
+    code, 4 when the monitor declares an actuator failed (the readable loop flies such flights)."""
+    scratch = _work()
+    work = scratch[4]
+    e1, e2, tau, dh, r0, r1, dd = work[2], work[3], work[6], work[7], work[10], work[11], work[16]
+    last_air = wind[10]
+    qs, qn, total = np.empty(12), np.empty(12), np.empty(6)
+    for k in range(k0, k1):
+        # the truth's air-relative velocity at the last physics step (_ActuatorRecord.air_frd)
+        cu, cv, cw = ned_to_frd(q[3], q[4], q[5], (last_air[0], last_air[1], last_air[2]))
+        status, ne, unmet = _control_actuated(k, dt, q, True, q[6] - cu, q[7] - cv, q[8] - cw, ref, rose, bound, gov,
+                                              law_kind, lp, law_tuples, law_state, obs_kind, op, obs_state, consts_nom,
+                                              M, Minv, act, act_state, scratch, DEM, CMD)
+        if status:
+            return status, k
+        _disturbance(dist_kind, dist_rows, dist_freq, gust, k * dt, dd)
+        for i in range(6):
+            Y[k, i], X[k, i], YR[k, i], YRD[k, i] = q[i], q[6 + i], r0[i], r1[i]
+            E1[k, i], E2[k, i], W[k, i], TAU[k, i], D[k, i], DH[k, i] = e1[i], e2[i], work[13, i], tau[i], dd[i], dh[i]
+        VIOL[k] = ne >= MAX_NORMALIZED_ERROR
+        UNMET[k] = unmet
+        status = _truth_actuated(k, sub, h, q, step_index, CMD[k], True, dist_kind, dist_rows, dist_freq, gust,
+                                 consts_truth, minv_truth, wind, act, act_state, scratch, qs, qn, total, POS, AIRSPD,
+                                 POWER, WTRUE)
+        if status:
+            return status, k
+    return 0, k1
+
+
+# -- the sensed composition: SensorSuite, ModelEkf, WindEstimator, simulation._fly_sensed -------
+_NONE = -(1 << 62)  # "no step"
+# the EKF's integer state (_ekf_args): its step, has an estimate, F's age, F valid, replay from,
+# history and inputs kept from, late, fused GNSS, fused AHRS, the first AHRS (step, valid) and
+# GNSS (step, valid) outputs, measurements queued. Kinds: AHRS 0, GNSS 1 ('ahrs' < 'gnss').
+(_K, _HAS, _F_AGE, _F_OK, _REPLAY, _HIST_MIN, _IN_MIN, _LATE, _FUSED_G, _FUSED_A, _FIRST, _NEW) = (
+    0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 14)
+
+
+def _ekf_add(e, kind, time_ms, values, dt) -> bool:
+    """ModelEkf.add: the measurement is queued for the next estimate (False: the queue is full)."""
+    ist, new_i, new_v = e[11], e[12], e[13]
+    step = int(round(time_ms * 1e-3 / dt))
+    if ist[_HAS] == 0:  # no estimate yet: the newest of each kind is the one the filter starts from
+        ist[_FIRST + 2 * kind], ist[_FIRST + 2 * kind + 1] = step, 1
+        e[14][kind, :] = values
+    n = ist[_NEW]
+    if n >= new_i.shape[0]:
+        return False
+    new_i[n, 0], new_i[n, 1], new_i[n, 2] = step, kind, time_ms
+    new_v[n, :] = values
+    ist[_NEW] = n + 1
+    return True
+
+
+def _ekf_entry(e, s) -> int:
+    """hist.setdefault(s, [None, None, []]): the slot of step ``s``."""
+    hist_step, hist_nm = e[3], e[6]
+    slot = s % hist_step.shape[0]
+    if hist_step[slot] != s:
+        hist_step[slot] = s
+        hist_nm[slot] = 0
+    return slot
+
+
+def _ekf_in_hist(e, s) -> bool:
+    hist_step, ist = e[3], e[11]
+    return hist_step[s % hist_step.shape[0]] == s and s >= ist[_HIST_MIN]
+
+
+def _ekf_propagate(e, p, q, P, j):
+    """ModelEkf._propagate: the posterior at j to the prior at j + 1 (the F cache as the class keeps it)."""
+    W, Q, R_gnss, R_ahrs, relin, use_dist, dt, consts, minv, air_consts, P0 = p
+    in_step, in_w, in_air, ist, F = e[7], e[8], e[9], e[11], e[15]
+    slot = j % in_step.shape[0]
+    if in_step[slot] == j and j >= ist[_IN_MIN]:
+        w = in_w[slot]
+        has_air = in_air[slot, 0] != 0.0
+        wind = (in_air[slot, 1], in_air[slot, 2], in_air[slot, 3])
+    else:  # _NO_INPUT: nothing applied, still air
+        w = np.zeros(6)
+        has_air = False
+        wind = (0.0, 0.0, 0.0)
+    if ist[_F_OK] == 0 or ist[_F_AGE] >= relin:
+        F[:, :] = ekf_transition(consts, minv, air_consts, q, w, has_air, wind, dt)
+        ist[_F_AGE], ist[_F_OK] = 0, 1
+    ist[_F_AGE] += 1
+    return ekf_predict(consts, minv, air_consts, q, w, has_air, wind, dt), ekf_covariance(F, P, Q)
+
+
+def _ekf_estimate(e, p, k) -> int:
+    """ModelEkf.estimate(k) into e's current state; 1 with an estimate, 0 before it has one,
+    -1 when a fixed-size buffer overflowed (the readable loop flies such flights)."""
+    W, Q, R_gnss, R_ahrs, relin, use_dist, dt, consts, minv, air_consts, P0 = p
+    cur_q, cur_P, hist_step, hist_q, hist_P, hist_nm, hist_m, hist_mv, ist, new_i, new_v, first_v = (
+        e[0], e[1], e[3], e[4], e[5], e[6], e[16], e[17], e[11], e[12], e[13], e[14])
+    if ist[_HAS] == 0:  # _initialize
+        if ist[_FIRST + 1] == 0 or ist[_FIRST + 3] == 0:
+            return 0
+        k0 = ist[_FIRST + 2]
+        cur_q[:] = initial_state(first_v[1], first_v[0])
+        cur_P[:, :] = P0
+        ist[_K], ist[_HAS], ist[_REPLAY] = k0 - 1, 1, k0
+        hist_step[:] = -1
+        ist[_HIST_MIN] = _NONE
+        kept = 0
+        for n in range(ist[_NEW]):  # the initializing GNSS output is used; later outputs (and the AHRS at k0) fused
+            s_, kind = new_i[n, 0], new_i[n, 1]
+            if s_ > k0 or (kind == 0 and s_ == k0):
+                new_i[kept, :] = new_i[n, :]
+                new_v[kept, :] = new_v[n, :]
+                kept += 1
+        ist[_NEW] = kept
+        slot = _ekf_entry(e, k0)
+        hist_q[slot, :] = cur_q
+        hist_P[slot, :, :] = cur_P
+    oldest = k - W
+    start = ist[_REPLAY]
+    keep = 0
+    for n in range(ist[_NEW]):
+        s_ = new_i[n, 0]
+        if s_ > k:
+            new_i[keep, :] = new_i[n, :]
+            new_v[keep, :] = new_v[n, :]
+            keep += 1
+        elif s_ < oldest or (not _ekf_in_hist(e, s_) and s_ <= ist[_K]):
+            ist[_LATE] += 1
+        else:
+            slot = _ekf_entry(e, s_)
+            m = hist_nm[slot]
+            if m >= hist_m.shape[1]:
+                return -1
+            hist_m[slot, m, 0], hist_m[slot, m, 1] = new_i[n, 1], new_i[n, 2]
+            hist_mv[slot, m, :] = new_v[n, :]
+            hist_nm[slot] = m + 1
+            start = s_ if start == _NONE else min(start, s_)
+    ist[_NEW] = keep
+    ist[_REPLAY] = _NONE
+    if start != _NONE and start <= ist[_K]:
+        j0 = start
+        slot = start % hist_step.shape[0]
+        q, P = hist_q[slot].copy(), hist_P[slot].copy()
+    elif k == ist[_K]:
+        return 1
+    else:
+        j0 = ist[_K] + 1
+        q, P = _ekf_propagate(e, p, cur_q, cur_P, ist[_K])
+    for j in range(j0, k + 1):
+        if j > j0:
+            q, P = _ekf_propagate(e, p, q, P, j - 1)
+        slot = _ekf_entry(e, j)
+        hist_q[slot, :] = q
+        hist_P[slot, :, :] = P
+        nm = hist_nm[slot]
+        order = np.argsort(hist_m[slot, :nm, 1] * 2 + hist_m[slot, :nm, 0], kind="mergesort")  # by time, then kind
+        for o in order:
+            z = hist_mv[slot, o].copy()
+            if hist_m[slot, o, 0] == 0:
+                q, P = ekf_fuse_ahrs(q, P, z, R_ahrs)
+                ist[_FUSED_A] += 1
+            else:
+                q, P = ekf_fuse_gnss(q, P, z, R_gnss)
+                ist[_FUSED_G] += 1
+    cur_q[:] = q
+    cur_P[:, :] = P
+    ist[_K] = k
+    ist[_HIST_MIN] = oldest  # del hist[s < oldest]; del _input[s < oldest]
+    ist[_IN_MIN] = oldest
+    return 1
+
+
+def _ekf_applied(e, k, tau, dh, with_dh, wind_has, wind):
+    """ModelEkf.applied(k, τ, δ̂ or None, the wind estimate or None)."""
+    in_step, in_w, in_air = e[7], e[8], e[9]
+    slot = k % in_step.shape[0]
+    in_step[slot] = k
+    for i in range(6):
+        in_w[slot, i] = tau[i] + dh[i] if with_dh else tau[i]
+    in_air[slot, 0] = 1.0 if wind_has else 0.0
+    in_air[slot, 1], in_air[slot, 2], in_air[slot, 3] = wind[0], wind[1], wind[2]
+
+
+def _sense(k, q, sn, sst, e, dt) -> bool:
+    """SensorSuite.sample(k, q) and ModelEkf.add of what is delivered at k (GNSS, then AHRS)."""
+    (g_every, g_lag, a_every, a_lag, r_every, r_lag, g_white, a_white, r_std, g_a, g_gain, att_a, att_gain, rate_a,
+     rate_gain) = sn
+    g_ring, a_ring, r_ring, gn, an, rn, sc, bias = sst
+    if k % a_every == 0:
+        n = an[sc[1]]
+        sc[1] += 1
+        bias[1, :] = gauss_markov_step(bias[1], att_a, att_gain, n[6:9])
+        bias[2, :] = gauss_markov_step(bias[2], rate_a, rate_gain, n[9:])
+        a_ring[(k // a_every) % a_ring.shape[0], :] = ahrs_output(q, n, a_white, bias[1], bias[2])
+        sc[4] += 1
+    if k % g_every == 0:
+        n = gn[sc[0]]
+        sc[0] += 1
+        bias[0, :] = gauss_markov_step(bias[0], g_a, g_gain, n[6:])
+        g_ring[(k // g_every) % g_ring.shape[0], :] = gnss_output(q, n, g_white, bias[0])
+        sc[3] += 1
+    ok = True
+    j = k - g_lag
+    if j >= 0 and j % g_every == 0:
+        ok = _ekf_add(e, 1, int(round(j * dt * 1e3)), g_ring[(j // g_every) % g_ring.shape[0]], dt) and ok
+    j = k - a_lag
+    if j >= 0 and j % a_every == 0:
+        ok = _ekf_add(e, 0, int(round(j * dt * 1e3)), a_ring[(j // a_every) % a_ring.shape[0]], dt) and ok
+    return ok
+
+
+def _air_data(k, ur, vr, wr, sn, sst, dt) -> bool:
+    """SensorSuite.air_data(k, air): sample where the unit does; True when an output is delivered at k."""
+    r_every, r_lag, r_std = sn[4], sn[5], sn[8]
+    r_ring, rn, sc = sst[2], sst[5], sst[6]
+    if k % r_every == 0:
+        n = rn[sc[2]]
+        sc[2] += 1
+        r_ring[(k // r_every) % r_ring.shape[0], :] = air_data_output((ur, vr, wr), r_std, n)
+    j = k - r_lag
+    if j >= 0 and j % r_every == 0:
+        sc[5], sc[6], sc[7] = 1, k, int(round(j * dt * 1e3))
+        sst[7][3, :] = r_ring[(j // r_every) % r_ring.shape[0]]
+        return True
+    return False
+
+
+def _loop_sensed(k0, k1, dt, sub, h, q, step_index, ref, rose, bound, gov, law_kind, lp, law_tuples, law_state,
+                 obs_kind, op, obs_state, dist_kind, dist_rows, dist_freq, gust, consts_nom, minv_nom, M, Minv,
+                 consts_truth, minv_truth, wind, act, act_state, sn, sst, e, ep, wst, track,
+                 Y, X, YR, YRD, E1, E2, W, TAU, D, DH, VIOL, DEM, CMD, POS, UNMET, AIRSPD, POWER, WTRUE, YE, XE):
+    """Periods ``k0 .. k1-1`` of simulation._fly_sensed with actuators: the sensors on the truth,
+    the EKF, the air data and the wind estimate, Controller.step on the estimate once it exists
+    (:func:`_control_actuated`), the record, _ActuatorRecord.period (:func:`_truth_actuated`).
+    ``track`` = [tracking, pending air (0/1), its time ms, the start step] and the bound's Ω_0
+    at the start. Returns (status, k) as :func:`_loop_actuated`, 5 when a fixed-size buffer of
+    the EKF overflowed."""
+    scratch = _work()
+    work = scratch[4]
+    e1, e2, tau, dh, r0, r1, r2, dd = work[2], work[3], work[6], work[7], work[10], work[11], work[12], work[16]
+    last_air = wind[10]
+    base_rows, use_dist, tc = ep[11], ep[5], ep[12]
+    qs, qn, total = np.empty(12), np.empty(12), np.empty(6)
+    tr, start_initial = track
+    air_v = sst[7][3]
+    for k in range(k0, k1):
+        if not _sense(k, q, sn, sst, e, dt):
+            return 5, k
+        est = _ekf_estimate(e, ep[:11], k)
+        if est < 0:
+            return 5, k
+        cu, cv, cw = ned_to_frd(q[3], q[4], q[5], (last_air[0], last_air[1], last_air[2]))
+        if _air_data(k, q[6] - cu, q[7] - cv, q[8] - cw, sn, sst, dt):
+            tr[1], tr[2] = 1, sst[6][7]
+        _disturbance(dist_kind, dist_rows, dist_freq, gust, k * dt, dd)
+        for i in range(6):
+            Y[k, i], X[k, i], D[k, i] = q[i], q[6 + i], dd[i]
+        if est == 0:  # no state yet: the controller waits (as the service does)
+            t = k * dt
+            ok = _reference(rose, t, r0, r1, r2) if ref[0] == 0 else _spline_reference(ref, t, r0, r1, r2)
+            if not ok:
+                return 3, k
+            wl, wdl, wddl = bound_lists(base_rows, t)
+            for i in range(6):
+                e1[i] = q[i] - r0[i]
+            e1[3], e1[4], e1[5] = wrap_angle(e1[3]), wrap_angle(e1[4]), wrap_angle(e1[5])
+            for i in range(6):
+                YR[k, i], YRD[k, i], E1[k, i], E2[k, i], W[k, i], DH[k, i] = r0[i], r1[i], e1[i], np.nan, wl[i], 0.0
+                TAU[k, i] = 0.0
+                tau[i] = 0.0
+            _ekf_applied(e, k, tau, dh, False, wst[0] != 0.0, wst[1:4])
+        else:
+            qe = e[0]
+            if tr[0] == 0:  # Controller.start_tracking(k, ŷ): the bound restarts around the error there
+                t = k * dt
+                ok = _reference(rose, t, r0, r1, r2) if ref[0] == 0 else _spline_reference(ref, t, r0, r1, r2)
+                if not ok:
+                    return 3, k
+                for i in range(6):
+                    e1[i] = qe[i] - r0[i]
+                e1[3], e1[4], e1[5] = wrap_angle(e1[3]), wrap_angle(e1[4]), wrap_angle(e1[5])
+                start_initial[:] = containing_initial(bound[0], e1, 1.25)
+                bound[3][:, :] = bound_rows(start_initial, bound[1], bound[2])
+                bound[4][0] = k
+                gov[4][0], gov[4][1], gov[4][2] = 0.0, 1.0, 0.0
+                tr[0], tr[3] = 1, k
+            if tr[1] != 0:  # an air-data output arrived: used now (WindEstimator.add)
+                dt_w = 0.0 if wst[4] == 0.0 else max(0.0, tr[2] - wst[5]) * 1e-3
+                wst[4], wst[5] = 1.0, tr[2]
+                w = frd_to_ned(qe[3], qe[4], qe[5], (qe[6] - air_v[0], qe[7] - air_v[1], qe[8] - air_v[2]))
+                if wst[0] == 0.0:
+                    wst[0], wst[1], wst[2], wst[3] = 1.0, w[0], w[1], w[2]
+                else:
+                    wst[6] += dt_w
+                    a = 1.0 - math.exp(-dt_w / tc)
+                    wst[1], wst[2], wst[3] = wst[1] + a * (w[0] - wst[1]), wst[2] + a * (w[1] - wst[2]), \
+                        wst[3] + a * (w[2] - wst[3])
+                tr[1] = 0
+            if sst[6][5] != 0:  # air data delivered once at least: the controller's air from the wind estimate
+                cu, cv, cw = ned_to_frd(qe[3], qe[4], qe[5], (wst[1], wst[2], wst[3]))
+                status, ne, unmet = _control_actuated(k, dt, qe, True, qe[6] - cu, qe[7] - cv, qe[8] - cw, ref,
+                                                      rose, bound, gov, law_kind, lp, law_tuples, law_state, obs_kind,
+                                                      op, obs_state, consts_nom, M, Minv, act, act_state, scratch,
+                                                      DEM, CMD)
+            else:
+                status, ne, unmet = _control_actuated(k, dt, qe, False, 0.0, 0.0, 0.0, ref, rose, bound, gov,
+                                                      law_kind, lp, law_tuples, law_state, obs_kind, op, obs_state,
+                                                      consts_nom, M, Minv, act, act_state, scratch, DEM, CMD)
+            if status:
+                return status, k
+            for i in range(6):
+                YE[k, i], XE[k, i] = qe[i], qe[6 + i]
+                YR[k, i], YRD[k, i] = r0[i], r1[i]
+                E1[k, i], E2[k, i], W[k, i], DH[k, i], TAU[k, i] = e1[i], e2[i], work[13, i], dh[i], tau[i]
+            VIOL[k] = ne >= MAX_NORMALIZED_ERROR
+            UNMET[k] = unmet
+            _ekf_applied(e, k, tau, dh, use_dist, wst[0] != 0.0, wst[1:4])
+        status = _truth_actuated(k, sub, h, q, step_index, CMD[k], tr[0] != 0, dist_kind, dist_rows, dist_freq, gust,
+                                 consts_truth, minv_truth, wind, act, act_state, scratch, qs, qn, total, POS, AIRSPD,
+                                 POWER, WTRUE)
+        if status:
+            return status, k
     return 0, k1
 
 
@@ -628,6 +979,14 @@ def _disturbance_args(dist):
     return 0, dist._rows, dist.frequency_rad_s, gust
 
 
+def _announce(loop) -> None:
+    """Say so when ``loop`` is about to be compiled (its machine code is not in the cache yet):
+    the first flight of its kind on a machine (and after an upgrade) waits for it."""
+    if not any(cache_dir().rglob(f"*{loop.__name__}*.nbi")):
+        log.info("compiling the %s loop for this version of airship_fc (once: up to 2 min; numba keeps it in %s)",
+                 loop.__name__.strip("_").removeprefix("loop_") or "exact", cache_dir())
+
+
 def _wind_args(field, model):
     """The plant's wind as the loop takes it: (kind 0 still / 1 mean and gusts / 2 with
     turbulence, mean, gust rows, turbulence constants, along, turbulence state, steps taken,
@@ -658,6 +1017,7 @@ def fly_exact(ctrl, plant, n, sub, dt, out, violation, progress=None, every=1) -
     same way (``plant.q`` and its step counter are advanced; the controller object is not)."""
     from airship_fc.sim.plant import PlantError
 
+    _announce(_loop)
     loop = jit(_loop)
     law_p, law_t = _law_args(ctrl.law)
     obs_p, obs_state = _observer_args(ctrl.observer)
@@ -741,6 +1101,7 @@ def fly_actuated(ctrl, vehicle, rec, n, sub, dt, out, violation, progress=None, 
     from airship_fc.sim.plant import PlantError
 
     plant, act, gov = vehicle.plant, ctrl.actuation, ctrl.governor
+    _announce(_loop_actuated)
     loop = jit(_loop_actuated)
     law_p, law_t = _law_args(ctrl.law)
     obs_p, obs_state = _observer_args(ctrl.observer)
@@ -801,3 +1162,137 @@ def fly_actuated(ctrl, vehicle, rec, n, sub, dt, out, violation, progress=None, 
     if gov is not None:
         gov.s, gov.sigma, gov.held_s, gov.rearms = float(gov_args[4][0]), float(gov_args[4][1]), \
             float(gov_args[4][2]), gov.rearms + int(gov_args[4][3])
+
+
+def _sensor_args(suite, n_ekf):
+    """The suite's constants and state as :func:`_sense` takes them (the Gauss–Markov states as
+    the Python suite left them at its construction)."""
+    def ring(lag, every, width):
+        return np.zeros((lag // every + 2, width))
+
+    sp = suite.spec
+    sn = (suite.gnss_every, suite.gnss_lag, suite.ahrs_every, suite.ahrs_lag, suite.air_every, suite.air_lag,
+          np.array(suite._gnss_white), np.array(suite._ahrs_white), np.array(sp.air_data.velocity_std_m_s, dtype=float),
+          suite._pos_bias.a, suite._pos_bias.gain, suite._att_bias.a, suite._att_bias.gain, suite._rate_bias.a,
+          suite._rate_bias.gain)
+    bias = np.zeros((4, 3))  # position, attitude, rate biases; the newest air-data output
+    bias[0], bias[1], bias[2] = suite._pos_bias.value, suite._att_bias.value, suite._rate_bias.value
+    sst = (ring(suite.gnss_lag, suite.gnss_every, 6), ring(suite.ahrs_lag, suite.ahrs_every, 6),
+           ring(suite.air_lag, suite.air_every, 3), np.zeros((0, 9)), np.zeros((0, 12)), np.zeros((0, 3)),
+           np.zeros(8, dtype=np.int64), bias)
+    return sn, sst
+
+
+def _draw_sensor_normals(suite, sst, k0, k1):
+    """sst with the normals of the samples in periods k0 .. k1-1, from each unit's own generator."""
+    def count(every):
+        return (k1 - 1) // every - (k0 - 1) // every if k0 > 0 else (k1 - 1) // every + 1
+
+    gn = suite._gnss_rng.standard_normal((count(suite.gnss_every), 9))
+    an = suite._ahrs_rng.standard_normal((count(suite.ahrs_every), 12))
+    rn = suite._air_rng.standard_normal((count(suite.air_every), 3))
+    sc = sst[6]
+    sc[0] = sc[1] = sc[2] = 0
+    return sst[:3] + (gn, an, rn) + sst[6:]
+
+
+def _ekf_args(ekf, base_rows):
+    spec = ekf.spec
+    W = ekf.window
+    C = W + 64
+    m = ekf.model
+    P0 = np.diag(np.concatenate([np.diag(ekf.R_gnss)[:3], np.diag(ekf.R_ahrs)[:3], np.diag(ekf.R_gnss)[3:],
+                                 np.diag(ekf.R_ahrs)[3:]]))
+    ep = (W, ekf.Q, ekf.R_gnss, ekf.R_ahrs, spec.relinearize_steps, bool(spec.use_disturbance_estimate), ekf.dt,
+          m.consts, m.minv_flat, m.air_consts, P0, base_rows, 10.0)
+    ist = np.zeros(15, dtype=np.int64)
+    ist[_REPLAY], ist[_HIST_MIN], ist[_IN_MIN], ist[_K] = _NONE, _NONE, _NONE, _NONE
+    e = (np.zeros(12), np.zeros((12, 12)), np.zeros(1), np.full(C, -1, dtype=np.int64), np.zeros((C, 12)),
+         np.zeros((C, 12, 12)), np.zeros(C, dtype=np.int64), np.full(C, _NONE, dtype=np.int64), np.zeros((C, 6)),
+         np.zeros((C, 4)), np.zeros(1), ist, np.zeros((16, 3), dtype=np.int64), np.zeros((16, 6)), np.zeros((2, 6)),
+         np.zeros((12, 12)), np.zeros((C, 4, 2), dtype=np.int64), np.zeros((C, 4, 6)))
+    return e, ep
+
+
+def fly_sensed(scenario, ctrl, vehicle, rec, estimator, n, sub, dt, out, violation, progress=None, every=1) -> dict:
+    """simulation._fly_sensed with actuators and the EKF, compiled: fills ``out``, ``violation``
+    and the record's arrays the same way and returns what it returns. Raises
+    :class:`NeedsReadable` where only the readable loop goes on (an actuator declared failed, a
+    buffer of the EKF full)."""
+    from airship_fc.sim.plant import PlantError
+
+    plant, act, gov = vehicle.plant, ctrl.actuation, ctrl.governor
+    suite = scenario.sensors.suite(dt)
+    _announce(_loop_sensed)
+    loop = jit(_loop_sensed)
+    law_p, law_t = _law_args(ctrl.law)
+    obs_p, obs_state = _observer_args(ctrl.observer)
+    kind, rows, freq, gust = _disturbance_args(plant.disturbance)
+    ref = ctrl.reference
+    rose = np.array([ref.A, ref.w1, ref.w2, ref.h0, ref.climb]) if isinstance(ref, RoseTrajectory) else np.zeros(5)
+    base = ctrl.base_bound
+    bound = (np.array(base.initial), np.array(base.final), np.array(base.decay_rate_per_s), np.array(ctrl.bound.rows),
+             np.array([ctrl.bound_origin_k], dtype=np.int64))
+    gov_args = (gov is not None, 2.0 if gov is None else gov.time_constant_s, 0.5 if gov is None else gov.threshold,
+                0.95 if gov is None else gov.rearm_at, np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0]))
+    nominal, truth = ctrl.model, plant.model
+    q = np.array(plant.q, dtype=float)
+    step_index = np.array([plant.step_index], dtype=np.int64)
+    law_state = np.zeros(8)
+    if law_t is None:
+        law_t = ((0.0,) * 6,) * 5
+    nv, nc = act.actuators.n_virtual, act.actuators.n_commands
+    n2 = len(act.actuators.propellers) + len(act.actuators.fins)
+    act_state = (act.predicted.positions.copy(), vehicle.state.positions.copy(), np.zeros(nv), np.zeros(n2),
+                 np.zeros(nc), np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, vehicle.airspeed_m_s]),
+                 np.zeros(len(act.actuators.names), dtype=np.int64))
+    act_args = _actuation_args(act, vehicle)
+    y_est, x_est = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
+    arrays = tuple(out[k] for k in ("y", "x", "y_ref", "y_ref_dot", "e1", "e2", "varpi", "wrench", "disturbance",
+                                    "delta_hat"))
+    records = (rec.demand, rec.commands, rec.positions, rec.unmet, rec.airspeed, rec.power, rec.wrench, y_est, x_est)
+    wind = _wind_args(plant.wind, truth)
+    ref_args = _reference_args(ref)
+    sn, sst = _sensor_args(suite, estimator)
+    e, ep = _ekf_args(estimator, np.array(base.rows))
+    wst = np.zeros(7)
+    track = (np.zeros(4, dtype=np.int64), np.zeros(6))
+    k = 0
+    chunk = n if progress is None else max(1, every)
+    chunk = min(chunk, 20_000)
+    while k < n:
+        stop = min(n, k + chunk)
+        wind = _draw_normals(plant.wind, wind, stop - k, sub)
+        sst = _draw_sensor_normals(suite, sst, k, stop)
+        status, at = loop(k, stop, dt, sub, plant.physics_dt, q, step_index, ref_args, rose, bound, gov_args,
+                          LAW_CODES[type(ctrl.law)], law_p, law_t, law_state, OBSERVER_CODES[type(ctrl.observer)], obs_p,
+                          obs_state, kind, rows, freq, gust, nominal.consts, nominal.minv_flat, nominal.M, nominal.M_inv,
+                          truth.consts, truth.minv_flat, wind, act_args, act_state, sn, sst, e, ep, wst, track,
+                          *arrays, violation, *records)
+        plant.q, plant.step_index = q.copy(), int(step_index[0])
+        if status in (4, 5):
+            raise NeedsReadable("an actuator was declared failed" if status == 4 else "the EKF's buffers overflowed")
+        if status == 1:
+            raise PlantError(f"plant state became non-finite at t = {plant.t:.3f} s")
+        if status == 2:
+            raise PlantError(f"pitch {math.degrees(q[4]):.1f}° at t = {plant.t:.3f} s: beyond the model's "
+                             f"Euler-angle domain (|pitch| < {math.degrees(MAX_PITCH_RAD):.0f}°)")
+        if status == 3:
+            ctrl.reference.evaluate(at * dt)  # raises the readable ScenarioError
+        k = stop
+        if progress is not None:
+            progress(k, n)
+    st = act_state[5]
+    act.periods, act.unmet_periods = act.periods + int(st[4]), act.unmet_periods + int(st[5])
+    if gov is not None:
+        gov.s, gov.sigma, gov.held_s, gov.rearms = float(gov_args[4][0]), float(gov_args[4][1]), \
+            float(gov_args[4][2]), gov.rearms + int(gov_args[4][3])
+    tr, start_initial = track
+    schedule = None
+    if tr[0]:
+        schedule = {"start_s": int(tr[3]) * dt, "initial": start_initial.tolist(), "final": list(base.final),
+                    "decay_rate_per_s": list(base.decay_rate_per_s)}
+    ist, sc = e[11], sst[6]
+    info = {"kind": scenario.estimator.kind, "late_measurements": int(ist[_LATE]),
+            "produced": {"gnss": int(sc[3]), "ahrs": int(sc[4])}}
+    return {"y_est": y_est, "x_est": x_est, "estimator": info, "schedule": schedule}

@@ -172,7 +172,16 @@ def simulate(scenario: Scenario, law: str | None = None, observer: str | None = 
             _fly_exact(ctrl, plant, n, sub, dt, dist, out, violation, progress, every, rec)
         estimated = {}
     else:
-        estimated = _fly_sensed(scenario, ctrl, plant, n, sub, dt, dist, out, violation, progress, every, rec)
+        if used == "compiled":
+            from airship_fc import compiled
+
+            try:
+                estimated = compiled.fly_sensed(scenario, ctrl, vehicle, rec, build_estimator(scenario), n, sub, dt,
+                                                out, violation, progress, every)
+            except compiled.NeedsReadable:  # the flight again from its start, readably (same result)
+                return simulate(scenario, law, observer, None, progress, "python")
+        else:
+            estimated = _fly_sensed(scenario, ctrl, plant, n, sub, dt, dist, out, violation, progress, every, rec)
         schedule = estimated.pop("schedule")
     wall = time.perf_counter() - wall0
     if progress is not None:

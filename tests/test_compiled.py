@@ -118,6 +118,26 @@ def test_an_actuated_compiled_flight_is_the_readable_flight(law, heading):
         assert b.unmet.any()
 
 
+@pytest.mark.parametrize("law", ["ftss", "pid"])
+def test_a_sensed_compiled_flight_is_the_readable_flight(law):
+    """The realistic scenario as shipped: GNSS, AHRS and air data with their rates, latencies,
+    biases and noise; the EKF with its latency replays and re-linearisation; the wind estimate
+    from air data; the controller waiting for its first estimate and taking over there; the
+    actuators and the wind. Every array bit for bit (NaN where the readable has NaN), and the
+    estimator's, the schedule's and the actuators' meta."""
+    s = load_scenario(default_scenario_path().parent / "stratosphere_wind.toml")
+    a = simulate(s, law=law, duration_s=20.0, engine="python")
+    b = simulate(s, law=law, duration_s=20.0, engine="compiled", progress=lambda k, n: None)
+    assert (a.meta["engine"], b.meta["engine"]) == ("python", "compiled")
+    for key in a.ARRAYS + a.OPTIONAL:
+        np.testing.assert_array_equal(getattr(a, key), getattr(b, key), err_msg=key)
+    for key in ("estimator", "schedule", "actuators"):
+        assert a.meta[key] == b.meta[key], key
+    first = int(np.argmax(np.isfinite(b.y_est[:, 0])))
+    assert first == 12 and b.meta["schedule"]["start_s"] == pytest.approx(0.12)  # the GNSS's 120 ms latency
+    assert b.meta["estimator"]["produced"] == {"gnss": 100, "ahrs": 1000}
+
+
 def test_a_vehicle_leaving_the_model_domain_fails_the_same_way_in_both():
     doc = _paper_doc()
     doc["initial"]["attitude_rad"] = [0.0, 1.4, 0.5]  # 80° nose up, pitching up at 30°/s
@@ -132,10 +152,12 @@ def test_a_vehicle_leaving_the_model_domain_fails_the_same_way_in_both():
 
 
 def test_what_the_compiled_loop_does_not_fly_is_named_and_auto_flies_it_readably():
-    s = load_scenario(default_scenario_path().parent / "stratosphere_wind.toml")
-    with pytest.raises(ValueError, match="sensors"):
-        simulate(s, duration_s=1.0, engine="compiled")
-    assert simulate(s, duration_s=1.0).meta["engine"] == "python"
+    doc = read_toml(default_scenario_path().parent / "stratosphere_wind.toml", ScenarioError, "scenario")
+    doc["estimator"] = {"kind": "raw"}
+    raw = scenario_from_dict(doc, base_dir=default_scenario_path().parent)
+    with pytest.raises(ValueError, match="estimator raw"):
+        simulate(raw, duration_s=1.0, engine="compiled")
+    assert simulate(raw, duration_s=1.0).meta["engine"] == "python"
     doc = read_toml(default_scenario_path().parent / "stratosphere_prop_failure.toml", ScenarioError, "scenario")
     del doc["sensors"]
     failing = scenario_from_dict(doc, base_dir=default_scenario_path().parent)
@@ -146,7 +168,7 @@ def test_what_the_compiled_loop_does_not_fly_is_named_and_auto_flies_it_readably
     doc["sensors"] = {"seed": 1}
     doc["wind"] = WIND
     sensed = scenario_from_dict(doc, base_dir=default_scenario_path().parent)
-    with pytest.raises(ValueError, match="sensors"):
+    with pytest.raises(ValueError, match="sensors without actuators"):
         simulate(sensed, duration_s=1.0, engine="compiled")
     assert simulate(load_scenario(), duration_s=1.0).meta["engine"] == "compiled"
 

@@ -109,7 +109,7 @@ def ned_to_frd(roll: float, pitch: float, yaw: float, v_ned) -> tuple:
 
 def frd_to_ned(roll: float, pitch: float, yaw: float, v_frd) -> tuple:
     """``R_ζ v``: a body FRD vector (3 floats) in NED axes at attitude (roll, pitch, yaw) rad."""
-    r = rot_zeta_entries(*_trig(roll, pitch, yaw))
+    r = rot_zeta_entries(math.sin(roll), math.cos(roll), math.sin(pitch), math.cos(pitch), math.sin(yaw), math.cos(yaw))
     u, v, w = v_frd
     return r[0] * u + r[1] * v + r[2] * w, r[3] * u + r[4] * v + r[5] * w, r[6] * u + r[7] * v + r[8] * w
 
