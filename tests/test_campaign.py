@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from airship_fc.campaign.fly import fly
+from airship_fc.campaign.journal import flight_code_sha256
 from airship_fc.campaign.report import read_parquet
 from airship_fc.campaign.spec import load_spec
 from airship_fc.errors import CampaignError
@@ -150,6 +151,7 @@ def test_a_campaign_writes_every_run_its_results_and_a_command_that_refiles_the_
     assert all("failed" not in r or r["failed"] is None for r in rows)
     doc = json.loads((out / "campaign.json").read_text())
     assert doc["runs_planned"] == doc["runs_stored"] == 24 and doc["failed"] == doc["crashed"] == 0
+    assert doc["code_sha256"] == flight_code_sha256()  # a fresh campaign says which code flew it
     assert doc["simulated_s"] == pytest.approx(24 * 3.0)
     s = doc["sessions"][0]
     assert doc["aggregate_realtime_factor"] == pytest.approx(s["simulated_s"] / s["wall_s"])

@@ -128,7 +128,9 @@ def execute(spec: CampaignSpec, out: Path, workers: int | None = None, scheduler
             found["sessions"].append(session)
     bar.close()
     rows = sorted((r for r in rows if r["id"] in order), key=lambda r: order[r["id"]])
-    return rows, {**found, "this_session": session, "stored_outside_plan": len(done - set(order))}
+    # a new journal's runs were flown by this code (what its header says)
+    return rows, {**found, "code_sha256": found["code_sha256"] or code, "this_session": session,
+                  "stored_outside_plan": len(done - set(order))}
 
 
 def _local(batches, workers):

@@ -18,7 +18,7 @@ from airship_fc.analysis.metrics import json_safe
 from airship_fc.errors import AirshipFcError
 
 #: the sources a flight's numbers depend on: a journal continues only if they are what it began with
-FLIGHT_SOURCES = ("core", "sim", "data", "simulation.py", "scenario.py", "validate.py", "params.py",
+FLIGHT_SOURCES = ("core", "sim", "data", "simulation.py", "compiled.py", "scenario.py", "validate.py", "params.py",
                   "analysis/metrics.py", "campaign/fly.py")
 
 
