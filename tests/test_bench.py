@@ -14,6 +14,7 @@ def test_every_benchmark_runs_and_reports():
         assert 0 < r["median_us"] <= r["p99_us"] <= r["max_us"]
     assert res["sim"]["realtime_factor"] > 0 and len(res["sim"]["runs"]) == 2
     assert res["sim_compiled"]["engine"] == "compiled" and res["sim_compiled"]["us_per_period_median"] > 0
+    assert res["sim_realistic"]["engine"] == "compiled" and res["sim_realistic"]["us_per_period"] > 0
     p = res["simulate_process"]
     assert p["simulated_s"] == 2.0 and p["process_wall_s"] > p["loop_wall_s"] > 0
     a = res["allocation"]

@@ -77,7 +77,7 @@ def bench_allocation(seconds: float) -> dict:
     flight with actuators), replayed through a fresh Actuation (allocation + actuator
     prediction), timed per period; and the whole control step with it."""
     s = load_scenario(Path(str(resources.files("airship_fc") / "data" / "stratosphere_wind.toml")))
-    run = simulate(s, duration_s=seconds)
+    run = simulate(s, duration_s=seconds, engine="python")
     act = Actuation(s.actuators, s.control_dt)
     times, unmet = [], 0
     ok = ~np.isnan(run.demand).any(axis=1) & (np.abs(run.demand).sum(axis=1) > 0)
@@ -117,6 +117,18 @@ def bench_sim(durations, engine: str = "python", repeats: int = 1) -> dict:
                      "us_per_step": 1e6 * wall / r.t.size})
     return {"engine": engine, "runs": rows, "realtime_factor": rows[-1]["realtime_factor"],
             "us_per_period_median": float(np.median([x["us_per_step"] for x in rows]))}
+
+
+def bench_sim_realistic(duration_s: float, repeats: int = 1) -> dict:
+    """``simulate()`` of stratosphere_wind.toml (sensors, EKF, wind, actuators; FTSS) compiled,
+    after one warm-up flight (its machine code loaded from numba's cache): the median of ``repeats``."""
+    s = load_scenario(Path(str(resources.files("airship_fc") / "data" / "stratosphere_wind.toml")))
+    simulate(s, duration_s=1.0, engine="compiled")
+    walls = sorted(simulate(s, duration_s=duration_s, engine="compiled").meta["wall_time_s"] for _ in range(repeats))
+    wall = walls[len(walls) // 2]
+    n = round(duration_s * s.control_rate_hz)
+    return {"engine": "compiled", "simulated_s": duration_s, "wall_s": wall, "realtime_factor": duration_s / wall,
+            "us_per_period": 1e6 * wall / n}
 
 
 def bench_simulate_process(duration_s: float | None) -> dict:
@@ -302,10 +314,10 @@ PAPER_FLIGHT_S = 2513.2741228718346  # one period of the rose (paper_scenario.to
 SIZES = {
     "full": {"states": 3000, "repeats": 3, "sim": (60.0, 150.0, 300.0), "mavlink_s": 300.0, "rt_s": 60.0,
              "rt500_s": 20.0, "mem_s": 1200.0, "pairs": 10, "pairs_s": 30.0, "alloc_s": 100.0,
-             "sim_compiled": (300.0, PAPER_FLIGHT_S), "process_s": None},
+             "sim_compiled": (300.0, PAPER_FLIGHT_S), "process_s": None, "realistic_s": 600.0},
     "quick": {"states": 50, "repeats": 1, "sim": (1.0, 2.0), "mavlink_s": 2.0, "rt_s": 1.5, "rt500_s": 1.0,
               "mem_s": 5.0, "pairs": 2, "pairs_s": 1.5, "alloc_s": 1.0,
-              "sim_compiled": (1.0, 2.0), "process_s": 2.0},
+              "sim_compiled": (1.0, 2.0), "process_s": 2.0, "realistic_s": 2.0},
 }
 
 
@@ -334,7 +346,7 @@ def run_all(size: str = "full", only: set | None = None, out=print, overrides: d
     if want("allocation"):
         r = res["allocation"] = bench_allocation(z["alloc_s"])
         row("allocation + actuator prediction (period)", r, "us",
-            f"short on {100 * r['unmet_fraction']:.0f} % of periods; sensed flight with actuators "
+            f"short on {100 * r['unmet_fraction']:.0f} % of periods; sensed flight with actuators, readable, "
             f"{r['sim_realtime_factor']:.0f}x real time")
     if want("plant"):
         r = res["plant"] = bench_plant(z["states"])
@@ -348,6 +360,9 @@ def run_all(size: str = "full", only: set | None = None, out=print, overrides: d
             per = ", ".join(f"{x['simulated_s']:g} s: {x['us_per_step']:.2f} µs/step" for x in r["runs"])
             out(f"{'in-process lockstep sim, FTSS, compiled':44s} real-time factor {r['realtime_factor']:.0f}x  "
                 f"(median {r['us_per_period_median']:.2f} µs per period; {per})")
+            r = res["sim_realistic"] = bench_sim_realistic(z["realistic_s"], z["repeats"])
+            out(f"{'in-process sim, stratosphere_wind, compiled':44s} real-time factor {r['realtime_factor']:.0f}x  "
+                f"({r['us_per_period']:.1f} µs per period over {r['simulated_s']:g} s: sensors, EKF, actuators)")
             r = res["simulate_process"] = bench_simulate_process(z["process_s"])
             out(f"{'airship-fc simulate, whole process':44s} {r['process_wall_s']:.2f} s for {r['simulated_s']:.0f} "
                 f"simulated s (loop {r['loop_wall_s']:.2f} s, real-time factor {r['realtime_factor']:.0f}x)")
