@@ -92,7 +92,7 @@ log = logging.getLogger(__name__)
 LAW_CODES = {FTSSLaw: 0, FTLaw: 1, SMLaw: 2, PIDLaw: 3}
 OBSERVER_CODES = {PaperFTSDO: 0, AccelFreeFTSDO: 1}
 #: what the loop returns besides "done" (0): the readable code's errors, raised by :func:`fly_exact`
-STATUS = {1: "non-finite", 2: "pitch", 3: "reference", 4: "actuator failure detected"}
+STATUS = {1: "non-finite", 2: "pitch", 3: "reference", 4: "an actuator declared failed", 5: "an EKF buffer full"}
 
 
 class NeedsReadable(Exception):
@@ -1073,7 +1073,7 @@ def _reference_args(reference):
             reference.heading_rad or 0.0, float(wind[0]), float(wind[1]))
 
 
-def _actuation_args(act, vehicle):
+def _actuation_args(act):
     acts, alloc = act.actuators, act.allocator
     props, fins = acts._unit_columns()
     thrust_index, i = [], 0
@@ -1093,19 +1093,13 @@ def _actuation_args(act, vehicle):
             acts.air_density_kg_m3, np.array(act._tol), group, len(acts.names), act.fault_periods)
 
 
-def fly_actuated(ctrl, vehicle, rec, n, sub, dt, out, violation, progress=None, every=1) -> None:
-    """simulation._fly_exact with actuators (``rec`` its _ActuatorRecord), compiled: fills
-    ``out``, ``violation`` and the record's arrays the same way, and leaves the plant, the
-    actuation's counters and the governor's where the readable loop would. Raises
-    :class:`NeedsReadable` if the fault monitor declares an actuator failed."""
-    from airship_fc.sim.plant import PlantError
-
+def _actuated_args(ctrl, vehicle) -> tuple:
+    """What the actuated and the sensed loops take alike: the reference, the bound (base Ω_0,
+    Ω_t, λ, rows in force, origin), the governor, the law and observer with their states, the
+    disturbance, the models, the truth's state, the wind, the actuation and its state."""
     plant, act, gov = vehicle.plant, ctrl.actuation, ctrl.governor
-    _announce(_loop_actuated)
-    loop = jit(_loop_actuated)
     law_p, law_t = _law_args(ctrl.law)
     obs_p, obs_state = _observer_args(ctrl.observer)
-    kind, rows, freq, gust = _disturbance_args(plant.disturbance)
     ref = ctrl.reference
     rose = np.array([ref.A, ref.w1, ref.w2, ref.h0, ref.climb]) if isinstance(ref, RoseTrajectory) else np.zeros(5)
     base = ctrl.base_bound
@@ -1114,57 +1108,86 @@ def fly_actuated(ctrl, vehicle, rec, n, sub, dt, out, violation, progress=None, 
     gov_args = (gov is not None, 2.0 if gov is None else gov.time_constant_s, 0.5 if gov is None else gov.threshold,
                 0.95 if gov is None else gov.rearm_at, np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0]))
     nominal, truth = ctrl.model, plant.model
-    q = np.array(plant.q, dtype=float)
-    step_index = np.array([plant.step_index], dtype=np.int64)
-    law_state = np.zeros(8)
-    if law_t is None:
-        law_t = ((0.0,) * 6,) * 5
     nv, nc = act.actuators.n_virtual, act.actuators.n_commands
     n2 = len(act.actuators.propellers) + len(act.actuators.fins)
     act_state = (act.predicted.positions.copy(), vehicle.state.positions.copy(), np.zeros(nv), np.zeros(n2),
                  np.zeros(nc), np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, vehicle.airspeed_m_s]),
                  np.zeros(len(act.actuators.names), dtype=np.int64))
-    act_args = _actuation_args(act, vehicle)
-    arrays = tuple(out[k] for k in ("y", "x", "y_ref", "y_ref_dot", "e1", "e2", "varpi", "wrench", "disturbance",
-                                    "delta_hat"))
-    records = (rec.demand, rec.commands, rec.positions, rec.unmet, rec.airspeed, rec.power, rec.wrench)
-    wind = _wind_args(plant.wind, truth)
-    ref_args = _reference_args(ref)
-    k = 0
-    chunk = n if progress is None else max(1, every)
-    if wind[0] == 2:
-        chunk = min(chunk, 20_000)
-    while k < n:
-        stop = min(n, k + chunk)
-        wind = _draw_normals(plant.wind, wind, stop - k, sub)
-        status, at = loop(k, stop, dt, sub, plant.physics_dt, q, step_index, ref_args, rose, bound, gov_args,
-                          LAW_CODES[type(ctrl.law)], law_p, law_t, law_state, OBSERVER_CODES[type(ctrl.observer)], obs_p,
-                          obs_state, kind, rows, freq, gust, nominal.consts, nominal.minv_flat, nominal.M, nominal.M_inv,
-                          truth.consts, truth.minv_flat, wind, act_args, act_state, *arrays, violation, *records)
-        plant.q, plant.step_index = q.copy(), int(step_index[0])
-        if status == 4:
-            raise NeedsReadable(f"an actuator was declared failed at t = {at * dt:.2f} s")
-        if status == 1:
-            raise PlantError(f"plant state became non-finite at t = {plant.t:.3f} s")
-        if status == 2:
-            raise PlantError(f"pitch {math.degrees(q[4]):.1f}° at t = {plant.t:.3f} s: beyond the model's "
-                             f"Euler-angle domain (|pitch| < {math.degrees(MAX_PITCH_RAD):.0f}°)")
-        if status == 3:
-            ctrl.reference.evaluate(at * dt)  # raises the readable ScenarioError
-        k = stop
-        if progress is not None:
-            progress(k, n)
+    return (_reference_args(ref), rose, bound, gov_args, LAW_CODES[type(ctrl.law)], law_p,
+            ((0.0,) * 6,) * 5 if law_t is None else law_t, np.zeros(8), OBSERVER_CODES[type(ctrl.observer)], obs_p,
+            obs_state, *_disturbance_args(plant.disturbance), nominal.consts, nominal.minv_flat, nominal.M,
+            nominal.M_inv, truth.consts, truth.minv_flat), _wind_args(plant.wind, truth), _actuation_args(act), act_state
+
+
+def _raise_for(status: int, at: int, dt: float, ctrl, plant, q) -> None:
+    """The readable code's error for a loop's status (nothing for 0)."""
+    from airship_fc.sim.plant import PlantError
+
+    if status in (4, 5):
+        raise NeedsReadable(f"{STATUS[status]} at t = {at * dt:.2f} s")
+    if status == 1:
+        raise PlantError(f"plant state became non-finite at t = {plant.t:.3f} s")
+    if status == 2:
+        raise PlantError(f"pitch {math.degrees(q[4]):.1f}° at t = {plant.t:.3f} s: beyond the model's "
+                         f"Euler-angle domain (|pitch| < {math.degrees(MAX_PITCH_RAD):.0f}°)")
+    if status == 3:
+        ctrl.reference.evaluate(at * dt)  # raises the readable ScenarioError
+
+
+def _write_back(ctrl, vehicle, bound, gov_args, act_state) -> None:
+    """The actuation's counters, the actuators and the governor where the readable loop leaves them."""
+    act, gov = ctrl.actuation, ctrl.governor
     st = act_state[5]
     act.periods, act.unmet_periods = act.periods + int(st[4]), act.unmet_periods + int(st[5])
     act.predicted.positions = act_state[0].copy()
     vehicle.state.positions = act_state[1].copy()
     vehicle.airspeed_m_s = float(st[6])
     if gov is not None:
-        gov.s, gov.sigma, gov.held_s, gov.rearms = float(gov_args[4][0]), float(gov_args[4][1]), \
-            float(gov_args[4][2]), gov.rearms + int(gov_args[4][3])
+        g = gov_args[4]
+        gov.s, gov.sigma, gov.held_s, gov.rearms = float(g[0]), float(g[1]), float(g[2]), gov.rearms + int(g[3])
 
 
-def _sensor_args(suite, n_ekf):
+def _fly_chunks(loop, n, sub, dt, ctrl, plant, q, step_index, progress, every, chunk_args) -> None:
+    """Run ``loop`` over the flight in chunks (progress between them, the wind's and the sensors'
+    normals drawn per chunk by ``chunk_args(k, stop)``, which returns the loop's arguments after
+    the truth's state ``q`` and ``step_index``); the plant follows after each."""
+    k = 0
+    chunk = min(n if progress is None else max(1, every), 20_000)
+    while k < n:
+        stop = min(n, k + chunk)
+        status, at = loop(k, stop, dt, sub, plant.physics_dt, q, step_index, *chunk_args(k, stop))
+        plant.q, plant.step_index = q.copy(), int(step_index[0])
+        _raise_for(status, at, dt, ctrl, plant, q)
+        k = stop
+        if progress is not None:
+            progress(k, n)
+
+
+def fly_actuated(ctrl, vehicle, rec, n, sub, dt, out, violation, progress=None, every=1) -> None:
+    """simulation._fly_exact with actuators (``rec`` its _ActuatorRecord), compiled: fills
+    ``out``, ``violation`` and the record's arrays the same way, and leaves the plant, the
+    actuation's counters and the governor's where the readable loop would. Raises
+    :class:`NeedsReadable` if the fault monitor declares an actuator failed."""
+    plant = vehicle.plant
+    _announce(_loop_actuated)
+    loop = jit(_loop_actuated)
+    common, wind, act_args, act_state = _actuated_args(ctrl, vehicle)
+    q = np.array(plant.q, dtype=float)
+    step_index = np.array([plant.step_index], dtype=np.int64)
+    arrays = tuple(out[k] for k in ("y", "x", "y_ref", "y_ref_dot", "e1", "e2", "varpi", "wrench", "disturbance",
+                                    "delta_hat"))
+    records = (rec.demand, rec.commands, rec.positions, rec.unmet, rec.airspeed, rec.power, rec.wrench)
+    state = [wind]
+
+    def chunk_args(k, stop):
+        state[0] = _draw_normals(plant.wind, state[0], stop - k, sub)
+        return (*common, state[0], act_args, act_state, *arrays, violation, *records)
+
+    _fly_chunks(loop, n, sub, dt, ctrl, plant, q, step_index, progress, every, chunk_args)
+    _write_back(ctrl, vehicle, common[2], common[3], act_state)
+
+
+def _sensor_args(suite):
     """The suite's constants and state as :func:`_sense` takes them (the Gauss–Markov states as
     the Python suite left them at its construction)."""
     def ring(lag, every, width):
@@ -1219,80 +1242,37 @@ def fly_sensed(scenario, ctrl, vehicle, rec, estimator, n, sub, dt, out, violati
     and the record's arrays the same way and returns what it returns. Raises
     :class:`NeedsReadable` where only the readable loop goes on (an actuator declared failed, a
     buffer of the EKF full)."""
-    from airship_fc.sim.plant import PlantError
-
-    plant, act, gov = vehicle.plant, ctrl.actuation, ctrl.governor
+    plant, base = vehicle.plant, ctrl.base_bound
     suite = scenario.sensors.suite(dt)
     _announce(_loop_sensed)
     loop = jit(_loop_sensed)
-    law_p, law_t = _law_args(ctrl.law)
-    obs_p, obs_state = _observer_args(ctrl.observer)
-    kind, rows, freq, gust = _disturbance_args(plant.disturbance)
-    ref = ctrl.reference
-    rose = np.array([ref.A, ref.w1, ref.w2, ref.h0, ref.climb]) if isinstance(ref, RoseTrajectory) else np.zeros(5)
-    base = ctrl.base_bound
-    bound = (np.array(base.initial), np.array(base.final), np.array(base.decay_rate_per_s), np.array(ctrl.bound.rows),
-             np.array([ctrl.bound_origin_k], dtype=np.int64))
-    gov_args = (gov is not None, 2.0 if gov is None else gov.time_constant_s, 0.5 if gov is None else gov.threshold,
-                0.95 if gov is None else gov.rearm_at, np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0]))
-    nominal, truth = ctrl.model, plant.model
+    common, wind, act_args, act_state = _actuated_args(ctrl, vehicle)
     q = np.array(plant.q, dtype=float)
     step_index = np.array([plant.step_index], dtype=np.int64)
-    law_state = np.zeros(8)
-    if law_t is None:
-        law_t = ((0.0,) * 6,) * 5
-    nv, nc = act.actuators.n_virtual, act.actuators.n_commands
-    n2 = len(act.actuators.propellers) + len(act.actuators.fins)
-    act_state = (act.predicted.positions.copy(), vehicle.state.positions.copy(), np.zeros(nv), np.zeros(n2),
-                 np.zeros(nc), np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, vehicle.airspeed_m_s]),
-                 np.zeros(len(act.actuators.names), dtype=np.int64))
-    act_args = _actuation_args(act, vehicle)
     y_est, x_est = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
     arrays = tuple(out[k] for k in ("y", "x", "y_ref", "y_ref_dot", "e1", "e2", "varpi", "wrench", "disturbance",
                                     "delta_hat"))
     records = (rec.demand, rec.commands, rec.positions, rec.unmet, rec.airspeed, rec.power, rec.wrench, y_est, x_est)
-    wind = _wind_args(plant.wind, truth)
-    ref_args = _reference_args(ref)
-    sn, sst = _sensor_args(suite, estimator)
+    sn, sst = _sensor_args(suite)
     e, ep = _ekf_args(estimator, np.array(base.rows))
     wst = np.zeros(7)
     track = (np.zeros(4, dtype=np.int64), np.zeros(6))
-    k = 0
-    chunk = n if progress is None else max(1, every)
-    chunk = min(chunk, 20_000)
-    while k < n:
-        stop = min(n, k + chunk)
-        wind = _draw_normals(plant.wind, wind, stop - k, sub)
-        sst = _draw_sensor_normals(suite, sst, k, stop)
-        status, at = loop(k, stop, dt, sub, plant.physics_dt, q, step_index, ref_args, rose, bound, gov_args,
-                          LAW_CODES[type(ctrl.law)], law_p, law_t, law_state, OBSERVER_CODES[type(ctrl.observer)], obs_p,
-                          obs_state, kind, rows, freq, gust, nominal.consts, nominal.minv_flat, nominal.M, nominal.M_inv,
-                          truth.consts, truth.minv_flat, wind, act_args, act_state, sn, sst, e, ep, wst, track,
-                          *arrays, violation, *records)
-        plant.q, plant.step_index = q.copy(), int(step_index[0])
-        if status in (4, 5):
-            raise NeedsReadable("an actuator was declared failed" if status == 4 else "the EKF's buffers overflowed")
-        if status == 1:
-            raise PlantError(f"plant state became non-finite at t = {plant.t:.3f} s")
-        if status == 2:
-            raise PlantError(f"pitch {math.degrees(q[4]):.1f}° at t = {plant.t:.3f} s: beyond the model's "
-                             f"Euler-angle domain (|pitch| < {math.degrees(MAX_PITCH_RAD):.0f}°)")
-        if status == 3:
-            ctrl.reference.evaluate(at * dt)  # raises the readable ScenarioError
-        k = stop
-        if progress is not None:
-            progress(k, n)
-    st = act_state[5]
-    act.periods, act.unmet_periods = act.periods + int(st[4]), act.unmet_periods + int(st[5])
-    if gov is not None:
-        gov.s, gov.sigma, gov.held_s, gov.rearms = float(gov_args[4][0]), float(gov_args[4][1]), \
-            float(gov_args[4][2]), gov.rearms + int(gov_args[4][3])
+    state = [wind, sst]
+
+    def chunk_args(k, stop):
+        state[0] = _draw_normals(plant.wind, state[0], stop - k, sub)
+        state[1] = _draw_sensor_normals(suite, state[1], k, stop)
+        return (*common, state[0], act_args, act_state, sn, state[1], e, ep, wst, track, *arrays, violation,
+                *records)
+
+    _fly_chunks(loop, n, sub, dt, ctrl, plant, q, step_index, progress, every, chunk_args)
+    _write_back(ctrl, vehicle, common[2], common[3], act_state)
     tr, start_initial = track
     schedule = None
     if tr[0]:
         schedule = {"start_s": int(tr[3]) * dt, "initial": start_initial.tolist(), "final": list(base.final),
                     "decay_rate_per_s": list(base.decay_rate_per_s)}
-    ist, sc = e[11], sst[6]
+    ist, sc = e[11], state[1][6]
     info = {"kind": scenario.estimator.kind, "late_measurements": int(ist[_LATE]),
             "produced": {"gnss": int(sc[3]), "ahrs": int(sc[4])}}
     return {"y_est": y_est, "x_est": x_est, "estimator": info, "schedule": schedule}
