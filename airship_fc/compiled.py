@@ -1015,8 +1015,6 @@ def _draw_normals(field, wind, periods: int, sub: int) -> tuple:
 def fly_exact(ctrl, plant, n, sub, dt, out, violation, progress=None, every=1) -> None:
     """:func:`airship_fc.simulation._fly_exact`, compiled: fills ``out`` and ``violation`` the
     same way (``plant.q`` and its step counter are advanced; the controller object is not)."""
-    from airship_fc.sim.plant import PlantError
-
     _announce(_loop)
     loop = jit(_loop)
     law_p, law_t = _law_args(ctrl.law)
@@ -1050,13 +1048,7 @@ def fly_exact(ctrl, plant, n, sub, dt, out, violation, progress=None, every=1) -
             plant.wind.step = int(wind[6][0])
             if wind[0] == 2:
                 plant.wind.x = tuple(wind[5].tolist())
-        if status == 1:
-            raise PlantError(f"plant state became non-finite at t = {plant.t:.3f} s")
-        if status == 2:
-            raise PlantError(f"pitch {math.degrees(q[4]):.1f}° at t = {plant.t:.3f} s: beyond the model's "
-                             f"Euler-angle domain (|pitch| < {math.degrees(MAX_PITCH_RAD):.0f}°)")
-        if status == 3:
-            ctrl.reference.evaluate(at * dt)  # raises the readable ScenarioError
+        _raise_for(status, at, dt, ctrl, plant, q)
         k = stop
         if progress is not None:
             progress(k, n)
