@@ -150,16 +150,26 @@ def _disturbance(kind, rows, freq, gust, t, out):
         out[i] = d[i] if g == 0.0 else d[i] + g * gust[i]
 
 
-def _reference(rose, t, r0, r1, r2) -> bool:
-    """RoseTrajectory.evaluate(t) into the rows y_c, ẏ_c, ÿ_c; False where eq. (62) is undefined."""
-    p, v, a, j = rose_derivatives(rose[0], rose[1], rose[2], rose[3], rose[4], t)
+def _set_rows(p, v, a, th, thd, thdd, psi, psi_dot, psi_ddot, r0, r1, r2) -> None:
+    """The rows y_c, ẏ_c, ÿ_c from the path's NED p, v, a and the pitch and heading references."""
+    r0[0], r0[1], r0[2], r0[3], r0[4], r0[5] = p[0], p[1], p[2], 0.0, th, psi
+    r1[0], r1[1], r1[2], r1[3], r1[4], r1[5] = v[0], v[1], v[2], 0.0, thd, psi_dot
+    r2[0], r2[1], r2[2], r2[3], r2[4], r2[5] = a[0], a[1], a[2], 0.0, thdd, psi_ddot
+
+
+def _eq62_rows(p, v, a, j, r0, r1, r2) -> bool:
+    """PathTrajectory.evaluate: the rows with eq. (62)'s attitude; False where it is undefined."""
     if v[0] * v[0] + v[1] * v[1] < 1e-12:
         return False
     th, thd, thdd, ps, psd, psdd = attitude_reference(v, a, j)
-    r0[0], r0[1], r0[2], r0[3], r0[4], r0[5] = p[0], p[1], p[2], 0.0, th, ps
-    r1[0], r1[1], r1[2], r1[3], r1[4], r1[5] = v[0], v[1], v[2], 0.0, thd, psd
-    r2[0], r2[1], r2[2], r2[3], r2[4], r2[5] = a[0], a[1], a[2], 0.0, thdd, psdd
+    _set_rows(p, v, a, th, thd, thdd, ps, psd, psdd, r0, r1, r2)
     return True
+
+
+def _reference(rose, t, r0, r1, r2) -> bool:
+    """RoseTrajectory.evaluate(t) into the rows y_c, ẏ_c, ÿ_c; False where eq. (62) is undefined."""
+    p, v, a, j = rose_derivatives(rose[0], rose[1], rose[2], rose[3], rose[4], t)
+    return _eq62_rows(p, v, a, j, r0, r1, r2)
 
 
 def _frame(q, R, Ri, y_dot, rdot_x):
@@ -392,21 +402,21 @@ def _spline_reference(ref, t, r0, r1, r2) -> bool:
     if not (t0 <= t <= t1):
         return False
     p, v, a, j = spline_derivatives(breaks, coef, t)
+    if kind == 1:
+        return _eq62_rows(p, v, a, j, r0, r1, r2)
     if kind == 3:
         psi, psi_dot, psi_ddot, hh = into_wind_heading(v, a, j, wn, we)
         if hh < 0.01:
             return False
-        th, thd, thdd = 0.0, 0.0, 0.0
-    elif kind == 2:
-        th, thd, thdd, psi, psi_dot, psi_ddot = 0.0, 0.0, 0.0, heading, 0.0, 0.0
+        _set_rows(p, v, a, 0.0, 0.0, 0.0, psi, psi_dot, psi_ddot, r0, r1, r2)
     else:
-        if v[0] * v[0] + v[1] * v[1] < 1e-12:
-            return False
-        th, thd, thdd, psi, psi_dot, psi_ddot = attitude_reference(v, a, j)
-    r0[0], r0[1], r0[2], r0[3], r0[4], r0[5] = p[0], p[1], p[2], 0.0, th, psi
-    r1[0], r1[1], r1[2], r1[3], r1[4], r1[5] = v[0], v[1], v[2], 0.0, thd, psi_dot
-    r2[0], r2[1], r2[2], r2[3], r2[4], r2[5] = a[0], a[1], a[2], 0.0, thdd, psi_ddot
+        _set_rows(p, v, a, 0.0, 0.0, 0.0, heading, 0.0, 0.0, r0, r1, r2)
     return True
+
+
+def _any_reference(ref, rose, t, r0, r1, r2) -> bool:
+    """The controller's reference at ``t`` into the rows: the rose (``ref[0]`` 0) or the spline."""
+    return _reference(rose, t, r0, r1, r2) if ref[0] == 0 else _spline_reference(ref, t, r0, r1, r2)
 
 
 def _work():
@@ -433,7 +443,7 @@ def _control_actuated(k, dt, qe, air_known, ur, vr, wr, ref, rose, bound, gov, l
                                                            work[6], work[7], work[8], work[9])
     r0, r1, r2 = work[10], work[11], work[12]
     t = k * dt
-    ok = _reference(rose, t, r0, r1, r2) if ref[0] == 0 else _spline_reference(ref, t, r0, r1, r2)
+    ok = _any_reference(ref, rose, t, r0, r1, r2)
     if not ok:
         return 3, 0.0, False
     sf, cf, st_, ct = _frame(qe, R, Ri, y_dot, rdot_x)
@@ -825,7 +835,7 @@ def _loop_sensed(k0, k1, dt, sub, h, q, step_index, ref, rose, bound, gov, law_k
             Y[k, i], X[k, i], D[k, i] = q[i], q[6 + i], dd[i]
         if est == 0:  # no state yet: the controller waits (as the service does)
             t = k * dt
-            ok = _reference(rose, t, r0, r1, r2) if ref[0] == 0 else _spline_reference(ref, t, r0, r1, r2)
+            ok = _any_reference(ref, rose, t, r0, r1, r2)
             if not ok:
                 return 3, k
             wl, wdl, wddl = bound_lists(base_rows, t)
@@ -841,7 +851,7 @@ def _loop_sensed(k0, k1, dt, sub, h, q, step_index, ref, rose, bound, gov, law_k
             qe = e[0]
             if tr[0] == 0:  # Controller.start_tracking(k, ŷ): the bound restarts around the error there
                 t = k * dt
-                ok = _reference(rose, t, r0, r1, r2) if ref[0] == 0 else _spline_reference(ref, t, r0, r1, r2)
+                ok = _any_reference(ref, rose, t, r0, r1, r2)
                 if not ok:
                     return 3, k
                 for i in range(6):
