@@ -2,9 +2,9 @@
 
 Starts the SITL airship (lockstep) and the control service as two separate processes talking
 MAVLink over UDP on 127.0.0.1, flies the paper scenario, stops both, and writes into the
-output folder: ``flight.tlog`` (every MAVLink frame the service sent and received),
-``flight.npz`` (the service's flight record), ``telemetry.jsonl`` (the Zenoh telemetry it
-published on ``zenoh_listen``, where ``airship-gcs`` can watch), ``truth.npz`` (the SITL's ground truth),
+output folder: ``flight.mcap`` (the service's flight log: the Zenoh telemetry it published on
+``zenoh_listen``, where ``airship-gcs`` can watch, its events and MAVLink frames, docs/telemetry.md),
+``flight.npz`` (the service's per-step flight record), ``truth.npz`` (the SITL's ground truth),
 ``timeseries.npz``, ``metrics.json``, the figures and ``report.md``. The demo itself listens
 as a ground station on the SITL's second output to show progress.
 """
@@ -70,8 +70,10 @@ def merge_flight(record_path, truth_path):
 def run_demo(out: Path, duration_s: float, law: str, observer: str | None, quiet: bool, scenario=None,
              zenoh_listen: str = "tcp/127.0.0.1:7447") -> int:
     out.mkdir(parents=True, exist_ok=True)
-    for name in ("flight.tlog", "flight.npz", "truth.npz", "telemetry.jsonl"):
+    for name in ("flight.npz", "truth.npz"):
         (out / name).unlink(missing_ok=True)
+    for old in out.glob("flight*.mcap"):  # a new flight, not the next file of the last one's series
+        old.unlink()
     port, gcs_port = free_port(), free_port()
     gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     gcs.bind(("127.0.0.1", gcs_port))
@@ -81,8 +83,10 @@ def run_demo(out: Path, duration_s: float, law: str, observer: str | None, quiet
     sitl_cmd = [py, "-m", "sitl.vehicle", "--listen", f"udpin:127.0.0.1:{port}", "--lockstep",
                 "--out", f"udp:127.0.0.1:{gcs_port}", "--truth-log", str(out / "truth.npz"), *common]
     fc_cmd = [py, "-m", "airship_fc.cli", "run", "--connect", f"udpout:127.0.0.1:{port}", "--lockstep",
-              "--law", law, "--tlog", str(out / "flight.tlog"), "--record", str(out / "flight.npz"),
-              "--telemetry-log", str(out / "telemetry.jsonl"), "--zenoh-listen", zenoh_listen, *common]
+              # the demo keeps every MAVLink frame (a service's default keeps the periodic streams
+              # at 1 Hz): `airship-replay flight.mcap --rerun` recomputes every setpoint from it
+              "--law", law, "--record", str(out / "flight.npz"), "--log", str(out / "flight.mcap"), "--log-mavlink", "all",
+              "--zenoh-listen", zenoh_listen, *common]
     # the reproduction over MAVLink: the scenario's observer (the service's default is accel-free)
     fc_cmd += ["--observer", observer or load_scenario(scenario).observer]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -136,6 +140,8 @@ def run_demo(out: Path, duration_s: float, law: str, observer: str | None, quiet
     print(f"demo: {m['duration_s']:.0f} s flown in {wall:.1f} s ({m['duration_s'] / wall:.1f}x real time) over "
           f"MAVLink/UDP; {law}: max|e|/ϖ = {m['max_normalized_error']:.3f}, violations = {m['bound_violations']}, "
           f"convergence spread = {m['convergence_spread']}")
-    print(f"wrote {out / 'flight.tlog'}, {out / 'telemetry.jsonl'}, {out / 'metrics.json'}, {report} and "
-          f"{len(figures)} figures in {out}")
+    logs = sorted(out.glob("flight*.mcap"))
+    size = sum(f.stat().st_size for f in logs)
+    print(f"wrote {', '.join(str(f) for f in logs)} ({size / 1e6:.2f} MB: {size / 1e6 * 3600 / m['duration_s']:.1f} "
+          f"MB per flight hour), {out / 'metrics.json'}, {report} and {len(figures)} figures in {out}")
     return 0

@@ -67,6 +67,8 @@ from airship_fc.mavlink.state import Home
 from airship_fc.runtime.clock import FixedRateClock
 from airship_fc.runtime.realtime import check_priority, prepare_loop
 from airship_fc.scenario import build_actuated_plant, build_plant, load_scenario
+from airship_fc.telemetry import payloads
+from airship_fc.telemetry.schema import json_schema
 
 log = logging.getLogger(__name__)
 #: a real-time SITL that was not scheduled makes up at most this much simulated time at once
@@ -85,7 +87,7 @@ class SimVehicle:
                  setpoint_timeout_s: float = 0.5, home: Home = Home(47.397742, 8.545594, 0.0),
                  streams=None, noise_std=None, seed: int = 0, duration_s: float | None = None,
                  truth_log: str | None = None, realtime_priority: int | None = None,
-                 signing_key: bytes | None = None):
+                 signing_key: bytes | None = None, truth_rate_hz: float = 10.0):
         check_priority(realtime_priority, "--realtime-priority")
         self.realtime_priority = realtime_priority
         self.scheduling = None
@@ -134,6 +136,18 @@ class SimVehicle:
         self.setpoints = 0
         self._waiter = None  # lockstep: the future the setpoint for the current step completes
         self._resend_handle = None
+        # the ground truth: a .npz of every step written at exit, or an MCAP log written as it
+        # flies (channel airship/<sysid>/truth at truth_rate_hz; rotation, crash safety and
+        # integer step times as the service's log)
+        self.truth_mcap = None
+        if truth_log is not None and truth_log.endswith(".mcap"):
+            from airship_fc.telemetry.mcap_log import LogWriter
+
+            self.truth_mcap = LogWriter(truth_log, round(self.dt * 1e9), str(system_id), metadata={
+                "writer": "airship-sitl", "scenario": scenario.name, "lockstep": str(bool(lockstep))})
+            truth_log = None
+        self.truth_every = max(1, round(1.0 / (truth_rate_hz * self.dt)))
+        self._truth_seq = 0
         self.truth_log = truth_log
         self._truth = {"t": [], "q": [], "wrench": [], "disturbance": []}
         self._stop = asyncio.Event()
@@ -300,6 +314,12 @@ class SimVehicle:
     # -- the clock ---------------------------------------------------------------------
     def _advance(self) -> None:
         k = self.step
+        logged = self.truth_mcap is not None and k % self.truth_every == 0
+        if logged:
+            q0, d0 = self.plant.q.copy(), self.scenario.disturbance.wrench(k * self.dt)
+            act0 = None if self.vehicle is None else (
+                self.vehicle.positions.copy(), self.vehicle.airspeed_m_s,
+                self.vehicle.actuators.electric_power_w(self.vehicle.positions))
         if self.truth_log:
             self._truth["t"].append(k * self.dt)
             self._truth["q"].append(self.plant.q.copy())
@@ -321,6 +341,14 @@ class SimVehicle:
             veh.advance(self.commands, self.substeps)
             if self.truth_log:
                 self._truth["wrench"].append(veh.wrench.copy())
+        if logged:
+            applied = self.wrench if self.vehicle is None else self.vehicle.wrench
+            fields = payloads.truth(q0, d0, applied, act0)
+            p = payloads.envelope("truth", str(self.system_id), self._truth_seq, k, k * self.dt, time.time(), fields)
+            self._truth_seq += 1
+            self.truth_mcap.write(f"airship/{self.system_id}/truth", self.truth_mcap.time_ns(k),
+                                  json.dumps(p, separators=(",", ":")).encode(), time.time_ns(),
+                                  schema=json_schema("truth"))
         self.step += 1
 
     async def run(self) -> None:
@@ -336,6 +364,8 @@ class SimVehicle:
         finally:
             self.endpoint.close()
             self.write_truth_log()
+            if self.truth_mcap is not None:
+                self.truth_mcap.close()
 
     def stop(self) -> None:
         self._stop.set()
@@ -451,7 +481,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--noise", default=None,
                    help="sensor noise std: 12 comma-separated values (pos m, att rad, vel m/s, rates rad/s)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--truth-log", default=None, help="write the ground truth (.npz) here at exit")
+    p.add_argument("--truth-log", default=None,
+                   help="the ground truth: FILE.mcap written as it flies at --truth-rate (rotated, crash-safe), "
+                        "or FILE.npz of every step written at exit")
+    p.add_argument("--truth-rate", type=float, default=10.0, help="Hz of the .mcap truth log (default 10)")
     p.add_argument("--realtime-priority", type=int, default=None, metavar="N",
                    help="run the simulation loop at SCHED_FIFO priority N (1-99; needs CAP_SYS_NICE)")
     p.add_argument("--signing-key", default=None, metavar="FILE",
@@ -470,6 +503,8 @@ def main(argv: list[str] | None = None) -> int:
             scenario = scenario.with_overrides(control_rate_hz=args.rate, physics_rate_hz=args.rate * scenario.substeps)
         if args.speedup <= 0:
             raise AirshipFcError(f"--speedup must be > 0, got {args.speedup}")
+        if not args.truth_rate > 0:
+            raise AirshipFcError(f"--truth-rate must be > 0 Hz, got {args.truth_rate}")
         try:
             home = Home(*(float(v) for v in args.home.split(",")))
         except (TypeError, ValueError):
@@ -485,6 +520,7 @@ def main(argv: list[str] | None = None) -> int:
                              home=home, streams=None if args.streams is None else
                              [s for s in args.streams.split(",") if s], noise_std=noise,
                              seed=args.seed, duration_s=args.duration, truth_log=args.truth_log,
+                             truth_rate_hz=args.truth_rate,
                              realtime_priority=args.realtime_priority,
                              signing_key=load_key(args.signing_key) if args.signing_key else None)
         return asyncio.run(_serve(vehicle))

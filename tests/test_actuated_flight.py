@@ -19,6 +19,7 @@ from airship_fc.mavlink.tlog import read_tlog
 from airship_fc.runtime.processes import free_port
 from airship_fc.scenario import build_controller, load_scenario
 from airship_fc.simulation import simulate
+from airship_fc.telemetry.mcap_log import read_samples
 
 DATA = Path(str(resources.files("airship_fc") / "data"))
 WIND = DATA / "stratosphere_wind.toml"
@@ -148,7 +149,7 @@ def test_the_service_flies_the_actuators_over_mavlink_and_reports_a_lost_propell
                                        f'waypoints_file = "{DATA / "stratosphere_wind_waypoints.csv"}"')
     scenario = tmp_path / "fail.toml"
     scenario.write_text(text.replace("at_s = 200.0", "at_s = 3.0"))
-    tlog, tel = tmp_path / "f.tlog", tmp_path / "t.jsonl"
+    tlog, tel = tmp_path / "f.tlog", tmp_path / "t.mcap"
     p = subprocess.run([sys.executable, "-m", "airship_fc.cli", "run", "--sitl", "--lockstep", "--connect",
                         f"udpout:127.0.0.1:{free_port()}", "--scenario", str(scenario), "--duration", "6",
                         "--tlog", str(tlog), "--telemetry-log", str(tel),
@@ -166,7 +167,7 @@ def test_the_service_flies_the_actuators_over_mavlink_and_reports_a_lost_propell
     assert "airship_fc: actuator starboard lost" in texts
     failed_bits = {m.actuators_failed for _, m in read_tlog(tlog) if m.get_type() == "AIRSHIP_CONTROL_STATUS"}
     assert failed_bits == {0, 2}  # none, then bit 1: the starboard propeller, second in the set
-    samples = [json.loads(line).get("payload", {}) for line in tel.read_text().splitlines()[1:]]
+    samples = [p for _, p in read_samples(tel)]
     assert any(e.get("topic") == "events" and e.get("event") == "actuator_failed" for e in samples)
     status = [e for e in samples if e.get("topic") == "status"]
     assert status[-1]["actuators_failed"] == {"starboard": "lost"}

@@ -1,5 +1,5 @@
-"""Crash safety of the logs: the service killed with SIGKILL mid-flight leaves a tlog and a
-telemetry log that read back up to within one second of the kill."""
+"""Crash safety of the logs: the service killed with SIGKILL mid-flight leaves a tlog and an
+MCAP flight log that read back up to within one second of the kill."""
 
 import os
 import signal
@@ -7,7 +7,7 @@ import time
 
 from airship_fc.errors import LinkError
 from airship_fc.mavlink.tlog import read_tlog
-from airship_fc.telemetry.jsonl import TelemetryLogError, read_telemetry_log
+from airship_fc.telemetry.mcap_log import LogFileError, read_samples
 from tests.mavlink_peer import finish, free_port, start_service, start_sitl, wait_ready, wait_until
 
 
@@ -22,7 +22,7 @@ def _setpoints_on_disk(tlog) -> int:
 
 
 def test_sigkill_mid_flight_loses_at_most_one_second_of_either_log(tmp_path):
-    tlog, tel = tmp_path / "f.tlog", tmp_path / "t.jsonl"
+    tlog, tel = tmp_path / "f.tlog", tmp_path / "t.mcap"
     port = free_port()
     sitl = start_sitl(port, "--duration", "60")
     fc = start_service(port, "--duration", "30", "--tlog", str(tlog), "--telemetry-log", str(tel))
@@ -44,16 +44,16 @@ def test_sigkill_mid_flight_loses_at_most_one_second_of_either_log(tmp_path):
     setpoints = [t for t, name in records if name == "AIRSHIP_WRENCH_SETPOINT"]
     assert len(setpoints) > 100
     assert t_kill - setpoints[-1] < 1.0 + 0.1, (t_kill - setpoints[-1], torn)
-    # telemetry log likewise (JSON lines: a torn last line is reported with its byte offset)
+    # the MCAP log likewise: never finished, so read by scanning its closed chunks (a chunk a
+    # second at least), and the reader says so
     samples, torn_tel = [], None
     try:
-        for _, p in read_telemetry_log(tel):
+        for _, p in read_samples(tel):
             samples.append(p)
-    except TelemetryLogError as exc:
+    except LogFileError as exc:
         torn_tel = exc
+    assert torn_tel is not None and "not finished" in str(torn_tel)
     assert samples and t_kill - max(p["wall_time_unix_s"] for p in samples) < 1.0 + 0.1
-    if torn_tel is not None:
-        assert torn_tel.offset > 0 and "truncated" in str(torn_tel)
     rate = os.path.getsize(tlog) / max(1e-9, records[-1][0] - records[0][0])  # bytes per second written
     print(f"tlog: ~{rate * (t_kill - records[-1][0]):.0f} bytes lost (the {1e3 * (t_kill - records[-1][0]):.0f} ms "
           f"after the last record at {rate:.0f} B/s); {len(records)} records, last setpoint {1e3 * (t_kill - setpoints[-1]):.0f} ms before the kill, "

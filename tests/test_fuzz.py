@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from airship_fc.scenario import load_scenario
-from airship_fc.telemetry.jsonl import read_telemetry_log
+from airship_fc.telemetry.mcap_log import read_samples
 from tests.fuzz_frames import FrameFuzzer
 from tests.mavlink_peer import (
     LOOPBACK,
@@ -54,7 +54,7 @@ def test_service_and_sitl_survive_a_flood_of_hostile_frames(tmp_path):
     proxy = UdpProxy(port)
     seconds = 4.0 + len(to_service) / 5000.0  # the flood (5,000 frames/s to each) ends 3 s before the flight
     fc = start_service(proxy.port, "--scenario", SCENARIO, "--duration", str(seconds),
-                       "--telemetry-log", str(tmp_path / "t.jsonl"))
+                       "--telemetry-log", str(tmp_path / "t.mcap"))
     wait_ready(fc, "open on")
     wait_until(lambda: len(messages_in(proxy.up_datagrams, "AIRSHIP_WRENCH_SETPOINT")) >= 100, "tracking")
     attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -89,7 +89,7 @@ def test_service_and_sitl_survive_a_flood_of_hostile_frames(tmp_path):
     assert any(k.startswith(("non_finite:", "position_out_of_range:", "velocity_out_of_range:",
                              "rates_out_of_range:", "non_unit_quaternion:", "pitch_out_of_range:")) for k in r)
     assert s["frames_rejected"] == sum(r.values()) >= 0.5 * N_FRAMES * 0.4
-    status = [p for _, p in read_telemetry_log(tmp_path / "t.jsonl") if p["topic"] == "status"]
+    status = [p for _, p in read_samples(tmp_path / "t.mcap") if p["topic"] == "status"]
     assert status[-1]["frames_rejected_by_reason"] and status[-1]["frames_rejected"] > 0
     # the SITL counted what it refused, too
     rejected = {k: int(v) for k, v in re.findall(r"'([a-z_]+)': (\d+)", sitl_err.split("rejected frames")[1])}

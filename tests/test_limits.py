@@ -15,7 +15,7 @@ from airship_fc.mavlink.tlog import read_tlog
 from airship_fc.scenario import build_controller, load_scenario, paper_scenario, scenario_from_dict
 from airship_fc.sim.disturbance import GustDisturbance
 from airship_fc.sim.plant import Plant
-from airship_fc.telemetry.jsonl import read_telemetry_log
+from airship_fc.telemetry.mcap_log import read_samples
 from tests.mavlink_peer import LOOPBACK, finish, free_port, start
 
 GUST = "airship_fc/data/gust_saturation.toml"
@@ -125,17 +125,17 @@ def test_saturation_does_not_corrupt_the_disturbance_estimate():
 
 
 def test_service_breach_is_reported_limited_and_recovered(tmp_path):
-    tlog, tel = tmp_path / "f.tlog", tmp_path / "t.jsonl"
+    tlog, tel = tmp_path / "f.tlog", tmp_path / "t.mcap"
     rc, out, err = finish(start(["airship_fc.cli", "run", "--sitl", "--lockstep", "--connect",
                                  f"udpout:{LOOPBACK}:{free_port()}", "--scenario", GUST, "--duration", "300",
                                  "--zenoh-listen", f"tcp/{LOOPBACK}:{free_port()}", "--tlog", str(tlog),
                                  "--telemetry-log", str(tel), "--record", str(tmp_path / "r.npz")]), timeout=120)
     assert rc == 0, err
-    events = [(p["t_s"], p["event"]) for _, p in read_telemetry_log(tel) if p["topic"] == "events"]
+    events = [(p["t_s"], p["event"]) for _, p in read_samples(tel) if p["topic"] == "events"]
     names = [e for _, e in events]
     for e in ("saturation_start", "bound_violation", "bound_rearmed", "bound_recovered"):
         assert e in names, names
-    status = [p for _, p in read_telemetry_log(tel) if p["topic"] == "status"]
+    status = [p for _, p in read_samples(tel) if p["topic"] == "status"]
     assert any("bound_violation" in p["failsafe_flags"] for p in status)  # flagged while outside
     assert status[-1]["failsafe_flags"] == [] and status[-1]["saturated_periods"] > 0  # and not latched
     t_violation = next(t for t, e in events if e == "bound_violation")

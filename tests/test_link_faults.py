@@ -7,7 +7,7 @@ import time
 import numpy as np
 
 from airship_fc.scenario import load_scenario
-from airship_fc.telemetry.jsonl import read_telemetry_log
+from airship_fc.telemetry.mcap_log import read_samples
 from tests.mavlink_peer import (
     finish,
     free_port,
@@ -49,7 +49,7 @@ def _end_flight(fc, sitl, proxy) -> str:
 
 
 def _events(path):
-    return [(p["wall_time_unix_s"], p["event"], p["detail"]) for _, p in read_telemetry_log(path)
+    return [(p["wall_time_unix_s"], p["event"], p["detail"]) for _, p in read_samples(path)
             if p["topic"] == "events"]
 
 
@@ -59,7 +59,7 @@ def test_loss_duplication_reordering_and_an_outage(tmp_path):
     proxy = UdpProxy(port, seed=7)
     bad = Faults(loss=0.2, duplicate=0.1, delay_s=0.005, jitter_s=0.03)  # 30 ms jitter at 100 Hz: reordering
     proxy.faults = {"up": bad, "down": bad}
-    tel = tmp_path / "t.jsonl"
+    tel = tmp_path / "t.mcap"
     fc = start_service(proxy.port, "--scenario", SCENARIO, "--duration", "12", "--telemetry-log", str(tel),
                        "--record", str(tmp_path / "r.npz"))
     wait_ready(fc, "open on")
@@ -109,7 +109,7 @@ def test_sitl_restart_and_service_restart_mid_flight(tmp_path):
     port = free_port()
     sitl = start_sitl(port, "--scenario", scenario, "--duration", "120")
     proxy = UdpProxy(port)
-    tel1 = tmp_path / "t1.jsonl"
+    tel1 = tmp_path / "t1.mcap"
     # 12 s: long enough after the vehicle's restart (~3 s in) for the law to converge, so that the
     # second service below takes over a vehicle near its reference
     fc = start_service(proxy.port, "--scenario", scenario, "--duration", "12", "--telemetry-log", str(tel1))
@@ -134,7 +134,7 @@ def test_sitl_restart_and_service_restart_mid_flight(tmp_path):
     wait_until(lambda: _vehicle_step(proxy) >= 0, "a state from the vehicle")
     k_stop = _vehicle_step(proxy)
     wait_until(lambda: _vehicle_step(proxy) > k_stop + 60, "the vehicle's setpoint timeout")
-    tel2 = tmp_path / "t2.jsonl"
+    tel2 = tmp_path / "t2.mcap"
     fc = start_service(proxy.port, "--scenario", scenario, "--duration", "4", "--telemetry-log", str(tel2))
     out = _end_flight(fc, sitl, proxy)
     s2 = summary(out)
@@ -144,11 +144,11 @@ def test_sitl_restart_and_service_restart_mid_flight(tmp_path):
     step = np.array(limits.rate_per_s) * 0.01
     assert np.all(np.abs(sp2[0]) <= step * (1 + 1e-9))  # the new service starts from the zero the vehicle holds
     assert np.all(np.abs(np.diff(sp2, axis=0)) <= step * (1 + 1e-9))
-    errors = [p for _, p in read_telemetry_log(tel2) if p["topic"] == "errors"]
+    errors = [p for _, p in read_samples(tel2) if p["topic"] == "errors"]
     assert errors and not errors[-1]["violation"]
     # the new service takes up the mission where the vehicle is (its clock: ~6.5 s since it
     # restarted), not from the reference's start
-    refs = [p for _, p in read_telemetry_log(tel2) if p["topic"] == "reference"]
+    refs = [p for _, p in read_samples(tel2) if p["topic"] == "reference"]
     assert refs[0]["t_s"] > 5.0, refs[0]["t_s"]
     print(f"restarts: vehicle down at +0, service failsafe events {ev}; new service first setpoint "
           f"{sp2[0].round(1).tolist()}")

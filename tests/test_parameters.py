@@ -219,14 +219,14 @@ def test_the_parameter_reference_in_the_docs_is_the_one_the_code_makes():
 def test_telemetry_rates_are_parameters_applied_from_the_next_period():
     service = ControlService(ServiceConfig(), paper_scenario())
     service.telemetry = TelemetryOut(None, service.config.telemetry.rates_hz, service.dt, "accel-free")  # no session
-    assert service.telemetry.every["state"] == 4  # 25 Hz of 100
-    assert service.parameters.set("TEL_STATE", 10.0) == 10.0
-    assert service.telemetry.every["state"] == 10 and service.config.telemetry.rates_hz["state"] == 10.0
+    assert service.telemetry.every["state"] == 10  # 10 Hz of 100
+    assert service.parameters.set("TEL_STATE", 25.0) == 25.0
+    assert service.telemetry.every["state"] == 4 and service.config.telemetry.rates_hz["state"] == 25.0
     service.parameters.set("TEL_WRENCH", 0.0)  # off
     assert not any(service.telemetry._due("wrench", n) for n in range(200))
     with pytest.raises(ParamRefused, match="telemetry.rates_hz.status"):
         service.parameters.set("TEL_STATUS", -1.0)
-    assert service.config.telemetry.rates_hz["status"] == 2.0
+    assert service.config.telemetry.rates_hz["status"] == 1.0
 
 
 def test_wrench_limits_are_parameters_of_a_scenario_that_has_them_and_not_while_tracking():

@@ -6,6 +6,7 @@ import time
 import numpy as np
 import pytest
 
+from airship_fc.analysis.flightlog import mavlink_flight
 from airship_fc.analysis.metrics import compute_metrics
 from airship_fc.demo import run_demo
 from airship_fc.mavlink.enums import Mode
@@ -40,9 +41,10 @@ def test_lockstep_flight_over_mavlink_is_bit_identical_to_the_in_process_simulat
     for key in ("max_normalized_error", "bound_violations", "convergence_time_s", "convergence_spread",
                 "estimation_error_rms"):
         assert a[key] == b[key], key
-    # the tlog holds every setpoint that was sent: one per step, and the same again when the
+    # the demo's log holds every setpoint that was sent: one per step, and the same again when the
     # vehicle re-sent a step whose setpoint it had not received in time (a loaded machine)
-    setpoints = [m for _, m in read_tlog(tmp_path / "flight.tlog") if m.get_type() == "AIRSHIP_WRENCH_SETPOINT"]
+    setpoints = [m for _, m in mavlink_flight(tmp_path / "flight.mcap").messages
+                 if m.get_type() == "AIRSHIP_WRENCH_SETPOINT"]
     assert sorted({m.step for m in setpoints}) == list(range(2000))
     np.testing.assert_array_equal([list(m.force) + list(m.torque) for m in setpoints], in_process.wrench[
         [m.step for m in setpoints]])

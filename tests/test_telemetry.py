@@ -8,12 +8,14 @@ import time
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
 from airship_fc.analysis.flightlog import load_flight
 from airship_fc.errors import LinkError
 from airship_fc.mavlink.enums import Mode
 from airship_fc.mavlink.tlog import read_tlog
-from airship_fc.telemetry.jsonl import TelemetryLogError, read_telemetry_log
+from airship_fc.telemetry.jsonl import TelemetryLogError
+from airship_fc.telemetry.mcap_log import read_samples
 from airship_fc.telemetry.zenoh_bus import open_session, subscribe
 from tests.foreign_logs import no_fix_then_fix
 from tests.mavlink_peer import (
@@ -85,7 +87,7 @@ def _flight(tmp_path, seconds, endpoint, extra=(), listener_delay=None, gcs_comm
     port, gcs_port = free_port(), free_port()
     sitl = start_sitl(port, "--duration", "120", "--out", f"udp:{LOOPBACK}:{gcs_port}")
     fc = start_service(port, "--zenoh-listen", endpoint, "--duration", str(seconds), "--tlog",
-                       str(tmp_path / "f.tlog"), "--telemetry-log", str(tmp_path / "t.jsonl"), *extra)
+                       str(tmp_path / "f.tlog"), "--telemetry-log", str(tmp_path / "t.mcap"), *extra)
     # Connect once the service listens: Zenoh retries a refused connect with a growing back-off
     # (1, 2, 4 s), which could outlast a short flight.
     wait_ready(fc, "open on")
@@ -130,13 +132,16 @@ def test_a_subscriber_knowing_only_the_docs_receives_every_topic(tmp_path):
     st = by_topic["state"][0]
     assert abs(st["position_ned_m"][2] + 18930) < 100 and all(abs(a) < math.pi for a in st["attitude_rad"])
     for e in by_topic["errors"]:  # units consistent: |e| / bound recomputes the normalized error
-        ne = [abs(a) / b for a, b in zip(e["position_error_ned_m"] + e["attitude_error_rad"],
-                                         e["position_bound_m"] + e["attitude_bound_rad"])]
-        np.testing.assert_allclose(ne, e["normalized_error"], rtol=1e-9)
+        bound = np.array(e["position_bound_m"] + e["attitude_bound_rad"])
+        ne = np.abs(e["position_error_ned_m"] + e["attitude_error_rad"]) / bound
+        # schema.RESOLUTION: the errors to 5 significant digits, the bounds to 1e-3 m and 1e-6 rad,
+        # the normalized error to 1e-4
+        quantum = np.repeat([1e-3, 1e-6], 3)
+        assert np.all(np.abs(ne - e["normalized_error"]) <= 0.5e-4 + 5e-5 * ne + quantum * ne / bound), e
     assert {"mode_change"} <= {e["event"] for e in by_topic["events"]}
     assert s["telemetry"]["dropped"] == 0
     # the telemetry log holds the same samples as the stream
-    logged = [(k, p) for k, p in read_telemetry_log(tmp_path / "t.jsonl")]
+    logged = [(k, p) for k, p in read_samples(tmp_path / "t.mcap")]
     heard = {(k, p["seq"]) for k, p, _ in listener.samples}
     assert heard <= {(k, p["seq"]) for k, p in logged}
     # and the tlog is readable by pymavlink and holds the setpoints that were sent
@@ -209,8 +214,8 @@ def _replay(log, *args, expect=None, where=lambda p: True):
 
 def test_replay_onto_zenoh_reproduces_the_samples_in_order_and_on_time(tmp_path):
     _flight(tmp_path, 2.0, zenoh_endpoint())
-    recorded = list(read_telemetry_log(tmp_path / "t.jsonl"))
-    rc, err, samples = _replay(tmp_path / "t.jsonl", expect=len(recorded))
+    recorded = list(read_samples(tmp_path / "t.mcap"))
+    rc, err, samples = _replay(tmp_path / "t.mcap", expect=len(recorded))
     assert rc == 0, err
     heard = [(k, p) for k, p, _ in samples]
     assert heard == recorded
@@ -228,14 +233,25 @@ def test_replay_onto_zenoh_reproduces_the_samples_in_order_and_on_time(tmp_path)
     assert abs(np.median(lag[-third:]) - np.median(lag[:third])) < 0.005, (lag[:third], lag[-third:])
 
 
-def test_rerun_of_a_lockstep_flight_is_bit_exact(tmp_path):
-    from airship_fc.demo import run_demo
-
-    run_demo(tmp_path, 10.0, "ftss", None, quiet=True, zenoh_listen=zenoh_endpoint())
-    rc, out, err = finish(start(["tools.replay", str(tmp_path / "flight.tlog"), "--rerun"]))
-    assert rc == 0, err
-    report = json.loads(out)
-    assert report["bit_exact"] and report["compared"] == 1000 and report["max_abs_difference"] == 0.0
+def test_rerun_of_a_lockstep_flight_is_bit_exact_from_the_tlog_and_the_mcap_log(tmp_path):
+    port = free_port()
+    sitl = start_sitl(port, "--lockstep", "--duration", "10")
+    fc = start_service(port, "--lockstep", "--duration", "10", "--observer", "paper", "--tlog",
+                       str(tmp_path / "flight.tlog"), "--log", str(tmp_path / "all.mcap"), "--log-mavlink", "all")
+    assert finish(fc)[0] == 0 and finish(sitl)[0] == 0
+    reports = []
+    for log in ("flight.tlog", "all.mcap"):
+        rc, out, err = finish(start(["tools.replay", str(tmp_path / log), "--rerun"]))
+        assert rc == 0, err
+        reports.append(json.loads(out))
+    for report in reports:
+        assert report["bit_exact"] and report["compared"] == 1000 and report["max_abs_difference"] == 0.0
+    # a log that kept the periodic streams at 1 Hz only cannot be rerun: said, not guessed
+    sitl = start_sitl(port, "--lockstep", "--duration", "2")
+    fc = start_service(port, "--lockstep", "--duration", "2", "--log", str(tmp_path / "streams.mcap"))
+    assert finish(fc)[0] == 0 and finish(sitl)[0] == 0
+    rc, out, err = finish(start(["tools.replay", str(tmp_path / "streams.mcap"), "--rerun"]))
+    assert rc == 2 and "every control step" in err and 'log_mavlink = "all"' in err
     # a damaged copy: the error names the offset, the part before it is still compared
     data = (tmp_path / "flight.tlog").read_bytes()
     cut = tmp_path / "cut.tlog"
@@ -248,13 +264,26 @@ def test_rerun_of_a_lockstep_flight_is_bit_exact(tmp_path):
     assert partial["bit_exact"] and 300 < partial["compared"] < 1000
 
 
-def test_damaged_telemetry_log_names_the_line_and_replays_what_precedes(tmp_path):
-    _flight(tmp_path, 1.5, zenoh_endpoint())
-    lines = (tmp_path / "t.jsonl").read_bytes().split(b"\n")
+def test_damaged_logs_are_replayed_up_to_the_damage_which_is_named(tmp_path):
+    _flight(tmp_path, 3.0, zenoh_endpoint())
+    samples = list(read_samples(tmp_path / "t.mcap"))
+    # an MCAP log cut short in its last chunk (as by a crash): what the chunks before hold is
+    # replayed, the damage named, exit 1
+    data = (tmp_path / "t.mcap").read_bytes()
+    with open(tmp_path / "t.mcap", "rb") as fh:
+        last = max(c.chunk_start_offset for c in make_reader(fh).get_summary().chunk_indexes)
+    (tmp_path / "cut.mcap").write_bytes(data[: last + 20])
+    kept = sum(1 for _ in read_samples(tmp_path / "cut.mcap", strict=False))
+    assert 0 < kept < len(samples)
+    rc, err, got = _replay(tmp_path / "cut.mcap", "--speed", "4", expect=kept)
+    assert rc == 1 and "not finished" in err and len(got) == kept
+    # an older .jsonl telemetry log with a torn line: named by line and byte offset
+    lines = [json.dumps({"schema": "airship_fc.telemetry-log/1", "vehicle_id": "1"}).encode()]
+    lines += [json.dumps({"key": k, "payload": p}).encode() for k, p in samples]
     bad = tmp_path / "bad.jsonl"
-    bad.write_bytes(b"\n".join(lines[:50] + [b'{"key": "airship/1/state", "payl'] + lines[50:]))
+    bad.write_bytes(b"\n".join(lines[:50] + [b'{"key": "airship/1/state", "payl'] + lines[50:]) + b"\n")
     with pytest.raises(TelemetryLogError, match=r"line 51 \(byte offset \d+\)"):
-        list(read_telemetry_log(bad))
+        list(read_samples(bad))
     rc, err, samples = _replay(bad, "--speed", "4", expect=49)
     assert rc == 1 and "line 51" in err
     assert len(samples) == 49
@@ -337,12 +366,12 @@ def test_a_damaged_or_empty_log_gets_the_same_answer_from_every_command(tmp_path
 
 def test_plot_from_our_logs_draws_the_reproduction_figures(tmp_path):
     _flight(tmp_path, 2.0, zenoh_endpoint())
-    for log in ("t.jsonl", "f.tlog"):
+    for log in ("t.mcap", "f.tlog"):
         rc, out, err = finish(start(["airship_fc.cli", "plot", str(tmp_path / log), "--out", str(tmp_path / log[:1])]))
         assert rc == 0, err
         pngs = sorted(p.name for p in (tmp_path / log[:1]).glob("*.png"))
         assert "fig06_ftss_position_errors_bounds.png" in pngs and len(pngs) == 10
-    r, notes = load_flight(tmp_path / "t.jsonl")
+    r, notes = load_flight(tmp_path / "t.mcap")
     assert r.e1.shape[1] == 6 and not np.isnan(r.e1).any()
 
 
@@ -353,14 +382,14 @@ def test_an_event_before_the_first_period_has_no_step_rather_than_step_0(tmp_pat
     from airship_fc.service.telemetry_out import TelemetryOut
     from airship_fc.telemetry.zenoh_bus import TelemetryConfig, TelemetryPublisher
 
-    log = tmp_path / "t.jsonl"
+    log = tmp_path / "t.mcap"
     pub = TelemetryPublisher(TelemetryConfig(listen=(zenoh_endpoint(),), log=str(log)), threaded=False)
     out = TelemetryOut(pub, {"status": 0}, 0.02, "accel-free")
     out.events(None, [Event("failsafe_enter", "invalid state")])
     out.events(355, [Event("bound_violation", "x")])
     pub.pump()
     pub.close()
-    got = [p for _, p in read_telemetry_log(log)]
+    got = [p for _, p in read_samples(log)]
     assert [(p["event"], p["step"], p["t_s"]) for p in got] == [("failsafe_enter", None, None),
                                                              ("bound_violation", 355, pytest.approx(7.1))]
     assert all(p["wall_time_unix_s"] > 1e9 for p in got)
@@ -370,7 +399,7 @@ def test_an_unthreaded_publisher_sends_only_when_pumped_and_in_order(tmp_path):
     from airship_fc.telemetry.zenoh_bus import TelemetryConfig, TelemetryPublisher
 
     endpoint = zenoh_endpoint()
-    pub = TelemetryPublisher(TelemetryConfig(listen=(endpoint,), log=str(tmp_path / "t.jsonl")), threaded=False)
+    pub = TelemetryPublisher(TelemetryConfig(listen=(endpoint,), log=str(tmp_path / "t.mcap")), threaded=False)
     listener = Listener(endpoint)
     try:
         end = time.monotonic() + 10.0
@@ -393,4 +422,4 @@ def test_an_unthreaded_publisher_sends_only_when_pumped_and_in_order(tmp_path):
     finally:
         listener.close()
         pub.close()
-    assert [p["detail"] for _, p in read_telemetry_log(tmp_path / "t.jsonl")][-5:] == ["0", "1", "2", "3", "4"]
+    assert [p["detail"] for _, p in read_samples(tmp_path / "t.mcap")][-5:] == ["0", "1", "2", "3", "4"]

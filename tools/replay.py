@@ -1,8 +1,10 @@
 """``airship-replay``: replay a recorded flight.
 
-- ``airship-replay LOG.jsonl`` (a telemetry log): onto Zenoh with the original timing, so
-  ``airship-gcs`` shows the past flight as it looked live. ``--speed F``, ``--start S``, ``--end S``
-  (seconds from the first sample).
+- ``airship-replay LOG.mcap`` (a flight log, a file with its rotated successors or a folder;
+  also an older ``.jsonl`` telemetry log): its telemetry onto Zenoh with the original timing
+  (the log's step clock), so ``airship-gcs`` shows the past flight as it looked live.
+  ``--speed F``, ``--start T``, ``--end T`` (from the first sample: seconds, or ``90m``, ``23h``);
+  in an MCAP log ``--start`` seeks through the files' indexes, it does not read what precedes.
 - ``airship-replay LOG.tlog``: the same onto Zenoh, converting the MAVLink state (any vehicle:
   AIRSHIP_STATE, ODOMETRY, LOCAL_POSITION_NED/GLOBAL_POSITION_INT + ATTITUDE) to telemetry.
 - ``airship-replay LOG.tlog --mavlink URL``: play the recorded vehicle's frames onto MAVLink
@@ -17,22 +19,23 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import itertools
 import json
 import logging
 import sys
 import time
 from pathlib import Path
 
-from airship_fc.analysis.flightlog import LogError, rerun_tlog
+from airship_fc.analysis.flightlog import LogError, mavlink_flight, rerun_tlog
 from airship_fc.console import add_verbosity_arguments, fail, setup_logging
 from airship_fc.errors import AirshipFcError
 from airship_fc.mavlink.enums import COMP_ID_ONBOARD_COMPUTER, NON_VEHICLE_TYPES
 from airship_fc.mavlink.link import MavlinkEndpoint
 from airship_fc.mavlink.state import StateAssembler
-from airship_fc.mavlink.tlog import TlogFlight
 from airship_fc.scenario import load_scenario
 from airship_fc.telemetry import payloads
 from airship_fc.telemetry.jsonl import read_telemetry_log
+from airship_fc.telemetry.mcap_log import LogReader
 from airship_fc.telemetry.schema import key
 from airship_fc.telemetry.zenoh_bus import DEFAULT_ENDPOINT, open_session
 
@@ -59,9 +62,44 @@ def telemetry_samples(path: Path):
     return out, damage
 
 
+def duration_s(text: str) -> float:
+    """``5400``, ``5400s``, ``90m``, ``1.5h``, ``2d`` -> seconds."""
+    units = {"s": 1.0, "m": 60.0, "h": 3600.0, "d": 86400.0}
+    t = str(text).strip()
+    try:
+        return float(t[:-1]) * units[t[-1]] if t and t[-1] in units else float(t)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds or a duration like 90m, 23h, got {text!r}") from None
+
+
+class McapSamples:
+    """The telemetry of an MCAP log from ``start`` s to ``end`` s (after its first message),
+    read lazily through the index: ``(t_s relative, key, payload_json)``; ``damage`` after."""
+
+    def __init__(self, path: Path, start: float, end: float | None):
+        self.reader = LogReader.open(path)
+        self.t0 = self.reader.start_ns()
+        if self.t0 is None:
+            raise LogError(f"{path}: no message in this log" + (f" ({'; '.join(self.reader.damage)})"
+                                                                 if self.reader.damage else ""))
+        self.start_ns = self.t0 + round(start * 1e9)
+        self.end_ns = None if end is None else self.t0 + round(end * 1e9) + 1
+        self.count = 0
+
+    @property
+    def damage(self):
+        return "; ".join(self.reader.damage) or None
+
+    def __iter__(self):
+        for m in self.reader.messages(start_ns=self.start_ns, end_ns=self.end_ns):
+            if m.encoding == "json" and not m.topic.endswith("/truth"):
+                self.count += 1
+                yield (m.log_time_ns - self.t0) * 1e-9, m.topic, m.data.decode()
+
+
 def tlog_samples(path: Path, vehicle_id: str):
     """Telemetry samples made from a tlog's vehicle state and heartbeats (any MAVLink vehicle)."""
-    flight = TlogFlight.read(path)
+    flight = mavlink_flight(path)
     asm = StateAssembler()
     out, seq = [], {"state": 0, "status": 0}
     t0 = flight.messages[0][0] if flight.messages else 0.0
@@ -84,33 +122,47 @@ def tlog_samples(path: Path, vehicle_id: str):
 
 def replay_zenoh(samples, speed: float, start: float, end: float | None, listen, connect, quiet: bool,
                  wait_s: float = 5.0) -> int:
-    chosen = [s for s in samples if s[0] >= start and (end is None or s[0] <= end)]
+    """Put ``samples`` ((t_s, key, payload_json), in time order, read lazily) from ``start`` to
+    ``end`` onto Zenoh at ``speed``; returns how many."""
+    t_begin = time.perf_counter()
+    chosen = (s for s in samples if s[0] >= start and (end is None or s[0] <= end))
+    first = next(chosen, None)
+    if first is None:
+        return 0
+    log.info("first sample (t = %.3f s) read %.3f s after the start of the replay", first[0],
+             time.perf_counter() - t_begin)
     session = open_session("peer", listen, connect)
-    pubs = {k: session.declare_publisher(k) for k in sorted({s[1] for s in chosen})}
+    pubs: dict = {}
+    n = 0
     try:
+        pubs[first[1]] = session.declare_publisher(first[1])
         # wait (up to wait_s) for a subscriber, so that the first samples are not lost
         t_wait = time.monotonic()
-        while time.monotonic() - t_wait < wait_s and not any(p.matching_status.matching for p in pubs.values()):
+        while time.monotonic() - t_wait < wait_s and not pubs[first[1]].matching_status.matching:
             time.sleep(0.02)
         time.sleep(0.05)
         t_wall0 = time.perf_counter()
-        for t, key_expr, payload in chosen:
+        for t, key_expr, payload in itertools.chain([first], chosen):
+            pub = pubs.get(key_expr)
+            if pub is None:
+                pub = pubs[key_expr] = session.declare_publisher(key_expr)
             _wait_until(t_wall0 + (t - start) / speed)
-            pubs[key_expr].put(payload.encode())
+            pub.put(payload.encode())
+            n += 1
         time.sleep(0.2)
     finally:
         for p in pubs.values():
             p.undeclare()
         session.close()
     if not quiet:
-        log.info("%d samples replayed onto Zenoh at %gx", len(chosen), speed)
-    return len(chosen)
+        log.info("%d samples replayed onto Zenoh at %gx", n, speed)
+    return n
 
 
 def replay_mavlink(path: Path, url: str, speed: float, start: float, end: float | None, quiet: bool):
     """Play the tlog's vehicle frames onto ``url``; returns (frames played, the damage the log
     was read up to or None). A log with no frame of a vehicle is an error."""
-    flight = TlogFlight.read(path)
+    flight = mavlink_flight(path)
     vehicle = flight.vehicle_system
     t0 = flight.messages[0][0] if flight.messages else 0.0
     chosen = [(t - t0, bytes(m.get_msgbuf())) for t, m in flight.of_vehicle()
@@ -143,10 +195,11 @@ def replay_mavlink(path: Path, url: str, speed: float, start: float, end: float 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="airship-replay", description=__doc__.split("\n\n")[0])
-    p.add_argument("log", type=Path, help="telemetry log (.jsonl) or MAVLink tlog (.tlog)")
+    p.add_argument("log", type=Path, help="flight log (.mcap, or a folder of them), telemetry log (.jsonl) or "
+                                          "MAVLink tlog (.tlog)")
     p.add_argument("--speed", type=float, default=1.0, help="time factor (default 1: original timing)")
-    p.add_argument("--start", type=float, default=0.0, help="seconds from the first sample")
-    p.add_argument("--end", type=float, default=None, help="seconds from the first sample")
+    p.add_argument("--start", type=duration_s, default=0.0, help="from the first sample: seconds, or 90m, 23h")
+    p.add_argument("--end", type=duration_s, default=None, help="from the first sample: seconds, or 90m, 23h")
     p.add_argument("--mavlink", default=None, help="replay a tlog's vehicle frames onto this MAVLink URL")
     p.add_argument("--rerun", action="store_true", help="recompute the setpoints offline and compare")
     p.add_argument("--scenario", default=None, help="scenario for --rerun (default: the paper's)")
@@ -174,18 +227,25 @@ def main(argv: list[str] | None = None) -> int:
                 log.warning("%s; replayed the %d frames before it", damage, n)
                 return 1
             return 0
-        if args.log.suffix.lower() == ".tlog":
+        mcap = args.log.is_dir() or args.log.suffix.lower() == ".mcap"
+        if mcap:
+            samples = McapSamples(args.log, args.start, args.end)
+        elif args.log.suffix.lower() == ".tlog":
             samples, damage = tlog_samples(args.log, args.vehicle_id)
         else:
             samples, damage = telemetry_samples(args.log)
-        if not samples:
+        if not mcap and not samples:
             raise LogError(f"{args.log}: nothing to replay" + (f" ({damage})" if damage else ""))
         listen = args.zenoh_listen if args.zenoh_listen is not None else (
             [] if args.zenoh_connect else [DEFAULT_ENDPOINT])
-        replay_zenoh(samples, args.speed, args.start, args.end, listen, args.zenoh_connect or (), args.quiet,
-                     args.wait)
+        n = replay_zenoh(samples, args.speed, args.start, args.end, listen, args.zenoh_connect or (), args.quiet,
+                         args.wait)
+        if mcap:
+            damage = samples.damage
+            if n == 0:
+                raise LogError(f"{args.log}: nothing to replay in --start/--end" + (f" ({damage})" if damage else ""))
         if damage is not None:
-            log.warning("%s; replayed the %d samples before it", damage, len(samples))
+            log.warning("%s; replayed the %d samples before it", damage, n)
             return 1
         return 0
     except AirshipFcError as exc:

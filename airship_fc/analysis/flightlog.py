@@ -1,7 +1,8 @@
 """Reading recorded flights into one shape, whatever recorded them.
 
-:func:`load_flight` takes a telemetry log (``.jsonl``), a MAVLink tlog (ours, or another
-stack's such as ArduPilot's), or a ``.npz`` (``timeseries.npz`` / ``flight.npz``) and returns
+:func:`load_flight` takes a flight log (``.mcap``, a file with its rotated successors or a
+folder), an older telemetry log (``.jsonl``), a MAVLink tlog (ours, or another stack's such as
+ArduPilot's), or a ``.npz`` (``timeseries.npz`` / ``flight.npz``) and returns
 a :class:`~airship_fc.simulation.SimulationResult` (arrays it cannot know are NaN) and a list
 of notes for the reader (e.g. "the vehicle is not an airship").
 """
@@ -21,6 +22,7 @@ from airship_fc.mavlink.tlog import NO_FIX, TlogFlight
 from airship_fc.scenario import build_controller, paper_scenario
 from airship_fc.simulation import SimulationResult
 from airship_fc.telemetry.jsonl import read_telemetry_log
+from airship_fc.telemetry.mcap_log import LogReader
 
 
 class LogError(AirshipFcError, ValueError):
@@ -46,18 +48,41 @@ def _result(rows: dict, meta: dict) -> SimulationResult:
                                                                               np.zeros(n), bool), meta=meta, **arrays)
 
 
+def is_mcap(path) -> bool:
+    path = Path(path)
+    return path.is_dir() or path.suffix.lower() == ".mcap"
+
+
+def mavlink_flight(path) -> TlogFlight:
+    """The MAVLink frames of a tlog or of an MCAP log's MAVLink channels, read once."""
+    if not is_mcap(path):
+        return TlogFlight.read(path)
+    reader = LogReader.open(path)
+    flight = TlogFlight.from_frames(path, [(t, f) for t, _, f in reader.frames()], "; ".join(reader.damage) or None)
+    policy = reader.metadata.get("mavlink")
+    if policy and policy != "all":
+        flight.note = (f"this log kept the periodic MAVLink streams at {reader.metadata.get('stream_hz')} Hz "
+                       f"(log_mavlink = {policy!r}); record with log_mavlink = \"all\" for every frame")
+    return flight
+
+
 def load_flight(path) -> tuple[SimulationResult, list[str]]:
     path = Path(path)
     if not path.exists():
         raise LogError(f"{path}: no such file")
+    if is_mcap(path):
+        reader = LogReader.open(path)
+        payloads = (p for _, p, _ in reader.telemetry())
+        return _load_telemetry(path, payloads, "; ".join(reader.damage) or None)
     suffix = path.suffix.lower()
     if suffix == ".npz":
         return _load_npz(path)
     if suffix in (".jsonl", ".json"):
-        return _load_telemetry(path)
+        reader = read_telemetry_log(path, strict=False)
+        return _load_telemetry(path, (p for _, p in reader), lambda: read_telemetry_log.error)
     if suffix in (".tlog", ".mavlink", ".bin"):
         return _load_tlog(path)
-    raise LogError(f"{path}: unknown log type {suffix!r} (expected .jsonl, .tlog or .npz)")
+    raise LogError(f"{path}: unknown log type {suffix!r} (expected .mcap, .jsonl, .tlog or .npz)")
 
 
 def _load_npz(path):
@@ -72,12 +97,13 @@ def _load_npz(path):
     return _result({k: v for k, v in data.items()}, meta), notes
 
 
-def _load_telemetry(path):
+def _load_telemetry(path, payloads, damage):
+    """Rows by step from telemetry ``payloads``; ``damage`` (or a callable giving it once they
+    are read) what ended the reading early."""
     by_step: dict[int, dict] = {}
     meta = {}
     notes = []
-    reader = read_telemetry_log(path, strict=False)
-    for _, p in reader:
+    for p in payloads:
         topic, step = p.get("topic"), p.get("step")
         if step is None:
             continue
@@ -98,7 +124,7 @@ def _load_telemetry(path):
             row["wrench"] = p["force_frd_n"] + p["torque_frd_n_m"]
         elif topic == "status":
             meta.update(law=p.get("law"), observer=p.get("observer"), control_rate_hz=p.get("control_rate_hz"))
-    damage = read_telemetry_log.error
+    damage = damage() if callable(damage) else damage
     if damage is not None:
         notes.append(f"log damaged, read up to the damage: {damage}")
     steps = sorted(s for s, r in by_step.items() if "y" in r and "e1" in r)
@@ -118,7 +144,7 @@ def _rows_to_result(by_step, steps, meta):
 
 
 def _load_tlog(path):
-    flight = TlogFlight.read(path)
+    flight = mavlink_flight(path)
     notes: list[str] = []
     if flight.damage is not None:
         notes.append(f"log damaged, read up to the damage: {flight.damage}")
@@ -217,12 +243,14 @@ def rerun_tlog(path, scenario=None, law: str | None = None, observer: str | None
     ``(result, report)``: the recomputed flight (reference, errors, bounds, estimates) and
     ``report`` = {steps, compared, bit_exact, max_abs_difference, law, observer, lockstep}.
     """
-    flight = TlogFlight.read(path)
+    flight = mavlink_flight(path)
     own = flight.own_records()
     states = {k: (np.array(y), np.array(x)) for k, (y, x, _) in own.states.items()}
     setpoints = {k: np.array(w) for k, (w, mask) in own.setpoints.items() if mask}
     if not states:
-        raise LogError(f"{path}: no AIRSHIP_STATE in this tlog: --rerun needs a flight of airship_fc's own SITL")
+        raise LogError(f"{path}: no AIRSHIP_STATE in this log: --rerun needs a flight of airship_fc's own SITL")
+    if getattr(flight, "note", None) and is_mcap(path):
+        raise LogError(f"{path}: --rerun needs every control step's state and setpoint, and {flight.note}")
     scenario = scenario or paper_scenario()
     law = law or own.law or scenario.law
     lockstep = all(s in states for s in setpoints) and len(setpoints) > 0
@@ -261,7 +289,7 @@ def plot_flight(path, out_dir, rerun: bool = True) -> tuple[list, list[str], str
     to or None)."""
     result, notes = load_flight(path)
     damage = result.meta.get("damage")
-    if Path(path).suffix.lower() == ".tlog" and np.isnan(result.e1).all() and rerun:
+    if (Path(path).suffix.lower() == ".tlog" or is_mcap(path)) and np.isnan(result.e1).all() and rerun:
         try:
             result, rep = rerun_tlog(path)
             notes = [n for n in notes if "recomputed" not in n] + [

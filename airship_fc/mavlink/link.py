@@ -100,6 +100,8 @@ class MavlinkEndpoint:
             enable_signing(self.mav, signing_key, accept_unsigned_telemetry=accept_unsigned_telemetry)
         self.on_message = on_message
         self.tlog = TlogWriter(tlog) if tlog else None
+        #: called with ("in" | "out", frame) for every frame received or sent (the flight log)
+        self.frame_sink: Callable[[str, bytes], None] | None = None
         self.peers: list[tuple[str, int]] = []
         self._peer_heard: dict[tuple[str, int], float] = {}
         self.peers_evicted = 0
@@ -192,8 +194,12 @@ class MavlinkEndpoint:
                 good = True
                 if self.url.kind == "udpin":
                     self._learn_peer(addr)
-            if self.tlog is not None:
-                self.tlog.write(bytes(msg.get_msgbuf()))
+            if self.tlog is not None or self.frame_sink is not None:
+                buf = bytes(msg.get_msgbuf())
+                if self.tlog is not None:
+                    self.tlog.write(buf)
+                if self.frame_sink is not None:
+                    self.frame_sink("in", buf)
             self.received[name] += 1
             if self.on_message is not None:
                 try:
@@ -236,6 +242,8 @@ class MavlinkEndpoint:
             frames.append(frame)
             if self.tlog is not None:
                 self.tlog.write(frame)
+            if self.frame_sink is not None:
+                self.frame_sink("out", frame)
         buf = b"".join(frames)
         if self.transport is not None:
             for addr in self.peers:

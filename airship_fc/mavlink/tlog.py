@@ -110,6 +110,7 @@ class TlogFlight:
     damage: LinkError | None = None
     vehicle_system: int | None = None
     vehicle_type: int | None = None
+    note: str | None = None  # what the log left out (an MCAP log's decimated streams)
 
     @classmethod
     def read(cls, path) -> "TlogFlight":
@@ -119,6 +120,18 @@ class TlogFlight:
                 messages.append((t, m))
         except LinkError as exc:
             damage = exc
+        return cls._of(path, messages, damage)
+
+    @classmethod
+    def from_frames(cls, path, frames, damage: str | None = None) -> "TlogFlight":
+        """From ``(t_unix_s, frame)`` pairs (an MCAP log's MAVLink channels)."""
+        mav = mavlink.MAVLink(None)
+        mav.robust_parsing = True
+        messages = [(t, m) for t, frame in frames for m in (mav.parse_buffer(frame) or [])]
+        return cls._of(path, messages, None if damage is None else LinkError(damage))
+
+    @classmethod
+    def _of(cls, path, messages, damage) -> "TlogFlight":
         flight = cls(str(path), messages, damage)
         for _, m in messages:
             if m.get_type() == "HEARTBEAT" and m.type not in NON_VEHICLE_TYPES:

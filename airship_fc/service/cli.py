@@ -18,7 +18,7 @@ _DIRECT = {"connect": "connection", "scenario": "scenario", "law": "law", "obser
            "signing_key": "signing_key_file", "setpoint": "setpoint", "allow_non_airship": "allow_non_airship",
            "params": "params_file"}
 _TELEMETRY = {"zenoh_listen": "listen", "zenoh_connect": "connect", "vehicle_id": "vehicle_id",
-              "telemetry_log": "log"}
+              "telemetry_log": "log", "log_mavlink": "log_mavlink"}
 
 
 def add_run_arguments(p: argparse.ArgumentParser) -> None:
@@ -59,7 +59,12 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    help="Zenoh endpoint to listen on (default tcp/127.0.0.1:7447; repeatable)")
     p.add_argument("--zenoh-connect", action="append", default=None, help="Zenoh endpoint to connect to (repeatable)")
     p.add_argument("--vehicle-id", default=None, help="telemetry key chunk: airship/<vehicle-id>/... (default 1)")
-    p.add_argument("--telemetry-log", default=None, help="write the telemetry log (.jsonl) here")
+    p.add_argument("--log", "--telemetry-log", dest="telemetry_log", default=None, metavar="FILE.mcap",
+                   help="write the flight log here (MCAP: telemetry, MAVLink frames, events; rotated as "
+                        "FILE.0001.mcap ...; docs/telemetry.md)")
+    p.add_argument("--log-mavlink", choices=("all", "streams", "off"), default=None,
+                   help="the MAVLink frames in the log: every one (as a tlog), all but the periodic streams "
+                        "(kept at 1 Hz; the default) or none")
     p.add_argument("--no-telemetry", action="store_true", help="no Zenoh session at all")
 
 

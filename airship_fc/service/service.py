@@ -19,6 +19,7 @@ import signal
 import sys
 import time
 from collections import deque
+from pathlib import Path
 
 import numpy as np
 
@@ -906,6 +907,21 @@ class ControlService:
                 "wind_estimate_ned_m_s": self.wind.wind_ned},
         }
 
+    def _log_metadata(self) -> dict:
+        from airship_fc import __version__
+
+        c = self.config
+        return {"writer": "airship-fc run", "version": __version__, "law": self.law, "observer": self.observer,
+                "scenario": c.scenario or "paper", "lockstep": str(bool(c.lockstep)), "connection": c.connection,
+                "control_rate_hz": f"{1 / self.dt:g}"}
+
+    def _log_attachments(self) -> dict:
+        out = {}
+        for name, path in (("scenario.toml", self.config.scenario), ("params.txt", self.config.params_file)):
+            if path and Path(path).is_file():
+                out[name] = ("text/plain", Path(path).read_bytes())
+        return out
+
     # -- lifecycle -------------------------------------------------------------------------
     def stop(self) -> None:
         self._stop.set()
@@ -921,9 +937,13 @@ class ControlService:
 
     async def run(self) -> None:
         try:
-            if self.config.telemetry.enabled:
-                self.telemetry = TelemetryOut(TelemetryPublisher(self.config.telemetry),
-                                              self.config.telemetry.rates_hz, self.dt, self.observer)
+            tel = self.config.telemetry
+            if tel.enabled or tel.log:
+                publisher = TelemetryPublisher(tel, period_ns=round(self.dt * 1e9), log_metadata=self._log_metadata(),
+                                               log_attachments=self._log_attachments())
+                self.telemetry = TelemetryOut(publisher, tel.rates_hz, self.dt, self.observer)
+                if publisher.log is not None:
+                    self.link.endpoint.frame_sink = publisher.offer_frame
             await self._run()
         finally:
             self.gc.close()

@@ -89,6 +89,90 @@ OPTIONAL: dict[str, dict[str, str]] = {
                "actuator_positions": "the actuators' reported positions, same order"},
 }
 COMMON = ("schema", "topic", "vehicle_id", "seq", "step", "t_s", "wall_time_unix_s")
+#: Topics of the logs only (never on Zenoh): the SITL's and the simulation's ground truth.
+LOG_TOPICS: dict[str, dict[str, str]] = {
+    "truth": {
+        "position_ned_m": "true position, m NED", "attitude_rad": "true roll, pitch, yaw, rad",
+        "velocity_frd_m_s": "true velocity over ground, m/s body FRD", "rates_frd_rad_s": "true body rates, rad/s",
+        "disturbance_frd": "the true disturbance δ, [N ×3, N·m ×3] body FRD",
+        "wrench_frd": "the wrench applied over the period, [N ×3, N·m ×3] body FRD",
+    },
+}
+OPTIONAL["truth"] = {"actuator_positions": "the true actuator positions, N and rad (with actuators)",
+                     "airspeed_m_s": "true airspeed, m/s", "power_w": "the propellers' electric power, W"}
+
+#: The resolution numbers are published at (docs/telemetry.md "Resolution"): an int is decimal
+#: places (absolute: 1 cm of position, 1 mm/s, 10 µrad, 10 µrad/s, 1 mm and 1 µrad of a bound,
+#: 1e-4 of a bound), a string "Ng" N significant digits (relative, for quantities whose scale
+#: runs over decades: the tracking error, from µm in the paper's exact-state flight to metres in
+#: wind, 1e-5 of it; forces and torques, 1e-5 of them; actuator commands, N and rad mixed, 1e-4).
+#: Far below any sensor's noise; 17 digits of a double are mostly noise to zstd (measured: the
+#: log is 40 % smaller). Fields not named here (counters, masks) are sent as they are.
+RESOLUTION: dict[str, int | str] = {
+    "t_s": 6, "wall_time_unix_s": 6,
+    "position_ned_m": 2, "velocity_frd_m_s": 3, "velocity_ned_m_s": 3, "attitude_rad": 5, "rates_frd_rad_s": 5,
+    "attitude_rate_rad_s": 5, "position_error_ned_m": "5g", "attitude_error_rad": "5g", "position_bound_m": 3,
+    "attitude_bound_rad": 6, "normalized_error": 4, "normalized_error_max": 4,
+    "disturbance_force_frd_n": "5g", "disturbance_torque_frd_n_m": "5g", "force_frd_n": "5g", "torque_frd_n_m": "5g",
+    "demand_frd": "5g", "actuator_commands": "4g", "actuator_positions": "4g", "state_age_s": 4,
+    "disturbance_frd": "5g", "wrench_frd": "5g", "airspeed_m_s": 3, "power_w": 1,
+    "period_jitter_p99_ms": 4, "compute_p99_ms": 4,
+}
+
+_NUM = {"type": ["number", "null"]}
+_INT = {"type": "integer"}
+_STR = {"type": "string"}
+_BOOL = {"type": "boolean"}
+
+
+def _vec(n: int | None = None) -> dict:
+    v = {"type": "array", "items": _NUM}
+    return v | ({"minItems": n, "maxItems": n} if n else {})
+
+
+#: The JSON type of every field (the JSON Schema of each topic is made from it and FIELDS).
+TYPES: dict[str, dict] = {
+    "schema": {"const": SCHEMA}, "topic": {"type": "string"}, "vehicle_id": _STR, "seq": _INT,
+    "step": {"type": ["integer", "null"]}, "t_s": _NUM, "wall_time_unix_s": {"type": "number"},
+    "position_ned_m": _vec(3), "attitude_rad": _vec(3), "velocity_frd_m_s": _vec(3), "rates_frd_rad_s": _vec(3),
+    "source": {"type": ["string", "null"]}, "velocity_ned_m_s": _vec(3), "attitude_rate_rad_s": _vec(3),
+    "position_error_ned_m": _vec(3), "attitude_error_rad": _vec(3), "position_bound_m": _vec(3),
+    "attitude_bound_rad": _vec(3), "normalized_error": _vec(6), "normalized_error_max": _NUM, "violation": _BOOL,
+    "observer": {"type": ["string", "null"]}, "disturbance_force_frd_n": _vec(3),
+    "disturbance_torque_frd_n_m": _vec(3), "force_frd_n": _vec(3), "torque_frd_n_m": _vec(3),
+    "valid_mask": _INT, "saturated_axes": {"type": "array", "items": _STR},
+    "mode": {"type": ["string", "null"]}, "failsafe_flags": {"type": ["array", "null"], "items": _STR},
+    "law": {"type": ["string", "null"]}, "lockstep": {"type": ["boolean", "null"]},
+    "control_rate_hz": _NUM, "periods": {"type": ["integer", "null"]}, "overruns": {"type": ["integer", "null"]},
+    "period_jitter_p99_ms": _NUM, "compute_p99_ms": _NUM, "state_source": {"type": ["string", "null"]},
+    "state_age_s": _NUM, "frames_received": {"type": ["integer", "null"]},
+    "frames_rejected": {"type": ["integer", "null"]},
+    "frames_rejected_by_reason": {"type": ["object", "null"], "additionalProperties": _INT},
+    "saturated_periods": {"type": ["integer", "null"]}, "telemetry_published": {"type": ["integer", "null"]},
+    "telemetry_dropped": {"type": ["integer", "null"]}, "event": _STR, "detail": _STR,
+    "replayed_from": {"type": ["string", "null"]}, "note": {"type": ["string", "null"]},
+    "actuators_failed": {"type": ["object", "null"], "additionalProperties": _STR},
+    "allocation_unmet_periods": {"type": ["integer", "null"]}, "demand_frd": _vec(6),
+    "actuator_commands": _vec(), "actuator_positions": {"type": ["array", "null"], "items": _NUM},
+    "disturbance_frd": _vec(6), "wrench_frd": _vec(6), "airspeed_m_s": _NUM, "power_w": _NUM,
+}
+
+_COMMON_DOC = {"schema": "payload schema", "topic": "topic", "vehicle_id": "vehicle id (key chunk)",
+               "seq": "per-topic sequence number from 0", "step": "control step (null before the first period)",
+               "t_s": "controller time, s (step × control period)",
+               "wall_time_unix_s": "when the service produced the sample, UNIX s"}
+
+
+def json_schema(topic: str) -> dict:
+    """The JSON Schema (draft 2020-12) of a topic's payload: what the MCAP log's channel
+    declares (encoding ``jsonschema``) and the tests validate every logged payload against."""
+    own = FIELDS[topic] if topic in FIELDS else LOG_TOPICS[topic]
+    fields = {**_COMMON_DOC, **own, **OPTIONAL.get(topic, {})}
+    props = {name: {**TYPES[name], "description": doc} for name, doc in fields.items()}
+    props["topic"] = {"const": topic, "description": "topic"}
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": f"{SCHEMA} {topic}",
+            "type": "object", "properties": props, "required": [*COMMON, *own],
+            "additionalProperties": False}
 
 
 def key(vehicle_id: str, topic: str) -> str:

@@ -4,9 +4,10 @@ The only module that imports zenoh. Sessions default to peer mode on loopback wi
 scouting off (no traffic leaves the machine unless endpoints say so); mode, listen and connect
 endpoints come from the ``[telemetry]`` configuration.
 
-Publishing never blocks the control loop: :meth:`TelemetryPublisher.offer` appends to a
-bounded deque (drop-oldest, counted in ``dropped``), and :meth:`TelemetryPublisher.pump`
-encodes, logs and puts with congestion control DROP (a put never waits for a slow
+Publishing never blocks the control loop: :meth:`TelemetryPublisher.offer` (and
+:meth:`~TelemetryPublisher.offer_frame`, a MAVLink frame for the log) appends to a bounded
+deque (drop-oldest, counted in ``dropped``), and :meth:`TelemetryPublisher.pump` encodes, writes
+the MCAP flight log (``mcap_log``) and puts with congestion control DROP (a put never waits for a slow
 subscriber), on a background thread by default or from the owner's loop (``threaded=False``).
 Measured both ways in the service (100 Hz, airship-gcs attached, 60 s): no difference in
 period jitter; publish -> receive p99 1.29 ms threaded vs 1.76 ms from the loop, so the
@@ -24,7 +25,6 @@ import zenoh
 
 from airship_fc.errors import AirshipFcError
 from airship_fc.telemetry.config import DEFAULT_ENDPOINT, DEFAULT_RATES_HZ, TelemetryConfig
-from airship_fc.telemetry.jsonl import TelemetryLogWriter
 from airship_fc.telemetry.payloads import envelope
 from airship_fc.telemetry.schema import TOPICS, key
 
@@ -58,9 +58,13 @@ def open_session(mode: str = "peer", listen=(), connect=()):
 
 
 class TelemetryPublisher:
-    """Background publisher of telemetry samples (and the telemetry log writer)."""
+    """Background publisher of telemetry samples and writer of the flight log. With
+    ``config.enabled`` false there is no Zenoh session (the log alone, if one is asked for);
+    ``period_ns`` the control period (the log's clock), ``log_metadata`` and
+    ``log_attachments`` what the log describes the run with (``mcap_log.LogWriter``)."""
 
-    def __init__(self, config: TelemetryConfig, threaded: bool = True):
+    def __init__(self, config: TelemetryConfig, threaded: bool = True, period_ns: int = 10_000_000,
+                 log_metadata: dict | None = None, log_attachments: dict | None = None):
         self.config = config
         self.threaded = threaded
         self.vehicle_id = config.vehicle_id
@@ -72,11 +76,19 @@ class TelemetryPublisher:
         self._seq = {t: 0 for t in TOPICS}
         self._cv = threading.Condition()
         self._closing = False
-        self.session = open_session(config.mode, config.listen, config.connect)
-        self._publishers = {t: self.session.declare_publisher(key(self.vehicle_id, t),
-                                                               congestion_control=zenoh.CongestionControl.DROP)
-                            for t in TOPICS}
-        self.log = TelemetryLogWriter(config.log, self.vehicle_id) if config.log else None
+        #: the periods served so far (set each period by TelemetryOut): the flight log's clock,
+        #: monotonic (a sample's ``step`` follows the reference and may restart with the vehicle)
+        self.period_now: int | None = None
+        self.session = open_session(config.mode, config.listen, config.connect) if config.enabled else None
+        self._publishers = {} if self.session is None else {
+            t: self.session.declare_publisher(key(self.vehicle_id, t), congestion_control=zenoh.CongestionControl.DROP)
+            for t in TOPICS}
+        self.log = None
+        if config.log:
+            from airship_fc.telemetry.mcap_log import LogWriter
+
+            self.log = LogWriter(config.log, period_ns, self.vehicle_id, metadata=log_metadata,
+                                 attachments=log_attachments, policy=config.log_policy())
         self._thread = None
         if threaded:
             self._thread = threading.Thread(target=self._run, name="telemetry", daemon=True)
@@ -84,7 +96,14 @@ class TelemetryPublisher:
 
     def offer(self, topic: str, step: int, t_s: float, fields: dict) -> None:
         """Hand a sample to the publisher thread; O(1), never blocks on the network."""
-        item = (topic, step, t_s, time.time(), fields)
+        self._append((topic, step, t_s, time.time(), fields, self.period_now))
+
+    def offer_frame(self, direction: str, frame: bytes) -> None:
+        """A MAVLink frame sent (``out``) or received (``in``), for the log (at the step now)."""
+        if self.log is not None:
+            self._append((None, None, direction, time.time(), frame, self.period_now))
+
+    def _append(self, item) -> None:
         with self._cv:
             if len(self.queue) >= self.maxlen:
                 self.queue.popleft()
@@ -107,22 +126,26 @@ class TelemetryPublisher:
         with self._cv:
             batch = list(self.queue)
             self.queue.clear()
-        for topic, step, t_s, wall, fields in batch:
+        for topic, step, t_s, wall, fields, period in batch:
+            if topic is None:  # a MAVLink frame: t_s is its direction
+                self.log.mavlink(t_s, fields, period, int(wall * 1e9))
+                continue
             seq = self._seq[topic]
             self._seq[topic] = seq + 1
             payload = envelope(topic, self.vehicle_id, seq, step, t_s, wall, fields)
             try:
-                text = json.dumps(payload, allow_nan=False, default=_jsonable)
+                text = json.dumps(payload, allow_nan=False, default=_jsonable, separators=(",", ":"))
             except (TypeError, ValueError):  # a non-finite number slipped through: skip, count
                 self.errors += 1
                 continue
-            try:
-                self._publishers[topic].put(text.encode())
-                self.published += 1
-            except Exception:  # a closed session during shutdown; counted, never raised
-                self.errors += 1
+            if self.session is not None:
+                try:
+                    self._publishers[topic].put(text.encode())
+                    self.published += 1
+                except Exception:  # a closed session during shutdown; counted, never raised
+                    self.errors += 1
             if self.log is not None:
-                self.log.write(key(self.vehicle_id, topic), text)
+                self.log.telemetry(topic, period, text, int(wall * 1e9))
 
     def close(self) -> None:
         with self._cv:
@@ -136,7 +159,8 @@ class TelemetryPublisher:
             self.log.close()
         for p in self._publishers.values():
             p.undeclare()
-        self.session.close()
+        if self.session is not None:
+            self.session.close()
 
 
 def _jsonable(v):

@@ -1,0 +1,221 @@
+"""The MCAP flight log (airship_fc/telemetry/mcap_log.py): rotation without loss or
+duplication, the disk budget, integer time stamps, crash tolerance, seeking by the index, the
+MAVLink frames' policy, and files that the mcap package's own reader reads unchanged."""
+
+import json
+
+import jsonschema
+import pytest
+from mcap.reader import make_reader
+
+from airship_fc.mavlink import airship_dialect as mavlink
+from airship_fc.telemetry import payloads
+from airship_fc.telemetry.mcap_log import (
+    STREAM_MESSAGES,
+    LogFileError,
+    LogPolicy,
+    LogReader,
+    LogWriter,
+    read_samples,
+    series_files,
+)
+from airship_fc.telemetry.schema import json_schema
+
+PERIOD_NS = 10_000_000  # 100 Hz
+
+
+class Clock:
+    """The writer's monotonic clock, advanced by the test (flushes by wall time, deterministically)."""
+
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+def _state(step: int) -> str:
+    p = payloads.envelope("state", "1", step, step, step * 0.01, 1.8e9 + step * 0.01,
+                          payloads.state([step * 0.1, 2.0, -3.0, 0.1, 0.2, 0.3], [1.0] * 6, "AIRSHIP_STATE"))
+    return json.dumps(p, separators=(",", ":"))
+
+
+def _fly(writer: LogWriter, clock: Clock, steps) -> None:
+    for k in steps:
+        clock.t = k * 0.01
+        writer.telemetry("state", k, _state(k), 0)
+
+
+def test_rotation_puts_every_sample_in_exactly_one_file_each_readable_alone(tmp_path):
+    clock = Clock()
+    w = LogWriter(tmp_path / "f.mcap", PERIOD_NS, epoch_ns=10**18, policy=LogPolicy(rotate_s=7.0), clock=clock)
+    _fly(w, clock, range(0, 3000, 4))  # 30 s of 25 Hz samples: 5 files of 7 s
+    w.close()
+    files = series_files(tmp_path / "f.mcap")
+    assert [f.name for f in files] == ["f.mcap", "f.0001.mcap", "f.0002.mcap", "f.0003.mcap", "f.0004.mcap"]
+    seen = []
+    for f in files:  # the mcap package reads each file alone: schema, channel, metadata and all
+        with open(f, "rb") as fh:
+            r = make_reader(fh)
+            assert {md.name for md in r.iter_metadata()} >= {"airship_fc"}
+            for schema, channel, m in r.iter_messages():
+                assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
+                jsonschema.validate(json.loads(m.data), json.loads(schema.data))
+                seen.append(json.loads(m.data)["step"])
+    assert seen == list(range(0, 3000, 4))  # none lost, none twice, in order
+    assert [p["step"] for _, p in read_samples(tmp_path / "f.mcap")] == seen  # the series read as one
+    assert [p["step"] for _, p in read_samples(tmp_path)] == seen  # and as a folder
+
+
+def test_time_stamps_are_integer_step_times_without_drift_over_weeks(tmp_path):
+    clock = Clock()
+    w = LogWriter(tmp_path / "f.mcap", PERIOD_NS, epoch_ns=1_700_000_000_123_456_789, clock=clock)
+    week = 7 * 86400 * 100
+    for k in (0, 1, week, 6 * week + 3):
+        w.telemetry("state", k, _state(k), 0)
+    w.close()
+    times = [m.log_time_ns for m in LogReader.open(tmp_path / "f.mcap").messages()]
+    assert times == [1_700_000_000_123_456_789 + k * PERIOD_NS for k in (0, 1, week, 6 * week + 3)]
+
+
+def test_an_existing_log_is_continued_never_overwritten(tmp_path):
+    clock = Clock()
+    for run in range(2):
+        w = LogWriter(tmp_path / "f.mcap", PERIOD_NS, clock=clock)
+        _fly(w, clock, range(run * 100, run * 100 + 100, 4))
+        w.close()
+    assert [f.name for f in series_files(tmp_path / "f.mcap")] == ["f.mcap", "f.0001.mcap"]
+    assert [p["step"] for _, p in read_samples(tmp_path / "f.mcap")] == list(range(0, 200, 4))
+
+
+def test_the_disk_budget_deletes_the_oldest_finished_files_and_says_so(tmp_path, caplog):
+    clock = Clock()
+    w = LogWriter(tmp_path / "f.mcap", PERIOD_NS, policy=LogPolicy(rotate_s=2.0, max_total_mb=0.012), clock=clock)
+    _fly(w, clock, range(0, 4000, 4))  # 40 s: 20 files of ~3 kB, the budget holds about four
+    w.close()
+    left = series_files(tmp_path / "f.mcap")
+    assert 2 <= len(left) <= 5 and sum(f.stat().st_size for f in left) <= 0.012e6 + left[-1].stat().st_size
+    assert len(w.deleted_files) == 20 - len(left) and w.deleted_files[0] == "f.mcap"
+    assert "deleted" in caplog.text and "max_total_mb" in caplog.text
+    with open(left[-1], "rb") as fh:  # the next file names what went before it
+        md = {m.name: m.metadata for m in make_reader(fh).iter_metadata()}["airship_fc"]
+    assert set(json.loads(md["deleted_before"])) <= set(w.deleted_files) and json.loads(md["deleted_before"])
+    steps = [p["step"] for _, p in read_samples(tmp_path / "f.mcap" if (tmp_path / "f.mcap").exists() else tmp_path)]
+    assert steps == list(range(steps[0], 4000, 4))  # what is left is contiguous, up to the end
+
+
+def test_a_writer_killed_mid_chunk_leaves_every_closed_chunk_readable(tmp_path):
+    """A file cut anywhere after its last closed chunk (the writer was SIGKILLed): every
+    sample in the closed chunks reads back by scanning, the damage is named."""
+    clock = Clock()
+    w = LogWriter(tmp_path / "f.mcap", PERIOD_NS, clock=clock)  # flush_s = 1: a chunk a second
+    _fly(w, clock, range(0, 1000, 4))
+    w._fh.flush()
+    size = w._fh.tell()
+    data = (tmp_path / "f.mcap").read_bytes()[:size]
+    for cut in (size, size - 1, size - 500):
+        (tmp_path / "cut.mcap").write_bytes(data[:cut])
+        r = LogReader.open(tmp_path / "cut.mcap")
+        assert r.damage and "not finished" in r.damage[0]
+        steps = [json.loads(m.data)["step"] for m in r.messages()]
+        assert steps == list(range(0, len(steps) * 4, 4)) and steps[-1] >= 1000 - 4 - 2 * 100 - 4
+        with pytest.raises(LogFileError, match="not finished"):
+            list(read_samples(tmp_path / "cut.mcap"))
+    w.close()
+
+
+def test_seeking_uses_the_index_not_a_scan(tmp_path):
+    """Chunks before the start are never read: overwrite them with garbage in a finished file
+    and seeking past them still works (a scan would fail on them)."""
+    clock = Clock()
+    w = LogWriter(tmp_path / "f.mcap", PERIOD_NS, epoch_ns=0, clock=clock)
+    _fly(w, clock, range(0, 6000, 4))  # 60 s in 1 s chunks
+    w.close()
+    path = tmp_path / "f.mcap"
+    with open(path, "rb") as fh:
+        chunks = sorted(make_reader(fh).get_summary().chunk_indexes, key=lambda c: c.message_start_time)
+    data = bytearray(path.read_bytes())
+    for c in chunks[:30]:  # the first 30 s: their records' bodies overwritten
+        data[c.chunk_start_offset + 9: c.chunk_start_offset + c.chunk_length] = b"\xff" * (c.chunk_length - 9)
+    path.write_bytes(bytes(data))
+    r = LogReader.open(path)
+    first = next(r.messages(start_ns=45 * 10**9))
+    assert first.log_time_ns == 45 * 10**9 and json.loads(first.data)["step"] == 4500
+    with pytest.raises(Exception):
+        list(r.messages())  # from the start it does meet the garbage
+
+
+def test_mavlink_frames_by_policy_with_the_periodic_streams_counted(tmp_path):
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    state = mav.airship_state_encode(0, 0, [0.0] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3).pack(mav)
+    text = mav.statustext_encode(6, b"hello").pack(mav)
+    counts = {}
+    for policy in ("all", "streams", "off"):
+        clock = Clock()
+        w = LogWriter(tmp_path / f"{policy}.mcap", PERIOD_NS, policy=LogPolicy(mavlink=policy, stream_hz=1.0),
+                      clock=clock)
+        for k in range(500):  # 5 s: a state every period, a STATUSTEXT every 10th
+            w.mavlink("in", state, k, 0)
+            if k % 10 == 0:
+                w.mavlink("out", text, k, 0)
+        w.close()
+        topics = [m.topic for m in LogReader.open(tmp_path / f"{policy}.mcap").messages()]
+        counts[policy] = (topics.count("airship/1/mavlink/in"), topics.count("airship/1/mavlink/out"), w.decimated)
+    assert counts["all"] == (500, 50, {})
+    assert counts["streams"] == (5, 50, {"AIRSHIP_STATE": 495})  # the stream at 1 Hz, the rest every frame
+    assert counts["off"] == (0, 0, {})
+
+
+def test_the_stream_table_names_the_dialects_ids():
+    for mid, name in STREAM_MESSAGES.items():
+        assert getattr(mavlink, f"MAVLINK_MSG_ID_{name}") == mid
+
+
+def test_bad_paths_and_foreign_files_get_clear_errors(tmp_path):
+    with pytest.raises(LogFileError, match="ends in .mcap"):
+        LogWriter(tmp_path / "f.jsonl", PERIOD_NS)
+    with pytest.raises(LogFileError, match="no such folder"):
+        LogWriter(tmp_path / "no" / "f.mcap", PERIOD_NS)
+    (tmp_path / "x.mcap").write_bytes(b"not an mcap file at all")
+    with pytest.raises(LogFileError, match="not an MCAP file"):
+        LogReader.open(tmp_path / "x.mcap")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(LogFileError, match="no .mcap file"):
+        LogReader.open(tmp_path / "empty")
+
+
+def test_every_topic_schema_declares_its_payload_fields():
+    from airship_fc.telemetry.schema import FIELDS
+
+    for topic in FIELDS:
+        s = json_schema(topic)
+        assert set(FIELDS[topic]) <= set(s["required"]) and s["properties"]["topic"]["const"] == topic
+
+
+def test_the_sitl_truth_log_holds_every_step_at_its_rate_as_the_vehicle_flew_it(tmp_path):
+    """``airship-sitl --truth-log T.mcap``: a truth sample every 1/rate s, step by step, equal
+    (within the published resolution) to the AIRSHIP_STATE the vehicle sent for that step."""
+    from airship_fc.mavlink.state import airship_state_vectors
+    from airship_fc.mavlink.tlog import read_tlog
+    from tests.mavlink_peer import finish, free_port, start_service, start_sitl
+
+    port = free_port()
+    sitl = start_sitl(port, "--lockstep", "--duration", "5", "--truth-log", str(tmp_path / "truth.mcap"),
+                      "--truth-rate", "20")
+    fc = start_service(port, "--lockstep", "--duration", "5", "--tlog", str(tmp_path / "f.tlog"))
+    assert finish(fc)[0] == 0 and finish(sitl)[0] == 0
+    truth = [p for _, p in read_samples(tmp_path / "truth.mcap")]
+    assert [p["step"] for p in truth] == list(range(0, 500, 5)) and {p["topic"] for p in truth} == {"truth"}
+    states = {}
+    for _, m in read_tlog(tmp_path / "f.tlog"):
+        if m.get_type() == "AIRSHIP_STATE":
+            states.setdefault(int(m.step), airship_state_vectors(m))
+    for p in truth:
+        if p["step"] in states:
+            y, x = states[p["step"]]
+            assert max(abs(a - b) for a, b in zip(p["position_ned_m"], y[:3])) <= 0.005
+            assert max(abs(a - b) for a, b in zip(p["attitude_rad"], y[3:])) <= 0.5e-5 + 1e-9
+    with open(tmp_path / "truth.mcap", "rb") as fh:
+        schema = next(iter(make_reader(fh).get_summary().schemas.values()))
+    for p in truth:
+        jsonschema.validate(p, json.loads(schema.data))
