@@ -55,6 +55,12 @@ def _parser(command: str | None = None) -> argparse.ArgumentParser:
                    help="auto (default): the compiled loop where it applies (exact state, no sensors; "
                         "needs numba), else the readable one; python: always the readable one; compiled: refuse "
                         "what it cannot fly")
+    s.add_argument("--log", type=Path, default=None, metavar="FILE.mcap",
+                   help="also write the flight's telemetry and truth as an MCAP log (rotated as the service's); "
+                        "with actuators the flight is flown in windows and logged as it goes, in bounded memory, "
+                        "and only the log and metrics.json are written (a flight of days fits)")
+    s.add_argument("--window", type=float, default=600.0, help="seconds of the flight held in memory with --log")
+    s.add_argument("--log-rotate-s", type=float, default=3600.0, help="a new log file every this many s (default 1 h)")
     common(s)
     r = sub.add_parser("reproduce", help="all three laws on the paper scenario: Figures 3-16, metrics, report")
     common(r)
@@ -172,6 +178,8 @@ def _campaign(args) -> int:
 def _simulate(args) -> int:
     scenario = _load(args)
     law = args.controller or scenario.law
+    if args.log is not None and scenario.actuators is not None and args.engine != "python":
+        return _simulate_logged(args, scenario, law)
     bar = Progress(f"simulate {law}", scenario.n_steps, disable=args.quiet)
     try:
         result = simulate(scenario, law=law, observer=args.observer, progress=bar, engine=args.engine)
@@ -182,7 +190,67 @@ def _simulate(args) -> int:
     result.save_npz(args.out / "timeseries.npz")
     metrics = {law: compute_metrics(result)}
     (args.out / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2) + "\n")
+    if args.log is not None:
+        from airship_fc.analysis.simlog import SimulationLog
+
+        writer = _sim_log_writer(args, scenario, law, result.meta["observer"])
+        SimulationLog(writer, scenario.control_dt, law, result.meta["observer"]).result(result)
+        writer.close()
+        print(f"wrote {', '.join(str(f) for f in writer.files)}")
     print(f"wrote {args.out / 'timeseries.npz'} and {args.out / 'metrics.json'}")
+    return 0
+
+
+def _sim_log_writer(args, scenario, law, observer):
+    from airship_fc.analysis.simlog import open_log
+
+    return open_log(args.log, scenario, law, observer, args.log_rotate_s)
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+
+def _simulate_logged(args, scenario, law) -> int:
+    """A flight with actuators flown in windows and logged as it goes (bounded memory): the
+    log, and metrics.json with what the windows saw and the process' RSS every flight hour."""
+    from airship_fc.analysis.simlog import SimulationLog
+    from airship_fc.simulation import fly_windows
+
+    observer = args.observer or scenario.observer
+    args.out.mkdir(parents=True, exist_ok=True)
+    writer = _sim_log_writer(args, scenario, law, observer)
+    slog = SimulationLog(writer, scenario.control_dt, law, observer)
+    hour = round(3600.0 / scenario.control_dt)
+    rss = []  # (flight hour, MB)
+
+    def on_window(k0, rows):
+        slog.window(k0, rows)
+        k1 = k0 + len(rows["e1"])
+        if k1 // hour > k0 // hour or k0 == 0:
+            rss.append([k1 * scenario.control_dt / 3600.0, round(_rss_mb(), 1)])
+
+    n = scenario.with_overrides(duration_s=args.duration).n_steps if args.duration else scenario.n_steps
+    bar = Progress(f"simulate {law} (logged)", n, disable=args.quiet)
+    t0 = time.perf_counter()
+    try:
+        meta = fly_windows(scenario, on_window, law, observer, args.duration, args.window, bar)
+    except ValueError as exc:
+        raise AirshipFcError(str(exc)) from None
+    finally:
+        writer.close()
+    bar.close()
+    size = sum(f.stat().st_size for f in writer.files if f.exists())
+    hours = meta["duration_s"] / 3600.0
+    metrics = {law: {"duration_s": meta["duration_s"], "wall_time_s": time.perf_counter() - t0,
+                     "max_normalized_error": slog.max_normalized_error, "violations": slog.violations,
+                     "log_files": [str(f) for f in writer.files], "log_bytes": size,
+                     "log_mb_per_flight_hour": size / 1e6 / hours, "samples": slog.samples,
+                     "rss_mb_by_flight_hour": rss, "meta": meta}}
+    (args.out / "metrics.json").write_text(json.dumps(json_safe(metrics), indent=2) + "\n")
+    print(f"wrote {len(writer.files)} log files ({size / 1e6:.1f} MB, {size / 1e6 / hours:.1f} MB per flight hour, "
+          f"{slog.samples} samples) and {args.out / 'metrics.json'}; RSS {rss[0][1]:.0f} -> {rss[-1][1]:.0f} MB")
     return 0
 
 

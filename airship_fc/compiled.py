@@ -426,7 +426,7 @@ def _work():
     return R, Ri, np.empty((6, 6)), np.empty((6, 6)), np.empty((17, 6))
 
 
-def _control_actuated(k, dt, qe, air_known, ur, vr, wr, ref, rose, bound, gov, law_kind, lp, law_tuples, law_state,
+def _control_actuated(k, r, dt, qe, air_known, ur, vr, wr, ref, rose, bound, gov, law_kind, lp, law_tuples, law_state,
                       obs_kind, op, obs_state, consts_nom, M, Minv, act, act_state, scratch, DEM, CMD):
     """Controller.step(k, y, x, air) with actuation on the state ``qe`` (12,) and, when
     ``air_known``, the air-relative velocity (ur, vr, wr) body FRD: the bound (governed), the
@@ -493,7 +493,7 @@ def _control_actuated(k, dt, qe, air_known, ur, vr, wr, ref, rose, bound, gov, l
     if not math.isfinite(fin):
         tau[:] = 0.0
     for i in range(6):
-        DEM[k, i] = tau[i]
+        DEM[r, i] = tau[i]
     # Actuation.apply: allocate at the airspeed, step the predicted actuators, the mean wrench
     qd = q_half * va * va
     B = effectiveness_matrix(props, fins, qd)
@@ -513,7 +513,7 @@ def _control_actuated(k, dt, qe, air_known, ur, vr, wr, ref, rose, bound, gov, l
         tau[i] = 0.5 * (before[i] + after[i])
         unmet = unmet or miss[i]
     for i in range(commands.shape[0]):
-        CMD[k, i] = commands[i]
+        CMD[r, i] = commands[i]
     st[4] += 1.0
     if unmet:
         st[5] += 1.0
@@ -522,7 +522,7 @@ def _control_actuated(k, dt, qe, air_known, ur, vr, wr, ref, rose, bound, gov, l
     return 0, ne, unmet
 
 
-def _truth_actuated(k, sub, h, q, step_index, commands, tracking, dist_kind, dist_rows, dist_freq, gust,
+def _truth_actuated(k, r, sub, h, q, step_index, commands, tracking, dist_kind, dist_rows, dist_freq, gust,
                     consts_truth, minv_truth, wind, act, act_state, scratch, qs, qn, total, POS, AIRSPD, POWER, WTRUE):
     """_ActuatorRecord.period: the record of the truth's actuators, ActuatedPlant.advance (the
     actuators and the plant one physics step at a time), the fault monitor when ``tracking``.
@@ -538,8 +538,8 @@ def _truth_actuated(k, sub, h, q, step_index, commands, tracking, dist_kind, dis
     for n_ in range(thrust_index.shape[0]):
         power += propeller_power_w(true_pos[thrust_index[n_]], power_p[n_, 0], power_p[n_, 1], power_p[n_, 2], rho)
     for i in range(true_pos.shape[0]):
-        POS[k, i] = true_pos[i]
-    AIRSPD[k], POWER[k] = st[6], power
+        POS[r, i] = true_pos[i]
+    AIRSPD[r], POWER[r] = st[6], power
     va_truth = st[6]
     qt = q_half * va_truth * va_truth
     wb = actuator_wrench(props, fins, virtual_inputs(true_pos, layout[0]), qt)
@@ -559,7 +559,7 @@ def _truth_actuated(k, sub, h, q, step_index, commands, tracking, dist_kind, dis
     ur, vr, wr = q[6] - cu, q[7] - cv, q[8] - cw
     st[6] = math.sqrt(ur * ur + vr * vr + wr * wr)
     for i in range(6):
-        WTRUE[k, i] = total[i] / sub
+        WTRUE[r, i] = total[i] / sub
     if tracking:  # Actuation.report: an actuator off its prediction for fault_periods periods in a row
         for g in range(n_groups):
             off = False
@@ -572,7 +572,7 @@ def _truth_actuated(k, sub, h, q, step_index, commands, tracking, dist_kind, dis
     return 0
 
 
-def _loop_actuated(k0, k1, dt, sub, h, q, step_index, ref, rose, bound, gov, law_kind, lp, law_tuples, law_state,
+def _loop_actuated(k0, k1, row0, dt, sub, h, q, step_index, ref, rose, bound, gov, law_kind, lp, law_tuples, law_state,
                    obs_kind, op, obs_state, dist_kind, dist_rows, dist_freq, gust, consts_nom, minv_nom, M, Minv,
                    consts_truth, minv_truth, wind, act, act_state, Y, X, YR, YRD, E1, E2, W, TAU, D, DH, VIOL,
                    DEM, CMD, POS, UNMET, AIRSPD, POWER, WTRUE):
@@ -586,20 +586,21 @@ def _loop_actuated(k0, k1, dt, sub, h, q, step_index, ref, rose, bound, gov, law
     last_air = wind[10]
     qs, qn, total = np.empty(12), np.empty(12), np.empty(6)
     for k in range(k0, k1):
+        r = k - row0  # the row of period k in the record arrays (a window of the flight)
         # the truth's air-relative velocity at the last physics step (_ActuatorRecord.air_frd)
         cu, cv, cw = ned_to_frd(q[3], q[4], q[5], (last_air[0], last_air[1], last_air[2]))
-        status, ne, unmet = _control_actuated(k, dt, q, True, q[6] - cu, q[7] - cv, q[8] - cw, ref, rose, bound, gov,
+        status, ne, unmet = _control_actuated(k, r, dt, q, True, q[6] - cu, q[7] - cv, q[8] - cw, ref, rose, bound, gov,
                                               law_kind, lp, law_tuples, law_state, obs_kind, op, obs_state, consts_nom,
                                               M, Minv, act, act_state, scratch, DEM, CMD)
         if status:
             return status, k
         _disturbance(dist_kind, dist_rows, dist_freq, gust, k * dt, dd)
         for i in range(6):
-            Y[k, i], X[k, i], YR[k, i], YRD[k, i] = q[i], q[6 + i], r0[i], r1[i]
-            E1[k, i], E2[k, i], W[k, i], TAU[k, i], D[k, i], DH[k, i] = e1[i], e2[i], work[13, i], tau[i], dd[i], dh[i]
-        VIOL[k] = ne >= MAX_NORMALIZED_ERROR
-        UNMET[k] = unmet
-        status = _truth_actuated(k, sub, h, q, step_index, CMD[k], True, dist_kind, dist_rows, dist_freq, gust,
+            Y[r, i], X[r, i], YR[r, i], YRD[r, i] = q[i], q[6 + i], r0[i], r1[i]
+            E1[r, i], E2[r, i], W[r, i], TAU[r, i], D[r, i], DH[r, i] = e1[i], e2[i], work[13, i], tau[i], dd[i], dh[i]
+        VIOL[r] = ne >= MAX_NORMALIZED_ERROR
+        UNMET[r] = unmet
+        status = _truth_actuated(k, r, sub, h, q, step_index, CMD[r], True, dist_kind, dist_rows, dist_freq, gust,
                                  consts_truth, minv_truth, wind, act, act_state, scratch, qs, qn, total, POS, AIRSPD,
                                  POWER, WTRUE)
         if status:
@@ -803,7 +804,7 @@ def _air_data(k, ur, vr, wr, sn, sst, dt) -> bool:
     return False
 
 
-def _loop_sensed(k0, k1, dt, sub, h, q, step_index, ref, rose, bound, gov, law_kind, lp, law_tuples, law_state,
+def _loop_sensed(k0, k1, row0, dt, sub, h, q, step_index, ref, rose, bound, gov, law_kind, lp, law_tuples, law_state,
                  obs_kind, op, obs_state, dist_kind, dist_rows, dist_freq, gust, consts_nom, minv_nom, M, Minv,
                  consts_truth, minv_truth, wind, act, act_state, sn, sst, e, ep, wst, track,
                  Y, X, YR, YRD, E1, E2, W, TAU, D, DH, VIOL, DEM, CMD, POS, UNMET, AIRSPD, POWER, WTRUE, YE, XE):
@@ -822,6 +823,7 @@ def _loop_sensed(k0, k1, dt, sub, h, q, step_index, ref, rose, bound, gov, law_k
     tr, start_initial = track
     air_v = sst[7][3]
     for k in range(k0, k1):
+        r = k - row0  # the row of period k in the record arrays (a window of the flight)
         if not _sense(k, q, sn, sst, e, dt):
             return 5, k
         est = _ekf_estimate(e, ep[:11], k)
@@ -832,7 +834,7 @@ def _loop_sensed(k0, k1, dt, sub, h, q, step_index, ref, rose, bound, gov, law_k
             tr[1], tr[2] = 1, sst[6][7]
         _disturbance(dist_kind, dist_rows, dist_freq, gust, k * dt, dd)
         for i in range(6):
-            Y[k, i], X[k, i], D[k, i] = q[i], q[6 + i], dd[i]
+            Y[r, i], X[r, i], D[r, i] = q[i], q[6 + i], dd[i]
         if est == 0:  # no state yet: the controller waits (as the service does)
             t = k * dt
             ok = _any_reference(ref, rose, t, r0, r1, r2)
@@ -843,8 +845,8 @@ def _loop_sensed(k0, k1, dt, sub, h, q, step_index, ref, rose, bound, gov, law_k
                 e1[i] = q[i] - r0[i]
             e1[3], e1[4], e1[5] = wrap_angle(e1[3]), wrap_angle(e1[4]), wrap_angle(e1[5])
             for i in range(6):
-                YR[k, i], YRD[k, i], E1[k, i], E2[k, i], W[k, i], DH[k, i] = r0[i], r1[i], e1[i], np.nan, wl[i], 0.0
-                TAU[k, i] = 0.0
+                YR[r, i], YRD[r, i], E1[r, i], E2[r, i], W[r, i], DH[r, i] = r0[i], r1[i], e1[i], np.nan, wl[i], 0.0
+                TAU[r, i] = 0.0
                 tau[i] = 0.0
             _ekf_applied(e, k, tau, dh, False, wst[0] != 0.0, wst[1:4])
         else:
@@ -876,24 +878,24 @@ def _loop_sensed(k0, k1, dt, sub, h, q, step_index, ref, rose, bound, gov, law_k
                 tr[1] = 0
             if sst[6][5] != 0:  # air data delivered once at least: the controller's air from the wind estimate
                 cu, cv, cw = ned_to_frd(qe[3], qe[4], qe[5], (wst[1], wst[2], wst[3]))
-                status, ne, unmet = _control_actuated(k, dt, qe, True, qe[6] - cu, qe[7] - cv, qe[8] - cw, ref,
+                status, ne, unmet = _control_actuated(k, r, dt, qe, True, qe[6] - cu, qe[7] - cv, qe[8] - cw, ref,
                                                       rose, bound, gov, law_kind, lp, law_tuples, law_state, obs_kind,
                                                       op, obs_state, consts_nom, M, Minv, act, act_state, scratch,
                                                       DEM, CMD)
             else:
-                status, ne, unmet = _control_actuated(k, dt, qe, False, 0.0, 0.0, 0.0, ref, rose, bound, gov,
+                status, ne, unmet = _control_actuated(k, r, dt, qe, False, 0.0, 0.0, 0.0, ref, rose, bound, gov,
                                                       law_kind, lp, law_tuples, law_state, obs_kind, op, obs_state,
                                                       consts_nom, M, Minv, act, act_state, scratch, DEM, CMD)
             if status:
                 return status, k
             for i in range(6):
-                YE[k, i], XE[k, i] = qe[i], qe[6 + i]
-                YR[k, i], YRD[k, i] = r0[i], r1[i]
-                E1[k, i], E2[k, i], W[k, i], DH[k, i], TAU[k, i] = e1[i], e2[i], work[13, i], dh[i], tau[i]
-            VIOL[k] = ne >= MAX_NORMALIZED_ERROR
-            UNMET[k] = unmet
+                YE[r, i], XE[r, i] = qe[i], qe[6 + i]
+                YR[r, i], YRD[r, i] = r0[i], r1[i]
+                E1[r, i], E2[r, i], W[r, i], DH[r, i], TAU[r, i] = e1[i], e2[i], work[13, i], dh[i], tau[i]
+            VIOL[r] = ne >= MAX_NORMALIZED_ERROR
+            UNMET[r] = unmet
             _ekf_applied(e, k, tau, dh, use_dist, wst[0] != 0.0, wst[1:4])
-        status = _truth_actuated(k, sub, h, q, step_index, CMD[k], tr[0] != 0, dist_kind, dist_rows, dist_freq, gust,
+        status = _truth_actuated(k, r, sub, h, q, step_index, CMD[r], tr[0] != 0, dist_kind, dist_rows, dist_freq, gust,
                                  consts_truth, minv_truth, wind, act, act_state, scratch, qs, qn, total, POS, AIRSPD,
                                  POWER, WTRUE)
         if status:
@@ -1149,23 +1151,32 @@ def _write_back(ctrl, vehicle, bound, gov_args, act_state) -> None:
         gov.s, gov.sigma, gov.held_s, gov.rearms = float(g[0]), float(g[1]), float(g[2]), gov.rearms + int(g[3])
 
 
-def _fly_chunks(loop, n, sub, dt, ctrl, plant, q, step_index, progress, every, chunk_args) -> None:
+def _fly_chunks(loop, n, sub, dt, ctrl, plant, q, step_index, progress, every, chunk_args, window=None,
+                on_window=None) -> None:
     """Run ``loop`` over the flight in chunks (progress between them, the wind's and the sensors'
     normals drawn per chunk by ``chunk_args(k, stop)``, which returns the loop's arguments after
-    the truth's state ``q`` and ``step_index``); the plant follows after each."""
+    the truth's state ``q`` and ``step_index``); the plant follows after each. With ``window``,
+    the record arrays hold ``window`` periods: each chunk of up to that many periods fills them
+    from row 0, and ``on_window(k, stop)`` takes the periods ``k .. stop-1`` before the next."""
     k = 0
     chunk = min(n if progress is None else max(1, every), 20_000)
+    if window is not None:
+        chunk = min(chunk, window)
     while k < n:
         stop = min(n, k + chunk)
-        status, at = loop(k, stop, dt, sub, plant.physics_dt, q, step_index, *chunk_args(k, stop))
+        status, at = loop(k, stop, 0 if window is None else k, dt, sub, plant.physics_dt, q, step_index,
+                          *chunk_args(k, stop))
         plant.q, plant.step_index = q.copy(), int(step_index[0])
         _raise_for(status, at, dt, ctrl, plant, q)
+        if on_window is not None:
+            on_window(k, stop)
         k = stop
         if progress is not None:
             progress(k, n)
 
 
-def fly_actuated(ctrl, vehicle, rec, n, sub, dt, out, violation, progress=None, every=1) -> None:
+def fly_actuated(ctrl, vehicle, rec, n, sub, dt, out, violation, progress=None, every=1, window=None,
+                 on_window=None) -> None:
     """simulation._fly_exact with actuators (``rec`` its _ActuatorRecord), compiled: fills
     ``out``, ``violation`` and the record's arrays the same way, and leaves the plant, the
     actuation's counters and the governor's where the readable loop would. Raises
@@ -1185,7 +1196,7 @@ def fly_actuated(ctrl, vehicle, rec, n, sub, dt, out, violation, progress=None, 
         state[0] = _draw_normals(plant.wind, state[0], stop - k, sub)
         return (*common, state[0], act_args, act_state, *arrays, violation, *records)
 
-    _fly_chunks(loop, n, sub, dt, ctrl, plant, q, step_index, progress, every, chunk_args)
+    _fly_chunks(loop, n, sub, dt, ctrl, plant, q, step_index, progress, every, chunk_args, window, on_window)
     _write_back(ctrl, vehicle, common[2], common[3], act_state)
 
 
@@ -1239,11 +1250,13 @@ def _ekf_args(ekf, base_rows):
     return e, ep
 
 
-def fly_sensed(scenario, ctrl, vehicle, rec, estimator, n, sub, dt, out, violation, progress=None, every=1) -> dict:
+def fly_sensed(scenario, ctrl, vehicle, rec, estimator, n, sub, dt, out, violation, progress=None, every=1,
+               window=None, on_window=None) -> dict:
     """simulation._fly_sensed with actuators and the EKF, compiled: fills ``out``, ``violation``
-    and the record's arrays the same way and returns what it returns. Raises
-    :class:`NeedsReadable` where only the readable loop goes on (an actuator declared failed, a
-    buffer of the EKF full)."""
+    and the record's arrays the same way and returns what it returns (with ``window``: arrays
+    of that many periods, each window handed to ``on_window`` as :func:`_fly_chunks` says).
+    Raises :class:`NeedsReadable` where only the readable loop goes on (an actuator declared
+    failed, a buffer of the EKF full)."""
     plant, base = vehicle.plant, ctrl.base_bound
     suite = scenario.sensors.suite(dt)
     _announce(_loop_sensed)
@@ -1251,7 +1264,8 @@ def fly_sensed(scenario, ctrl, vehicle, rec, estimator, n, sub, dt, out, violati
     common, wind, act_args, act_state = _actuated_args(ctrl, vehicle)
     q = np.array(plant.q, dtype=float)
     step_index = np.array([plant.step_index], dtype=np.int64)
-    y_est, x_est = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
+    rows = n if window is None else window
+    y_est, x_est = np.full((rows, 6), np.nan), np.full((rows, 6), np.nan)
     arrays = tuple(out[k] for k in ("y", "x", "y_ref", "y_ref_dot", "e1", "e2", "varpi", "wrench", "disturbance",
                                     "delta_hat"))
     records = (rec.demand, rec.commands, rec.positions, rec.unmet, rec.airspeed, rec.power, rec.wrench, y_est, x_est)
@@ -1267,7 +1281,8 @@ def fly_sensed(scenario, ctrl, vehicle, rec, estimator, n, sub, dt, out, violati
         return (*common, state[0], act_args, act_state, sn, state[1], e, ep, wst, track, *arrays, violation,
                 *records)
 
-    _fly_chunks(loop, n, sub, dt, ctrl, plant, q, step_index, progress, every, chunk_args)
+    _fly_chunks(loop, n, sub, dt, ctrl, plant, q, step_index, progress, every, chunk_args, window,
+                lambda k, stop: on_window(k, stop, y_est, x_est) if on_window is not None else None)
     _write_back(ctrl, vehicle, common[2], common[3], act_state)
     tr, start_initial = track
     schedule = None

@@ -142,6 +142,7 @@ def run_demo(out: Path, duration_s: float, law: str, observer: str | None, quiet
           f"convergence spread = {m['convergence_spread']}")
     logs = sorted(out.glob("flight*.mcap"))
     size = sum(f.stat().st_size for f in logs)
-    print(f"wrote {', '.join(str(f) for f in logs)} ({size / 1e6:.2f} MB: {size / 1e6 * 3600 / m['duration_s']:.1f} "
-          f"MB per flight hour), {out / 'metrics.json'}, {report} and {len(figures)} figures in {out}")
+    print(f"wrote {', '.join(str(f) for f in logs)} ({size / 1e6:.2f} MB with every MAVLink frame, "
+          f"{size / 1e6 * 3600 / m['duration_s']:.0f} MB per flight hour; a service's default log keeps the "
+          f"periodic streams at 0.2 Hz), {out / 'metrics.json'}, {report} and {len(figures)} figures in {out}")
     return 0

@@ -206,6 +206,64 @@ def simulate(scenario: Scenario, law: str | None = None, observer: str | None = 
     return SimulationResult(t=np.arange(n) * dt, violation=violation, meta=meta, **out, **estimated, **extra)
 
 
+def fly_windows(scenario: Scenario, on_window: Callable[[int, dict], None], law: str | None = None,
+                observer: str | None = None, duration_s: float | None = None, window_s: float = 600.0,
+                progress: Callable[[int, int], None] | None = None) -> dict:
+    """Fly ``scenario`` as :func:`simulate` does, in memory bounded by ``window_s``: the record
+    is ``window_s`` long, and ``on_window(k0, rows)`` is handed each window's rows (periods
+    ``k0 ..``, the arrays :class:`SimulationResult` names; views, valid until it returns) before
+    the next window overwrites them. The same flight as :func:`simulate` (the compiled loop, bit
+    for bit; tests/test_simlog.py). For flights with actuators, which the compiled loop flies;
+    returns the flight's ``meta``."""
+    if duration_s is not None:
+        scenario = scenario.with_overrides(duration_s=duration_s)
+    law = law or scenario.law
+    observer = observer or scenario.observer
+    ctrl = build_controller(scenario, law, observer)
+    plant = build_plant(scenario)
+    vehicle = build_actuated_plant(scenario, plant)
+    if vehicle is None:
+        raise ValueError("flying in windows needs a scenario with [actuators] (the paper's flight fits in memory: "
+                         "use simulate)")
+    _compiled_applies("compiled", scenario, ctrl, plant, vehicle)
+    from airship_fc import compiled
+
+    n, sub, dt = scenario.n_steps, scenario.substeps, scenario.control_dt
+    m = min(n, max(1, round(window_s / dt)))
+    out = {k: np.empty((m, 6)) for k in ("y", "x", "y_ref", "y_ref_dot", "e1", "e2", "varpi", "wrench",
+                                         "disturbance", "delta_hat")}
+    violation = np.zeros(m, dtype=bool)
+    rec = _ActuatorRecord(m, ctrl, vehicle)
+
+    def window(k, stop, y_est=None, x_est=None):
+        j = stop - k
+        rows = {name: a[:j] for name, a in out.items()} | {
+            "violation": violation[:j], "demand": rec.demand[:j], "commands": rec.commands[:j],
+            "positions": rec.positions[:j], "unmet": rec.unmet[:j], "airspeed": rec.airspeed[:j],
+            "power_w": rec.power[:j], "wrench": rec.wrench[:j]}
+        if y_est is not None:
+            rows["y_est"], rows["x_est"] = y_est[:j], x_est[:j]
+        on_window(k, rows)
+
+    every = max(1, n // 200)
+    wall0 = time.perf_counter()
+    if scenario.sensors is None:
+        compiled.fly_actuated(ctrl, vehicle, rec, n, sub, dt, out, violation, progress, every, m, window)
+        schedule = _schedule(ctrl.bound, 0.0)
+        estimator = None
+    else:
+        info = compiled.fly_sensed(scenario, ctrl, vehicle, rec, build_estimator(scenario), n, sub, dt, out,
+                                   violation, progress, every, m, window)
+        schedule, estimator = info["schedule"], info["estimator"]
+    meta = {"law": law, "observer": observer, "scenario": scenario.name, "scenario_source": scenario.source,
+            "control_rate_hz": scenario.control_rate_hz, "physics_rate_hz": scenario.physics_rate_hz,
+            "duration_s": n * dt, "wall_time_s": time.perf_counter() - wall0, "schedule": schedule,
+            "engine": "compiled", "window_s": m * dt, "actuators": {"commands": list(vehicle.actuators.command_names)}}
+    if estimator is not None:
+        meta["estimator"] = estimator
+    return meta
+
+
 def _compiled_applies(engine: str, scenario, ctrl, plant, vehicle) -> bool:
     if engine == "python":
         return False

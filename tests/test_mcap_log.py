@@ -162,7 +162,7 @@ def test_mavlink_frames_by_policy_with_the_periodic_streams_counted(tmp_path):
         topics = [m.topic for m in LogReader.open(tmp_path / f"{policy}.mcap").messages()]
         counts[policy] = (topics.count("airship/1/mavlink/in"), topics.count("airship/1/mavlink/out"), w.decimated)
     assert counts["all"] == (500, 50, {})
-    assert counts["streams"] == (5, 50, {"AIRSHIP_STATE": 495})  # the stream at 1 Hz, the rest every frame
+    assert counts["streams"] == (5, 50, {"AIRSHIP_STATE": 495})  # the stream at 1 Hz here, the rest every frame
     assert counts["off"] == (0, 0, {})
 
 
@@ -219,3 +219,18 @@ def test_the_sitl_truth_log_holds_every_step_at_its_rate_as_the_vehicle_flew_it(
         schema = next(iter(make_reader(fh).get_summary().schemas.values()))
     for p in truth:
         jsonschema.validate(p, json.loads(schema.data))
+
+
+def test_every_chunk_has_its_message_index_as_foxglove_requires(tmp_path):
+    """Foxglove's reader (@mcap/core) refuses a chunk index without message indexes; the
+    mcap package's does not mind, so this is checked here on the summary itself."""
+    clock = Clock()
+    w = LogWriter(tmp_path / "f.mcap", PERIOD_NS, clock=clock)
+    _fly(w, clock, range(0, 1000, 4))
+    w.mavlink("in", bytes(12), 1000, 0)
+    w.close()
+    with open(tmp_path / "f.mcap", "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert len(summary.chunk_indexes) >= 10
+    for c in summary.chunk_indexes:
+        assert c.message_index_offsets and c.message_index_length > 0, c

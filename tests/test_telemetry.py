@@ -15,7 +15,7 @@ from airship_fc.errors import LinkError
 from airship_fc.mavlink.enums import Mode
 from airship_fc.mavlink.tlog import read_tlog
 from airship_fc.telemetry.jsonl import TelemetryLogError
-from airship_fc.telemetry.mcap_log import read_samples
+from airship_fc.telemetry.mcap_log import LogReader, read_samples
 from airship_fc.telemetry.zenoh_bus import open_session, subscribe
 from tests.foreign_logs import no_fix_then_fix
 from tests.mavlink_peer import (
@@ -172,13 +172,14 @@ def test_a_stalled_subscriber_does_not_change_the_control_loop(tmp_path):
     assert stalled["period_jitter"]["p99_ms"] < max(3 * free["period_jitter"]["p99_ms"], 20.0)
 
 
-def test_gcs_json_against_a_running_service_prints_valid_samples(tmp_path):
+def test_gcs_json_against_a_running_service_prints_valid_samples_and_records_them(tmp_path):
     endpoint = zenoh_endpoint()
     port = free_port()
     sitl = start_sitl(port, "--duration", "120")
     fc = start_service(port, "--zenoh-listen", endpoint, "--duration", "60")
     wait_ready(fc, "open on")  # the ground station connects to a listening service: no back-off
-    rc, out, err = finish(start(["tools.gcs", "--json", "--connect", endpoint, "--count", "150", "--duration", "50"]))
+    rc, out, err = finish(start(["tools.gcs", "--json", "--connect", endpoint, "--count", "150", "--duration", "50",
+                                 "--record", str(tmp_path / "seen.mcap")]))
     fc.terminate()
     finish(fc)
     sitl.terminate()
@@ -189,6 +190,10 @@ def test_gcs_json_against_a_running_service_prints_valid_samples(tmp_path):
     for rec in lines:
         p = rec["payload"]
         assert COMMON | DOCUMENTED[p["topic"]] <= set(p)
+    # what it printed is what it recorded, stamped with when it heard each sample
+    recorded = list(LogReader.open(tmp_path / "seen.mcap").telemetry())
+    assert [(k, p) for k, p, _ in recorded] == [(r["key"], r["payload"]) for r in lines]
+    assert [t for _, _, t in recorded] == [int(r["rx_unix_s"] * 1e9) for r in lines]
 
 
 def test_gcs_says_when_nothing_is_heard():

@@ -4,7 +4,8 @@ Subscribes to ``airship/**`` (or ``--key``) and shows, per vehicle, a live termi
 errors against their bounds (bars and sparklines of |e|/ϖ), wrench, disturbance estimate,
 mode, link health and loop timing. ``--json`` prints one JSON line per sample instead (for
 scripts; ``--count N`` exits after N samples); ``--record FILE`` writes what it hears as a
-telemetry log. It may start before or after the vehicle, and says so when nothing is heard.
+MCAP log (stamped with when it heard each sample). It may start before or after the vehicle,
+and says so when nothing is heard.
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ from collections import defaultdict, deque
 
 from airship_fc.console import add_verbosity_arguments, fail, setup_logging
 from airship_fc.errors import AirshipFcError
-from airship_fc.telemetry.jsonl import TelemetryLogWriter
+from airship_fc.telemetry.mcap_log import LogFileError, LogWriter
+from airship_fc.telemetry.schema import FIELDS, json_schema
 from airship_fc.telemetry.zenoh_bus import DEFAULT_ENDPOINT, open_session, subscribe
 
 log = logging.getLogger(__name__)
@@ -122,7 +124,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--mode", choices=("peer", "client"), default="peer")
     p.add_argument("--key", default="airship/**", help="key expression (default airship/**)")
     p.add_argument("--json", action="store_true", help="one JSON line per sample on stdout")
-    p.add_argument("--record", default=None, help="write the samples to this telemetry log (.jsonl)")
+    p.add_argument("--record", default=None, metavar="FILE.mcap",
+                   help="write the samples heard to this MCAP log (rotated as the service's)")
     p.add_argument("--duration", type=float, default=None, help="exit after this many seconds")
     p.add_argument("--count", type=int, default=None, metavar="N", help="exit after N samples")
     p.add_argument("--silence-warning", type=float, default=3.0, help="say so after this long without samples (s)")
@@ -133,13 +136,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.count is not None and args.count < 1:
             raise AirshipFcError(f"--count must be >= 1, got {args.count}")
+        recorder = None if args.record is None else LogWriter(args.record, 10_000_000, metadata={
+            "writer": "airship-gcs", "clock": "receive time"})
         session = open_session(args.mode, args.listen or (), connect)
-    except AirshipFcError as exc:
+    except (AirshipFcError, LogFileError) as exc:
         return fail("airship-gcs", exc)
     vehicles: dict[str, Vehicle] = {}
     lock = threading.Lock()
     enough = threading.Event()  # --count samples heard
-    writers: dict[str, TelemetryLogWriter] = {}
     counts = defaultdict(int)
     out = sys.stdout
 
@@ -159,11 +163,10 @@ def main(argv: list[str] | None = None) -> int:
             if args.json:
                 out.write(json.dumps({"key": key_expr, "rx_unix_s": t_rx, "payload": payload}) + "\n")
                 out.flush()
-            if args.record:
-                w = writers.get("log")
-                if w is None:
-                    w = writers["log"] = TelemetryLogWriter(args.record, vid)
-                w.write(key_expr, data.decode())
+            topic = payload.get("topic")
+            if recorder is not None and topic in FIELDS:  # stamped with when it was heard
+                t_ns = int(t_rx * 1e9)
+                recorder.write(key_expr, t_ns, data, t_ns, schema=json_schema(topic))
             v = vehicles.setdefault(vid, Vehicle(vid))
             v.samples += 1
             v.last_rx = t_rx
@@ -202,8 +205,9 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         sub.undeclare()
         session.close()
-        for w in writers.values():
-            w.close()
+        if recorder is not None:
+            with lock:
+                recorder.close()
         if not args.json and not interactive:
             with lock:
                 out.write(render(vehicles, endpoint, started) + "\n")

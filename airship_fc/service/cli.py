@@ -64,7 +64,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                         "FILE.0001.mcap ...; docs/telemetry.md)")
     p.add_argument("--log-mavlink", choices=("all", "streams", "off"), default=None,
                    help="the MAVLink frames in the log: every one (as a tlog), all but the periodic streams "
-                        "(kept at 1 Hz; the default) or none")
+                        "(kept one every 5 s; the default) or none")
     p.add_argument("--no-telemetry", action="store_true", help="no Zenoh session at all")
 
 

@@ -64,7 +64,7 @@ class TelemetryConfig:
     log_rotate_s: float = check(3600.0, Number(ge=0))
     log_max_total_mb: float = check(4096.0, Number(ge=0))
     log_mavlink: str = check("streams", Text(choices=("all", "streams", "off")))
-    log_stream_hz: float = check(1.0, Number(gt=0))
+    log_stream_hz: float = check(0.2, Number(gt=0))
 
     def log_policy(self):
         from airship_fc.telemetry.mcap_log import LogPolicy

@@ -94,7 +94,7 @@ class LogPolicy:
     flush_s: float = 1.0           # wall seconds between chunk closes at most: what a crash loses
     chunk_mb: float = 1.0          # a chunk closes at this uncompressed size too
     mavlink: str = "streams"       # all | streams (periodic streams at stream_hz, the rest all) | off
-    stream_hz: float = 1.0
+    stream_hz: float = 0.2
 
 
 def series_files(path) -> list[Path]:
@@ -175,10 +175,11 @@ class LogWriter:
         self._index += 1
         self._fh = open(path, "xb")
         self.files.append(path)
-        # chunk indexes, no message indexes: a reader seeks to the ~1 s chunk holding a time and
-        # filters it (no slower at this chunk size), and 16 bytes a message (a third of the log) are saved
+        # every index, message indexes too (16 bytes a message, uncompressed: a fifth of the log):
+        # Foxglove's reader (@mcap/core) refuses a chunk index without them ("Encountered a chunk
+        # index without message indexes"), measured with it
         self._writer = Writer(self._fh, chunk_size=int(self.policy.chunk_mb * 1e6), compression=CompressionType.ZSTD,
-                              index_types=IndexType.CHUNK | IndexType.ATTACHMENT | IndexType.METADATA)
+                              index_types=IndexType.ALL)
         self._writer.start(profile=PROFILE, library="airship_fc")
         self._channels: dict[str, int] = {}
         self._seq: dict[int, int] = {}
