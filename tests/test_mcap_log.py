@@ -194,7 +194,8 @@ def test_every_topic_schema_declares_its_payload_fields():
 
 def test_the_sitl_truth_log_holds_every_step_at_its_rate_as_the_vehicle_flew_it(tmp_path):
     """``airship-sitl --truth-log T.mcap``: a truth sample every 1/rate s, step by step, equal
-    (within the published resolution) to the AIRSHIP_STATE the vehicle sent for that step."""
+    (within the published resolution) to the AIRSHIP_STATE the vehicle sent for that step; and
+    every payload of the service's log valid against the JSON Schema its channel declares."""
     from airship_fc.mavlink.state import airship_state_vectors
     from airship_fc.mavlink.tlog import read_tlog
     from tests.mavlink_peer import finish, free_port, start_service, start_sitl
@@ -202,8 +203,17 @@ def test_the_sitl_truth_log_holds_every_step_at_its_rate_as_the_vehicle_flew_it(
     port = free_port()
     sitl = start_sitl(port, "--lockstep", "--duration", "5", "--truth-log", str(tmp_path / "truth.mcap"),
                       "--truth-rate", "20")
-    fc = start_service(port, "--lockstep", "--duration", "5", "--tlog", str(tmp_path / "f.tlog"))
+    fc = start_service(port, "--lockstep", "--duration", "5", "--tlog", str(tmp_path / "f.tlog"), "--log",
+                       str(tmp_path / "f.mcap"))
     assert finish(fc)[0] == 0 and finish(sitl)[0] == 0
+    topics = set()
+    with open(tmp_path / "f.mcap", "rb") as fh:
+        for schema, channel, m in make_reader(fh).iter_messages():
+            if channel.message_encoding == "json":
+                jsonschema.validate(json.loads(m.data), json.loads(schema.data))
+            topics.add(channel.topic)
+    assert {f"airship/1/{t}" for t in ("state", "reference", "errors", "observer", "wrench", "status", "events",
+                                        "mavlink/in", "mavlink/out")} <= topics
     truth = [p for _, p in read_samples(tmp_path / "truth.mcap")]
     assert [p["step"] for p in truth] == list(range(0, 500, 5)) and {p["topic"] for p in truth} == {"truth"}
     states = {}

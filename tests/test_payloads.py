@@ -52,8 +52,8 @@ def test_the_errors_payload_is_consistent_in_its_units():
 
 
 def test_status_fills_unknown_fields_with_null_and_refuses_unknown_names():
-    s = BUILT["status"]
-    assert s["mode"] == "tracking" and s["law"] is None and s["state_age_s"] is None  # inf -> null
+    s = payloads.envelope("status", "1", 0, 7, 0.07, 1.7e9, BUILT["status"])
+    assert s["mode"] == "tracking" and s["law"] is None and s["state_age_s"] is None  # inf -> null as published
     replayed = payloads.status(mode="custom 4", replayed_from="x.tlog", note="not an airship")
     assert set(replayed) == set(FIELDS["status"]) | {"replayed_from", "note"}  # optional ones only when given
     with pytest.raises(TypeError, match="mde"):
@@ -62,6 +62,14 @@ def test_status_fills_unknown_fields_with_null_and_refuses_unknown_names():
 
 def test_quantized_turns_non_finite_numbers_into_null():
     assert payloads.quantized([1.0, math.nan, -math.inf, 2.0], "position_ned_m") == [1.0, None, None, 2.0]
+
+
+def test_the_builders_leave_the_numbers_as_they_are_and_the_envelope_rounds_them():
+    """The control loop builds (cheap); the publisher thread rounds (docs/telemetry.md)."""
+    raw = payloads.state([1.23456789, 0, 0, 0.1234567, 0, 0], [0.0] * 6, "x")
+    assert raw["position_ned_m"][0] == 1.23456789
+    sent = payloads.envelope("state", "1", 0, 0, 0.0, 1.7e9, raw)
+    assert sent["position_ned_m"][0] == 1.23 and sent["attitude_rad"][0] == 0.12346
 
 
 @pytest.mark.parametrize("name", sorted(RESOLUTION))

@@ -121,15 +121,16 @@ def tlog_samples(path: Path, vehicle_id: str):
 
 
 def replay_zenoh(samples, speed: float, start: float, end: float | None, listen, connect, quiet: bool,
-                 wait_s: float = 5.0) -> int:
+                 wait_s: float = 5.0, t_begin: float | None = None) -> int:
     """Put ``samples`` ((t_s, key, payload_json), in time order, read lazily) from ``start`` to
-    ``end`` onto Zenoh at ``speed``; returns how many."""
-    t_begin = time.perf_counter()
+    ``end`` onto Zenoh at ``speed``; returns how many. ``t_begin``: when the replay started
+    (perf_counter), for the time-to-first-sample it reports."""
+    t_begin = time.perf_counter() if t_begin is None else t_begin
     chosen = (s for s in samples if s[0] >= start and (end is None or s[0] <= end))
     first = next(chosen, None)
     if first is None:
         return 0
-    log.info("first sample (t = %.3f s) read %.3f s after the start of the replay", first[0],
+    log.info("first sample (t = %.3f s) read %.3f s after airship-replay started (the log opened)", first[0],
              time.perf_counter() - t_begin)
     session = open_session("peer", listen, connect)
     pubs: dict = {}
@@ -213,6 +214,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--wait", type=float, default=5.0, help="wait up to this long for a subscriber (s)")
     add_verbosity_arguments(p)
     args = p.parse_args(argv)
+    t_begin = time.perf_counter()
     setup_logging("airship-replay", args.verbose, args.quiet)
     try:
         if args.speed <= 0:
@@ -239,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
         listen = args.zenoh_listen if args.zenoh_listen is not None else (
             [] if args.zenoh_connect else [DEFAULT_ENDPOINT])
         n = replay_zenoh(samples, args.speed, args.start, args.end, listen, args.zenoh_connect or (), args.quiet,
-                         args.wait)
+                         args.wait, t_begin)
         if mcap:
             damage = samples.damage
             if n == 0:

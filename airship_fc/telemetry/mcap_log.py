@@ -33,6 +33,7 @@ from __future__ import annotations
 import json
 import logging
 import re
+import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,7 +43,7 @@ import mcap.writer
 import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Chunk, Message
+from mcap.records import Channel, Chunk, Message, Metadata
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, IndexType, Writer
 
@@ -401,17 +402,15 @@ class LogReader:
                 yield from self._scan(info, topics, start_ns, end_ns)
 
     def _scan(self, info, topics, start_ns, end_ns) -> Iterator[LogMessage]:
+        """Read a file without its summary record by record, up to where it ends (a record cut
+        short by the kill: mcap's EndOfFile, or struct.error in a header; a chunk damaged
+        otherwise: its CRC or its zstd frame)."""
         channels: dict[int, tuple[str, str]] = {}
         with open(info.path, "rb") as fh:
-            records = StreamReader(fh, emit_chunks=True).records
             try:
-                for rec in records:
-                    if isinstance(rec, Chunk):
-                        inner = list(breakup_chunk(rec))
-                    else:
-                        inner = [rec]
-                    for r in inner:
-                        if type(r).__name__ == "Channel":
+                for rec in StreamReader(fh, emit_chunks=True, validate_crcs=True).records:
+                    for r in breakup_chunk(rec, validate_crc=True) if isinstance(rec, Chunk) else (rec,):
+                        if isinstance(r, Channel):
                             channels[r.id] = (r.topic, r.message_encoding)
                         elif isinstance(r, Message):
                             topic, enc = channels.get(r.channel_id, ("?", "?"))
@@ -421,9 +420,8 @@ class LogReader:
                                     end_ns is not None and r.log_time >= end_ns):
                                 continue
                             yield LogMessage(topic, r.log_time, r.publish_time, r.data, enc)
-            except (McapError, EOFError, ValueError, OSError, IndexError, Exception) as exc:  # noqa: B014
-                if not isinstance(exc, GeneratorExit):
-                    log.debug("%s: scan stopped: %s", info.path, exc)
+            except (McapError, struct.error, zstandard.ZstdError, ValueError) as exc:
+                log.debug("%s: read up to byte %d: %s", info.path, fh.tell(), exc)
 
     def frames(self) -> Iterator[tuple[float, str, bytes]]:
         """``(wall time s, "in" | "out", frame)`` of the logged MAVLink frames, in log order."""
@@ -462,11 +460,11 @@ def _scan_metadata(path: Path) -> dict:
     try:
         with open(path, "rb") as fh:
             for rec in StreamReader(fh).records:
-                if type(rec).__name__ == "Metadata" and rec.name == "airship_fc":
+                if isinstance(rec, Metadata) and rec.name == "airship_fc":
                     return dict(rec.metadata)
                 if isinstance(rec, Message):
                     break
-    except Exception:  # a damaged head: no metadata
+    except (McapError, struct.error, zstandard.ZstdError, ValueError):  # a damaged head: no metadata
         pass
     return {}
 
