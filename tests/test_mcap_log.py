@@ -163,6 +163,9 @@ def test_mavlink_frames_by_policy_with_the_periodic_streams_counted(tmp_path):
         counts[policy] = (topics.count("airship/1/mavlink/in"), topics.count("airship/1/mavlink/out"), w.decimated)
     assert counts["all"] == (500, 50, {})
     assert counts["streams"] == (5, 50, {"AIRSHIP_STATE": 495})  # the stream at 1 Hz here, the rest every frame
+    with open(tmp_path / "streams.mcap", "rb") as fh:  # and the file says what it left out
+        md = {m.name: m.metadata for m in make_reader(fh).iter_metadata()}
+    assert md["airship_fc.decimated"] == {"AIRSHIP_STATE": "495"} and md["airship_fc"]["mavlink"] == "streams"
     assert counts["off"] == (0, 0, {})
 
 

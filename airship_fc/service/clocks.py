@@ -10,7 +10,11 @@
   that the vehicle's states arrive early in their period (ARRIVAL_PHASE). A period that got
   no setpoint at all is an overrun.
 
-Both call the service's ``serve(k_ref, state, events, send)`` for each period they decide on.
+Both call the service's ``serve(k_ref, state, events, send)`` for each period they decide on,
+having set ``service.log_period``: the flight log's clock (the periods answered in lockstep;
+the period index ``k`` of the service's own schedule in real time, which counts the periods an
+overrun lost too, so the log keeps the time of day; never the reference step, which follows
+the vehicle and restarts with it).
 """
 
 from __future__ import annotations
@@ -87,6 +91,7 @@ class LockstepClock:
             svc.send_setpoint(*svc.last_setpoint)  # a re-sent step: answer again, do not step twice
             return
         self.last_step = step
+        svc.log_period = svc.steps_done
         svc.modes.period_step = step  # the step of what the machine decides and logs now
         svc.serve(step, state, svc.modes.lockstep_step())
 
@@ -126,6 +131,7 @@ class RealtimeClock:
         st = svc.period_state(time.monotonic())
         fresh = st is not None and time.monotonic() - st.received_s <= svc.stale_after_s
         svc.modes.period_step = tick + self.offset  # the period's step, for what the machine logs now
+        svc.log_period = tick
         events = svc.modes.period(fresh)
         if svc.modes.restart and fresh and st.step is not None:
             # mission time is the vehicle's clock when it sends one (AIRSHIP_STATE.step): a

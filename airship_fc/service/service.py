@@ -182,6 +182,7 @@ class ControlService:
         self.link.config_period_s = self.dt
         self.n_steps = None if config.duration_s is None else int(math.floor(config.duration_s / self.dt + 1e-9))
         self.steps_done = 0
+        self.log_period: int | None = None  # the flight log's clock, set by the clock (clocks.py)
         self.scheduling = None
         self.gc = GcMonitor()
         #: the reference step of the period being served, the stamp of events (None before the
@@ -666,6 +667,8 @@ class ControlService:
         # the clock stamped the machine with the period's step before its decision; the real-time
         # one may have moved the mission offset since (a restart): the step served is this
         self._step = self.modes.period_step = k_ref
+        if self.telemetry is not None:  # what this period publishes and logs carries its log time
+            self.telemetry.publisher.period_now = self.log_period
         self._publish_events(events)
         self.mission.tick(time.monotonic())
         if self._unchecked_legs is not None:
@@ -889,7 +892,8 @@ class ControlService:
             "compute": self.compute.summary_ms(),
             "telemetry": None if self.telemetry is None else {
                 "published": self.telemetry.publisher.published, "dropped": self.telemetry.publisher.dropped,
-                "errors": self.telemetry.publisher.errors, "log": self.config.telemetry.log},
+                "errors": self.telemetry.publisher.errors, "log": self.config.telemetry.log,
+                **self._log_summary()},
             "state_source": self.state.source if self.state else None,
             "state_interval_ms": None if self.state_interval_s is None else round(1e3 * self.state_interval_s, 3),
             "stale_after_s": self.stale_after_s,
@@ -906,6 +910,13 @@ class ControlService:
                 "bound_rearms_by_governor": None if self.controller.governor is None else self.controller.governor.rearms,
                 "wind_estimate_ned_m_s": self.wind.wind_ned},
         }
+
+    def _log_summary(self) -> dict:
+        w = None if self.telemetry is None else self.telemetry.publisher.log
+        if w is None:
+            return {}
+        return {"log_files": [str(f) for f in w.files], "log_messages": w.messages,
+                "log_deleted_files": list(w.deleted_files), "log_frames_decimated": dict(w.decimated)}
 
     def _log_metadata(self) -> dict:
         from airship_fc import __version__

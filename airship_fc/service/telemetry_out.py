@@ -33,7 +33,6 @@ class TelemetryOut:
         vehicle state used (or None), ``ctx`` the law's step context if it ran this period (else
         None), ``setpoint`` (wrench, valid mask, saturated axes) sent last (or None); ``status()``
         builds the status fields, called only when a status sample is due."""
-        self.publisher.period_now = n  # the log's clock: periods served, monotonic
         offer, t = self.publisher.offer, step * self.dt
         if state is not None and self._due("state", n):
             offer("state", step, t, payloads.state(state.y, state.x, state.source))

@@ -164,7 +164,8 @@ class LogWriter:
         self.files: list[Path] = []
         self.messages = 0
         self.deleted_files: list[str] = []
-        self.decimated: dict[str, int] = {}
+        self.decimated: dict[str, int] = {}  # MAVLink frames left out, by message, since the start
+        self._file_decimated: dict[str, int] = {}  # ... in the open file (its airship_fc.decimated record)
         self._last_kept: dict = {}
         self._writer = None
         self._index = _first_free_index(path)
@@ -195,8 +196,10 @@ class LogWriter:
     def _finish(self) -> None:
         if self._writer is None:
             return
-        if self.decimated:
-            self._writer.add_metadata("airship_fc.decimated", {k: str(v) for k, v in sorted(self.decimated.items())})
+        if self._file_decimated:
+            self._writer.add_metadata("airship_fc.decimated",
+                                      {k: str(v) for k, v in sorted(self._file_decimated.items())})
+            self._file_decimated = {}
         self._writer.finish()
         self._fh.close()
         self._writer = None
@@ -272,6 +275,7 @@ class LogWriter:
                 last = self._last_kept.get(key)
                 if last is not None and (p.stream_hz <= 0 or t - last < 1e9 / p.stream_hz):
                     self.decimated[name] = self.decimated.get(name, 0) + 1
+                    self._file_decimated[name] = self._file_decimated.get(name, 0) + 1
                     return
                 self._last_kept[key] = t
         self.write(f"airship/{self.vehicle_id}/mavlink/{direction}", t, frame, wall_ns, encoding="mavlink")

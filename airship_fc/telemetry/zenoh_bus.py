@@ -76,8 +76,8 @@ class TelemetryPublisher:
         self._seq = {t: 0 for t in TOPICS}
         self._cv = threading.Condition()
         self._closing = False
-        #: the periods served so far (set each period by TelemetryOut): the flight log's clock,
-        #: monotonic (a sample's ``step`` follows the reference and may restart with the vehicle)
+        #: the flight log's clock (set each period by the service, clocks.py): monotonic (a
+        #: sample's ``step`` follows the reference and may restart with the vehicle)
         self.period_now: int | None = None
         self.session = open_session(config.mode, config.listen, config.connect) if config.enabled else None
         self._publishers = {} if self.session is None else {
