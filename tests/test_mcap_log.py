@@ -9,9 +9,9 @@ import pytest
 from mcap.reader import make_reader
 
 from airship_fc.mavlink import airship_dialect as mavlink
+from airship_fc.mavlink.enums import PERIODIC_STREAMS
 from airship_fc.telemetry import payloads
 from airship_fc.telemetry.mcap_log import (
-    STREAM_MESSAGES,
     LogFileError,
     LogPolicy,
     LogReader,
@@ -153,7 +153,7 @@ def test_mavlink_frames_by_policy_with_the_periodic_streams_counted(tmp_path):
     for policy in ("all", "streams", "off"):
         clock = Clock()
         w = LogWriter(tmp_path / f"{policy}.mcap", PERIOD_NS, policy=LogPolicy(mavlink=policy, stream_hz=1.0),
-                      clock=clock)
+                      clock=clock, streams=PERIODIC_STREAMS)
         for k in range(500):  # 5 s: a state every period, a STATUSTEXT every 10th
             w.mavlink("in", state, k, 0)
             if k % 10 == 0:
@@ -169,9 +169,14 @@ def test_mavlink_frames_by_policy_with_the_periodic_streams_counted(tmp_path):
     assert counts["off"] == (0, 0, {})
 
 
-def test_the_stream_table_names_the_dialects_ids():
-    for mid, name in STREAM_MESSAGES.items():
-        assert getattr(mavlink, f"MAVLINK_MSG_ID_{name}") == mid
+def test_the_frame_header_reading_agrees_with_the_dialect():
+    from airship_fc.telemetry.mcap_log import MAVLINK1_STX, MAVLINK2_STX, _frame_ident
+
+    assert (MAVLINK2_STX, MAVLINK1_STX) == (mavlink.PROTOCOL_MARKER_V2, mavlink.PROTOCOL_MARKER_V1)
+    mav = mavlink.MAVLink(None, srcSystem=7, srcComponent=191)
+    for msg in (mav.airship_state_encode(0, 0, [0.0] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3),
+                mav.heartbeat_encode(1, 2, 3, 4, 5)):
+        assert _frame_ident(msg.pack(mav)) == (7, 191, msg.get_msgId())
 
 
 def test_bad_paths_and_foreign_files_get_clear_errors(tmp_path):

@@ -115,3 +115,14 @@ NON_VEHICLE_TYPES = frozenset({mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CO
                                mavlink.MAV_TYPE_ADSB, mavlink.MAV_TYPE_CAMERA})
 #: AIRSHIP_WRENCH_SETPOINT.valid_mask with all six components valid (0: no setpoint).
 ALL_AXES_VALID = 0x3F
+
+
+#: The messages sent as periodic streams (by the vehicle, the service or another stack), by
+#: id: the flight log keeps them at its ``log_stream_hz`` (telemetry/mcap_log.py), every other
+#: frame whole.
+PERIODIC_STREAMS: dict[int, str] = {getattr(mavlink, f"MAVLINK_MSG_ID_{name}"): name for name in (
+    "AIRSHIP_STATE", "AIRSHIP_WRENCH_SETPOINT", "AIRSHIP_ACTUATOR_SETPOINT", "AIRSHIP_CONTROL_STATUS",
+    "AIRSHIP_SIM_STEP", "AIRSHIP_AIR_DATA", "ODOMETRY", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED",
+    "GLOBAL_POSITION_INT", "GPS_RAW_INT", "SYS_STATUS", "HOME_POSITION", "MISSION_CURRENT", "CURRENT_MODE",
+    "VFR_HUD", "HIGHRES_IMU", "SCALED_IMU", "RAW_IMU", "SERVO_OUTPUT_RAW", "ACTUATOR_OUTPUT_STATUS",
+    "EXTENDED_SYS_STATE", "BATTERY_STATUS")}

@@ -31,7 +31,7 @@ from airship_fc.core.mission import MotionLimits, authority_limits, planned
 from airship_fc.core.observers import FLIGHT_DEFAULT_OBSERVER, OBSERVERS
 from airship_fc.errors import ConfigError, InvalidStateError, LinkError
 from airship_fc.mavlink import messages
-from airship_fc.mavlink.enums import ALL_AXES_VALID, MAV_TYPE_AIRSHIP, Law, Mode, mav_type_name
+from airship_fc.mavlink.enums import ALL_AXES_VALID, MAV_TYPE_AIRSHIP, PERIODIC_STREAMS, Law, Mode, mav_type_name
 from airship_fc.mavlink.enums import MAV_RESULT_ACCEPTED as ACCEPTED
 from airship_fc.mavlink.enums import MAV_RESULT_DENIED as DENIED
 from airship_fc.mavlink.enums import MAV_RESULT_FAILED as FAILED
@@ -951,7 +951,7 @@ class ControlService:
             tel = self.config.telemetry
             if tel.enabled or tel.log:
                 publisher = TelemetryPublisher(tel, period_ns=round(self.dt * 1e9), log_metadata=self._log_metadata(),
-                                               log_attachments=self._log_attachments())
+                                               log_attachments=self._log_attachments(), log_streams=PERIODIC_STREAMS)
                 self.telemetry = TelemetryOut(publisher, tel.rates_hz, self.dt, self.observer)
                 if publisher.log is not None:
                     self.link.endpoint.frame_sink = publisher.offer_frame

@@ -70,17 +70,6 @@ mcap.writer.zstandard = _Zstd
 PROFILE = "airship_fc"
 MAGIC = b"\x89MCAP0\r\n"
 _SERIES = re.compile(r"^(?P<stem>.+?)(?:\.(?P<index>\d{4,}))?\.mcap$")
-#: MAVLink messages sent as periodic streams (id -> name; the ids are the standard's and our
-#: dialect's, a test checks them against it): logged at ``stream_hz`` under ``mavlink = "streams"``
-STREAM_MESSAGES = {44000: "AIRSHIP_WRENCH_SETPOINT", 44001: "AIRSHIP_STATE", 44002: "AIRSHIP_CONTROL_STATUS",
-                   44003: "AIRSHIP_SIM_STEP", 44004: "AIRSHIP_ACTUATOR_SETPOINT", 44005: "AIRSHIP_AIR_DATA",
-                   331: "ODOMETRY", 30: "ATTITUDE", 31: "ATTITUDE_QUATERNION", 32: "LOCAL_POSITION_NED",
-                   33: "GLOBAL_POSITION_INT", 24: "GPS_RAW_INT", 1: "SYS_STATUS", 242: "HOME_POSITION",
-                   42: "MISSION_CURRENT", 436: "CURRENT_MODE", 74: "VFR_HUD", 105: "HIGHRES_IMU", 26: "SCALED_IMU",
-                   27: "RAW_IMU", 36: "SERVO_OUTPUT_RAW", 375: "ACTUATOR_OUTPUT_STATUS", 245: "EXTENDED_SYS_STATE",
-                   147: "BATTERY_STATUS"}
-
-
 class LogFileError(AirshipFcError, ValueError):
     """An MCAP log cannot be written or read (a path, a damaged file, a foreign file)."""
 
@@ -143,12 +132,14 @@ def _series_path(path: Path, index: int) -> Path:
 class LogWriter:
     """Writes one log series (see the module's description). ``period_ns`` the control period;
     ``epoch_ns`` the wall time of step 0 (default now); ``metadata`` string values added to the
-    ``airship_fc`` record; ``attachments`` {name: (media type, bytes)} in every file.
+    ``airship_fc`` record; ``attachments`` {name: (media type, bytes)} in every file;
+    ``streams`` {MAVLink message id: name} of the periodic streams ``policy.mavlink = "streams"``
+    thins out (``mavlink.enums.PERIODIC_STREAMS``; without it every frame is kept).
     Not thread-safe: one writer thread (the telemetry publisher's)."""
 
     def __init__(self, path, period_ns: int, vehicle_id: str = "1", epoch_ns: int | None = None,
                  metadata: dict | None = None, attachments: dict | None = None, policy: LogPolicy = LogPolicy(),
-                 clock=time.monotonic):
+                 clock=time.monotonic, streams: dict[int, str] | None = None):
         path = Path(path)
         if path.suffix != ".mcap":
             raise LogFileError(f"{path}: an MCAP log's name ends in .mcap")
@@ -156,7 +147,7 @@ class LogWriter:
             raise LogFileError(f"{path}: no such folder {path.parent}")
         self.first_path, self.period_ns, self.vehicle_id = path, int(period_ns), vehicle_id
         self.epoch_ns = time.time_ns() if epoch_ns is None else int(epoch_ns)
-        self.policy, self._clock = policy, clock
+        self.policy, self._clock, self.streams = policy, clock, dict(streams or {})
         self.metadata = {"schema": SCHEMA, "vehicle_id": vehicle_id, "epoch_unix_ns": str(self.epoch_ns),
                          "period_ns": str(self.period_ns), "mavlink": policy.mavlink,
                          "stream_hz": str(policy.stream_hz), **{k: str(v) for k, v in (metadata or {}).items()}}
@@ -269,7 +260,7 @@ class LogWriter:
         t = self.time_ns(period)
         if p.mavlink == "streams":
             ident = _frame_ident(frame)
-            name = STREAM_MESSAGES.get(ident[2]) if ident else None
+            name = self.streams.get(ident[2]) if ident else None
             if name is not None:
                 key = (direction, *ident)
                 last = self._last_kept.get(key)
@@ -300,11 +291,16 @@ def _schema(topic: str) -> dict:
     return s
 
 
+#: the first byte of a MAVLink 2 and a MAVLink 1 frame (the protocol's STX; this layer does not
+#: import the dialect, docs/architecture.md)
+MAVLINK2_STX, MAVLINK1_STX = 0xFD, 0xFE
+
+
 def _frame_ident(frame: bytes):
     """(system, component, message id) from a MAVLink 1 or 2 frame's header, or None."""
-    if len(frame) >= 10 and frame[0] == 0xFD:
+    if len(frame) >= 10 and frame[0] == MAVLINK2_STX:
         return frame[5], frame[6], frame[7] | frame[8] << 8 | frame[9] << 16
-    if len(frame) >= 6 and frame[0] == 0xFE:
+    if len(frame) >= 6 and frame[0] == MAVLINK1_STX:
         return frame[3], frame[4], frame[5]
     return None
 

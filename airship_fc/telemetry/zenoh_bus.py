@@ -61,10 +61,12 @@ class TelemetryPublisher:
     """Background publisher of telemetry samples and writer of the flight log. With
     ``config.enabled`` false there is no Zenoh session (the log alone, if one is asked for);
     ``period_ns`` the control period (the log's clock), ``log_metadata`` and
-    ``log_attachments`` what the log describes the run with (``mcap_log.LogWriter``)."""
+    ``log_attachments`` what the log describes the run with, ``log_streams`` the MAVLink
+    periodic streams it thins out (``mcap_log.LogWriter``)."""
 
     def __init__(self, config: TelemetryConfig, threaded: bool = True, period_ns: int = 10_000_000,
-                 log_metadata: dict | None = None, log_attachments: dict | None = None):
+                 log_metadata: dict | None = None, log_attachments: dict | None = None,
+                 log_streams: dict[int, str] | None = None):
         self.config = config
         self.threaded = threaded
         self.vehicle_id = config.vehicle_id
@@ -88,7 +90,7 @@ class TelemetryPublisher:
             from airship_fc.telemetry.mcap_log import LogWriter
 
             self.log = LogWriter(config.log, period_ns, self.vehicle_id, metadata=log_metadata,
-                                 attachments=log_attachments, policy=config.log_policy())
+                                 attachments=log_attachments, policy=config.log_policy(), streams=log_streams)
         self._thread = None
         if threaded:
             self._thread = threading.Thread(target=self._run, name="telemetry", daemon=True)
