@@ -34,6 +34,7 @@ import json
 import logging
 import re
 import struct
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,16 +54,24 @@ from airship_fc.telemetry.schema import SCHEMA, json_schema
 log = logging.getLogger(__name__)
 
 #: zstd level of the chunks. mcap's writer calls ``zstandard.compress(data)`` (level 3) and has no
-#: option for it, so its module's reference is pointed at the same function with this level.
-#: Measured on the demo's log in 1 s chunks (docs/telemetry.md "Size"): level 3 22.2 MB/h,
-#: 9 20.7, 15 19.2, 19 19.0 MB/h; level 15 compresses an hour's chunks in 15 s of one core.
+#: option for it, so its module's reference is pointed at a compressor of this level whose
+#: parameters are sized for 64 KB inputs (a real-time chunk, a second, is ~25 KB). Measured
+#: (docs/telemetry.md "Size"): level 3 22.2 MB/h, 9 20.7, 15 19.2 on the same flight; the 64 KB
+#: sizing gives the same file in real time, 12 % less in lockstep's 1 MB chunks, and 3 MB of
+#: RSS where a one-shot level-15 call leaves 20 MB resident. One compressor per thread (they are
+#: not thread-safe).
 ZSTD_LEVEL = 15
+_compressors = threading.local()
 
 
 class _Zstd:
     @staticmethod
     def compress(data: bytes) -> bytes:
-        return zstandard.compress(data, ZSTD_LEVEL)
+        c = getattr(_compressors, "c", None)
+        if c is None:
+            params = zstandard.ZstdCompressionParameters.from_level(ZSTD_LEVEL, source_size=1 << 16)
+            c = _compressors.c = zstandard.ZstdCompressor(compression_params=params)
+        return c.compress(data)
 
 
 mcap.writer.zstandard = _Zstd
