@@ -1,5 +1,5 @@
 """An append-only log file flushed at least once a second while written (so a crash loses at
-most ~1 s), shared by the tlog and the telemetry log writers."""
+most ~1 s): the tlog writer's (the MCAP flight log closes a chunk every second instead)."""
 
 from __future__ import annotations
 

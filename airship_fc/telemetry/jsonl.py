@@ -1,20 +1,16 @@
-"""The telemetry log (``.jsonl``): exactly the samples that went onto Zenoh, one per line.
+"""The older telemetry log (``.jsonl``), read for flights logged before the MCAP flight log
+(``mcap_log``) replaced it; nothing writes it any more.
 
 A header line ``{"schema": "airship_fc.telemetry-log/1", "vehicle_id", "created_unix_s",
-"payload_schema"}``, then one line per sample ``{"key": ..., "payload": {...}}``. Written line
-by line and flushed at least once a second while written, so a crash loses at most ~1 s; a
-damaged line is reported with its line number and byte offset, after everything before it.
+"payload_schema"}``, then one line per sample ``{"key": ..., "payload": {...}}``; a damaged
+line is reported with its line number and byte offset, after everything before it.
 """
 
 from __future__ import annotations
 
 import json
-import time
-from dataclasses import dataclass
 
 from airship_fc.errors import AirshipFcError
-from airship_fc.runtime.logfile import FlushingFile
-from airship_fc.telemetry.schema import SCHEMA
 
 LOG_SCHEMA = "airship_fc.telemetry-log/1"
 
@@ -27,29 +23,6 @@ class TelemetryLogError(AirshipFcError, ValueError):
         self.offset = offset
         super().__init__(f"{path}: line {line} (byte offset {offset}): {message}")
 
-
-
-@dataclass
-class TelemetryLogWriter:
-    """Appends samples to a ``.jsonl`` telemetry log (header first)."""
-
-    path: str
-    vehicle_id: str
-
-    def __post_init__(self):
-        self._fh = FlushingFile(self.path, "a", encoding="utf-8")
-        if self._fh.tell() == 0:
-            self._fh.write(json.dumps({"schema": LOG_SCHEMA, "vehicle_id": self.vehicle_id,
-                                       "created_unix_s": time.time(), "payload_schema": SCHEMA}) + "\n")
-            self._fh.flush()
-        self.records = 0
-
-    def write(self, key_expr: str, payload_json: str) -> None:
-        self._fh.write('{"key": ' + json.dumps(key_expr) + ', "payload": ' + payload_json + "}\n")
-        self.records += 1
-
-    def close(self) -> None:
-        self._fh.close()
 
 
 def read_telemetry_log(path, strict: bool = True):
