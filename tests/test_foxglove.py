@@ -35,7 +35,12 @@ async def _listen(url: str, want: set, timeout_s: float = 30.0):
                     got[channels[sub]["topic"]].append((t_ns, msg[13:]))
                     continue
                 op = json.loads(msg)
-                if op["op"] == "advertise":
+                unknown = re.search(r"Unknown channel ID: (\d+)", op.get("message", "")) if op["op"] == "status" else None
+                if unknown:  # foxglove-sdk advertises a new channel a moment before it can be subscribed
+                    await asyncio.sleep(0.1)  # to (seen beside a CPU hog): ask again, as a client must
+                    cid = int(unknown.group(1))
+                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": cid, "channelId": cid}]}))
+                elif op["op"] == "advertise":
                     subs = []
                     for ch in op["channels"]:
                         channels[ch["id"]] = ch
@@ -77,9 +82,11 @@ def test_the_bridge_serves_every_channel_of_a_live_flight_to_a_foxglove_client()
         else:
             assert ch["schemaName"] == {"pose": "foxglove.PoseInFrame", "reference_pose": "foxglove.PoseInFrame",
                                         "path": "foxglove.PosesInFrame", "tf": "foxglove.FrameTransforms"}[name]
-    # log times follow the samples' step clock: 10 Hz state samples 0.1 s apart
-    times = np.diff([t for t, _ in channels["airship/1/state"][1]]) * 1e-9
-    assert np.all(np.abs(times - 0.1) < 1e-6), times
+    # log times follow the samples' step clock (t_s) on one epoch, not the wall clock of arrival
+    state = channels["airship/1/state"][1]
+    log_s = np.array([t for t, _ in state], dtype=np.int64) - state[0][0]
+    t_s = np.array([json.loads(data)["t_s"] for _, data in state]) - json.loads(state[0][1])["t_s"]
+    assert len(state) > 3 and np.all(np.abs(log_s * 1e-9 - t_s) < 1e-6), (log_s, t_s)
 
 
 def test_the_world_frame_is_east_north_up_over_ned():

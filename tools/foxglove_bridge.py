@@ -17,6 +17,9 @@ Channels, per vehicle ``<v>``:
 
 Log times are the samples' step clock (``t_s``) on the wall-clock epoch of the first sample,
 so a replayed flight plays at its own pace. The bridge never sends anything to the vehicle.
+A channel appears with a vehicle's first sample of it; foxglove-sdk advertises it a moment
+before a subscription to it is accepted (seen beside a CPU hog: "Unknown channel ID"), and a
+client asks again, as Foxglove does.
 """
 
 from __future__ import annotations
