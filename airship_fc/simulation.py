@@ -138,13 +138,7 @@ def simulate(scenario: Scenario, law: str | None = None, observer: str | None = 
     ``meta["engine"]`` says which flew."""
     if engine not in ENGINES:
         raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
-    if duration_s is not None:
-        scenario = scenario.with_overrides(duration_s=duration_s)
-    law = law or scenario.law
-    observer = observer or scenario.observer
-    ctrl = build_controller(scenario, law, observer)
-    plant = build_plant(scenario)
-    vehicle = build_actuated_plant(scenario, plant)
+    scenario, law, observer, ctrl, plant, vehicle = _flight(scenario, law, observer, duration_s)
     n = scenario.n_steps
     sub = scenario.substeps
     dt = scenario.control_dt
@@ -215,13 +209,7 @@ def fly_windows(scenario: Scenario, on_window: Callable[[int, dict], None], law:
     the next window overwrites them. The same flight as :func:`simulate` (the compiled loop, bit
     for bit; tests/test_simlog.py). For flights with actuators, which the compiled loop flies;
     returns the flight's ``meta``."""
-    if duration_s is not None:
-        scenario = scenario.with_overrides(duration_s=duration_s)
-    law = law or scenario.law
-    observer = observer or scenario.observer
-    ctrl = build_controller(scenario, law, observer)
-    plant = build_plant(scenario)
-    vehicle = build_actuated_plant(scenario, plant)
+    scenario, law, observer, ctrl, plant, vehicle = _flight(scenario, law, observer, duration_s)
     if vehicle is None:
         raise ValueError("flying in windows needs a scenario with [actuators] (the paper's flight fits in memory: "
                          "use simulate)")
@@ -262,6 +250,18 @@ def fly_windows(scenario: Scenario, on_window: Callable[[int, dict], None], law:
     if estimator is not None:
         meta["estimator"] = estimator
     return meta
+
+
+def _flight(scenario: Scenario, law: str | None, observer: str | None, duration_s: float | None) -> tuple:
+    """What a flight is made of: the scenario (with ``duration_s``), its law and observer (the
+    scenario's unless given), the controller, the truth plant and its actuated vehicle (None)."""
+    if duration_s is not None:
+        scenario = scenario.with_overrides(duration_s=duration_s)
+    law = law or scenario.law
+    observer = observer or scenario.observer
+    plant = build_plant(scenario)
+    return (scenario, law, observer, build_controller(scenario, law, observer), plant,
+            build_actuated_plant(scenario, plant))
 
 
 def _compiled_applies(engine: str, scenario, ctrl, plant, vehicle) -> bool:
