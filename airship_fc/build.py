@@ -46,6 +46,7 @@ def build_controller(scenario: Scenario, law: str | None = None, observer: str |
         actuation=None if scenario.actuators is None else Actuation(scenario.actuators, dt),
         governor=None if scenario.governor is None else BoundGovernor(scenario.governor.time_constant_s,
                                                                          scenario.governor.threshold),
+        weathervane=scenario.weathervane,
     )
 
 

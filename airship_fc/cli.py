@@ -98,7 +98,20 @@ def _parser(command: str | None = None) -> argparse.ArgumentParser:
     c.add_argument("--report-only", action="store_true",
                    help="fly nothing: write results.parquet, campaign.json, report.md and the figures of the runs "
                         "stored in --out (also those another version of airship_fc flew)")
+    c.add_argument("--split", type=int, default=0, metavar="N",
+                   help="the cause split of each law's N worst runs that left the schedule: each flown again "
+                        "with exact state, without turbulence, with unlimited actuators, and with the first two "
+                        "together; the report attributes each failure (docs/campaigns.md)")
     add_verbosity_arguments(c, "no progress bar; warnings and errors only")
+    sp = sub.add_parser("split", help="the cause split of one scenario: flown as it is, with exact state, without "
+                                      "turbulence, with unlimited actuators, and with exact state without "
+                                      "turbulence; which cause's removal makes it hold (docs/campaigns.md)")
+    sp.add_argument("--scenario", type=Path, required=True, help="scenario TOML (a campaign's runs/<id>.toml too)")
+    sp.add_argument("--controller", choices=sorted(LAWS), default=None, help="law (default: the scenario's)")
+    sp.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the scenario's)")
+    sp.add_argument("--out", type=Path, default=None, help="also write split.json here")
+    sp.add_argument("--workers", type=int, default=None, help="local worker processes (default: the cores)")
+    add_verbosity_arguments(sp)
     cb = sub.add_parser("check-bounds", help="is the scenario's bound schedule achievable with its actuators? "
                                              "(exit 0 yes, 1 another is proposed, 2 no)")
     cb.add_argument("--scenario", type=Path, required=True)
@@ -132,6 +145,8 @@ def main(argv: list[str] | None = None) -> int:
             return 1 if damage else 0  # as airship-replay: done, but only up to the damage
         if args.command == "campaign":
             return _campaign(args)
+        if args.command == "split":
+            return _split(args)
         if args.command == "check-bounds":
             from airship_fc.check_bounds import main_check  # here: it flies simulations, the others need not
 
@@ -156,6 +171,30 @@ def _load(args):
     return scenario
 
 
+def _split(args) -> int:
+    """``airship-fc split``: exit 0 when the flight as it is holds its schedule, 1 when not."""
+    from airship_fc.analysis.metrics import json_safe
+    from airship_fc.campaign.execute import split_scenario  # here: it flies in a process pool
+
+    if args.workers is not None and args.workers < 1:
+        raise AirshipFcError(f"--workers must be >= 1, got {args.workers}")
+    got = split_scenario(args.scenario, args.controller, args.duration, args.workers)
+    print(f"{'flight':24s} {'max |e|/schedule':>17s}  {'first left on':14s} held")
+    for v, r in got["runs"].items():
+        err = r.get("schedule_max_normalized_error")
+        outcome = ("failed: " + r["failed"] if "failed" in r else
+                   "crashed: " + r["crashed"].strip().splitlines()[-1] if "crashed" in r else
+                   "yes" if got["held"][v] else "no")
+        print(f"{v:24s} {'—' if err is None else format(err, '.3f'):>17s}  {str(r.get('violation_axis') or '—'):14s} "
+              f"{outcome}")
+    print("cause: " + ("none (the flight holds its schedule)" if got["cause"] is None else got["cause"]))
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "split.json").write_text(json.dumps(json_safe(got), indent=1) + "\n")
+        print(f"wrote {args.out / 'split.json'}")
+    return 0 if got["held"]["as_flown"] else 1
+
+
 def _campaign(args) -> int:
     from airship_fc.campaign import run_campaign  # here: pyarrow and tomli-w load only for campaigns
 
@@ -163,8 +202,10 @@ def _campaign(args) -> int:
         v = getattr(args, name)
         if v is not None and v < 1:
             raise AirshipFcError(f"--{name} must be >= 1, got {v}")
+    if args.split < 0:
+        raise AirshipFcError(f"--split must be >= 0, got {args.split}")
     doc = run_campaign(args.spec, args.out, args.runs, args.workers, args.scheduler, args.batch, args.quiet,
-                       args.report_only)
+                       args.report_only, split=args.split)
     print(f"wrote {args.out / 'results.parquet'}, {args.out / 'campaign.json'} and {args.out / 'report.md'}: "
           f"{doc['runs_stored']} runs, {doc['failed']} failed, {doc['crashed']} crashed, aggregate real-time factor "
           f"{doc['aggregate_realtime_factor'] or 0:.0f}")

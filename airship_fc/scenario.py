@@ -30,6 +30,7 @@ from airship_fc.core.limits import WrenchLimits
 from airship_fc.core.model import AirshipParams
 from airship_fc.core.observers import OBSERVERS
 from airship_fc.core.reference import RoseTrajectory, SplineTrajectory, Trajectory
+from airship_fc.core.weathervane import Weathervane
 from airship_fc.errors import ConfigError, ParameterError, ScenarioError
 from airship_fc.files import read_text, read_toml
 from airship_fc.sim.actuated_plant import make_faults
@@ -46,7 +47,7 @@ _SECTIONS = {
     "initial": {"position_ned_m", "attitude_rad", "velocity_frd_m_s", "rates_frd_rad_s"},
     "bounds": {"initial", "final", "decay_rate_per_s"},
     "disturbance": None,  # checked by sitl.disturbance
-    "controller": {"law", "observer"},
+    "controller": {"law", "observer", "weathervane"},
     "gains": {"ftss", "ft", "sm", "pid", "observer"},
     "model": {"params", "truth_params", "truth_scale"},
     "limits": None,  # checked by WrenchLimits.from_table
@@ -88,6 +89,7 @@ class Scenario:
     truth_actuators: ActuatorSet | None = None
     faults: tuple = ()
     governor: BoundGovernor | None = None
+    weathervane: Weathervane | None = None
     source: str | None = None
 
     @property
@@ -312,6 +314,7 @@ def scenario_from_dict(doc: dict, base_dir: Path | None = None, source: str | No
         truth_actuators=acts[1] if acts else None,
         faults=make_faults(act.get("fault"), acts[1] if acts else None) if enabled else (),
         governor=_governor(act) if enabled else None,
+        weathervane=_weathervane(ctrl.get("weathervane")),
         source=source,
     )
     validate_scenario(scenario)
@@ -335,6 +338,17 @@ def _governor(table: dict) -> BoundGovernor | None:
         number(table.get("governor_time_constant_s", 2.0), "actuators.governor_time_constant_s", gt=0,
                error=ScenarioError),
         number(table.get("governor_threshold", 0.5), "actuators.governor_threshold", ge=0, lt=1, error=ScenarioError))
+
+
+def _weathervane(table) -> Weathervane | None:
+    """``[controller.weathervane]``: present, the heading follows the estimated relative wind
+    (core/weathervane.py); absent, the reference's heading is flown."""
+    if table is None:
+        return None
+    try:
+        return from_table(Weathervane, table, "controller.weathervane")
+    except ConfigError as exc:
+        raise ScenarioError(exc.message, key=exc.key) from None
 
 
 def _estimator(table) -> EstimatorSpec:

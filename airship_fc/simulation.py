@@ -218,7 +218,8 @@ def _meta(flight: Flight, n: int, wall: float, engine: str, events) -> dict:
                              "produced": dict(flight.suite.produced)}
     if flight.vehicle is not None:
         act, gov, veh = flight.controller.actuation, flight.controller.governor, flight.vehicle
-        meta["actuators"] = {"commands": list(veh.actuators.command_names),
+        lo, hi = veh.actuators.command_limits()
+        meta["actuators"] = {"commands": list(veh.actuators.command_names), "limits": [lo.tolist(), hi.tolist()],
                              "faults": [[round(t, 6), text] for t, text in veh.fault_log],
                              "events": [[t, text] for t, text in events], "failed": dict(act.failed),
                              "allocation_calls": act.periods, "bound_time_held_s": 0.0 if gov is None else gov.held_s,

@@ -5,7 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from airship_fc.analysis.metrics import body_velocity_error, compute_metrics, convergence_times, schedule_varpi
+from airship_fc.analysis.metrics import (
+    body_velocity_error,
+    compute_metrics,
+    convergence_times,
+    schedule_metrics,
+    schedule_varpi,
+)
 from airship_fc.core.kinematics import rot_gamma, rot_zeta
 from airship_fc.simulation import SimulationResult
 
@@ -79,6 +85,32 @@ def test_the_schedule_judges_against_the_prescribed_bound_not_the_one_flown():
     assert m["schedule_max_normalized_error"] == pytest.approx(0.6 / (0.5 + 2.5 * math.exp(-14.99)))
     w = schedule_varpi(r.t, r.meta["schedule"])
     assert np.isnan(w[:500]).all() and w[500, 0] == pytest.approx(3.0)
+
+
+def test_the_schedule_says_which_axis_left_it_when_and_what_was_happening_then():
+    """Per axis the worst |e_i|/ϖ_i and its first violation; at the first violation of any
+    axis: which axis, the share of the 10 s before it in which the allocation was short, the
+    estimate's error on that axis then (estimate − truth) and its share of the bound."""
+    t = np.arange(3000) * 0.01  # 30 s
+    schedule = {"start_s": 0.0, "initial": [10.0] * 6, "final": [10.0] * 6, "decay_rate_per_s": [1.0] * 6}
+    e1 = np.zeros((t.size, 6))
+    e1[:, 4] = 4.0  # pitch: 0.4 of its bound throughout, never past it
+    e1[2000:, 1] = 12.0  # east: past its bound from 20 s
+    e1[2500:, 5] = 11.0  # yaw: from 25 s
+    unmet = np.zeros(t.size, bool)
+    unmet[1500:2000] = True  # short in 15-20 s: half of the 10 s before 20 s
+    est = np.zeros((t.size, 6))
+    est[:, 1] = -3.0
+    m = schedule_metrics(t, e1, schedule, unmet, est)
+    assert m["schedule_axis_max_normalized_error"] == pytest.approx([0.0, 1.2, 0.0, 0.0, 0.4, 1.1])
+    assert m["schedule_axis_first_violation_s"] == [None, pytest.approx(20.0), None, None, None, pytest.approx(25.0)]
+    assert m["schedule_worst_axis"] == "east"
+    v = m["schedule_violation"]
+    assert v["axis"] == "east" and v["time_s"] == pytest.approx(20.0) and v["normalized_error"] == pytest.approx(1.2)
+    assert v["allocation_short_fraction"] == pytest.approx(0.5, abs=0.002)
+    assert v["estimate_error"] == -3.0 and v["estimate_error_bound_fraction"] == pytest.approx(0.3)
+    held = schedule_metrics(t, np.minimum(e1, 9.0), schedule, unmet, est)
+    assert held["schedule_violation"] is None and held["schedule_axis_first_violation_s"] == [None] * 6
 
 
 def test_body_velocity_error_is_zero_on_the_reference(rng):

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from airship_fc.analysis.actuator_health import actuator_health
 from airship_fc.core.bounds import PrescribedBound
 from airship_fc.core.kinematics import rot_gamma_inv, rot_zeta
 
@@ -103,17 +104,47 @@ def schedule_varpi(t: np.ndarray, schedule: dict) -> np.ndarray:
     return w
 
 
-def schedule_metrics(t: np.ndarray, e1: np.ndarray, schedule: dict) -> dict:
+#: the window before a schedule violation its context is judged over (s)
+CONTEXT_S = 10.0
+
+
+def schedule_metrics(t: np.ndarray, e1: np.ndarray, schedule: dict, unmet=None, est_err=None) -> dict:
     """The error ``e1`` (n, 6) against the schedule (:func:`schedule_varpi`), from its start:
-    the largest |e_i|/ϖ_i, the samples at or past 1, the first time one is."""
+    the largest |e_i|/ϖ_i, the samples at or past 1, the first time one is; per component the
+    largest |e_i|/ϖ_i and its first violation; and, at the first violation, its context
+    (``schedule_violation``: the component, the share of the :data:`CONTEXT_S` before it in which
+    the allocation was short, given ``unmet`` (n,), and the estimate's error on that component
+    then, given ``est_err`` (n, 6) estimate − truth)."""
     w = schedule_varpi(t, schedule)
     on = np.isfinite(w).all(axis=1)
     norm = np.abs(e1[on]) / w[on]
     if norm.shape[0] == 0:
-        return {"schedule_max_normalized_error": None, "schedule_violations": None, "schedule_first_violation_s": None}
-    bad = (norm >= 1.0).any(axis=1)
-    return {"schedule_max_normalized_error": float(norm.max()), "schedule_violations": int(np.count_nonzero(bad)),
-            "schedule_first_violation_s": float(t[on][bad][0]) if bad.any() else None}
+        return {"schedule_max_normalized_error": None, "schedule_violations": None, "schedule_first_violation_s": None,
+                "schedule_axis_max_normalized_error": None, "schedule_axis_first_violation_s": None,
+                "schedule_worst_axis": None, "schedule_violation": None}
+    tt = t[on]
+    bad_axis = norm >= 1.0
+    bad = bad_axis.any(axis=1)
+    first = [float(tt[np.argmax(bad_axis[:, i])]) if bad_axis[:, i].any() else None for i in range(6)]
+    out = {"schedule_max_normalized_error": float(norm.max()), "schedule_violations": int(np.count_nonzero(bad)),
+           "schedule_first_violation_s": float(tt[bad][0]) if bad.any() else None,
+           "schedule_axis_max_normalized_error": [float(v) for v in norm.max(axis=0)],
+           "schedule_axis_first_violation_s": first,
+           "schedule_worst_axis": COMPONENTS[int(np.argmax(norm.max(axis=0)))], "schedule_violation": None}
+    if bad.any():
+        k = int(np.argmax(bad))
+        axis = int(np.argmax(norm[k]))
+        ctx = {"time_s": float(tt[k]), "axis": COMPONENTS[axis], "normalized_error": float(norm[k, axis])}
+        before = (tt > tt[k] - CONTEXT_S) & (tt <= tt[k])
+        if unmet is not None:
+            ctx["allocation_short_fraction"] = float(np.mean(np.asarray(unmet)[on][before]))
+        if est_err is not None:
+            err = np.asarray(est_err)[on]
+            ctx["estimate_error"] = float(err[k, axis]) if np.isfinite(err[k, axis]) else None
+            ctx["estimate_error_bound_fraction"] = (float(abs(err[k, axis]) / w[on][k, axis])
+                                                    if np.isfinite(err[k, axis]) else None)
+        out["schedule_violation"] = ctx
+    return out
 
 
 def estimator_errors(r) -> np.ndarray:
@@ -141,7 +172,9 @@ def compute_metrics(r) -> dict:
         "duration_s": duration,
         "judged_against": "truth",
         **truth,
-        **({} if r.meta.get("schedule") is None else schedule_metrics(r.t, r.e1_true, r.meta["schedule"])),
+        **({} if r.meta.get("schedule") is None else
+           schedule_metrics(r.t, r.e1_true, r.meta["schedule"], getattr(r, "unmet", None),
+                            None if getattr(r, "y_est", None) is None else estimator_errors(r)[:, :6])),
         "law_reported_violations": int(np.count_nonzero(r.violation)),
         "estimation_error_rms": est_rms,
         "estimation_error_relative": [
@@ -159,6 +192,9 @@ def compute_metrics(r) -> dict:
         out["electric_energy_j"] = float(np.sum(r.power_w) * dt)
         out["control_abs_integral"] = [float(v) for v in np.sum(np.abs(r.wrench), axis=0) * dt]
         out["actuators"] = r.meta.get("actuators")
+        act = r.meta.get("actuators") or {}
+        out["actuator_health"] = actuator_health(r.t, r.commands, r.positions, r.power_w, act.get("commands", []),
+                                                 act.get("limits"))
     if getattr(r, "y_est", None) is not None:
         view = _tracking(r.t, r.e1, r.varpi)
         view.pop("after")

@@ -7,10 +7,11 @@ import logging
 import time
 from pathlib import Path
 
-from airship_fc.campaign.execute import execute
+from airship_fc.campaign.execute import execute, execute_split
 from airship_fc.campaign.report import (
     RESULTS,
     campaign_json,
+    split_summary,
     summarize,
     table_rows,
     write_figures,
@@ -26,11 +27,12 @@ log = logging.getLogger(__name__)
 
 def run_campaign(spec_path, out: Path, runs: int | None = None, workers: int | None = None,
                  scheduler: str | None = None, batch: int = 1, quiet: bool = False, report_only: bool = False,
-                 label: str | None = None) -> dict:
+                 label: str | None = None, split: int = 0) -> dict:
     """Fly (or continue) the campaign of ``spec_path`` into ``out`` and write its results;
     returns campaign.json's document. ``report_only``: fly nothing, write the results of the
     runs stored (also when another version of the flight code flew them); ``label``: the folder
-    the report's re-fly commands name (default ``out``)."""
+    the report's re-fly commands name (default ``out``); ``split``: the cause split of each
+    law's ``split`` worst runs (campaign/split.py; with ``report_only`` the variants stored)."""
     try:
         import pyarrow  # noqa: F401 - before any flight, not after hours of them
     except ImportError:
@@ -42,8 +44,9 @@ def run_campaign(spec_path, out: Path, runs: int | None = None, workers: int | N
     table = table_rows(spec, rows)
     write_parquet(table, out / RESULTS)
     summary = summarize(table, spec.laws)
+    split_rows = execute_split(spec, out, table, split, workers, scheduler, quiet, fly=not report_only) if split else []
     figures = write_figures(spec, table, out)
-    doc = campaign_json(spec, table, found, summary, out)
+    doc = campaign_json(spec, table, found, summary, out, split_summary(table, split_rows))
     write_report(spec, table, summary, doc, out, label or str(out), figures)
     log.info("%d of %d runs in %s (results and figures in %.1f s)", doc["runs_stored"], doc["runs_planned"], out,
              time.perf_counter() - t0)

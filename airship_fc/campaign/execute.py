@@ -22,7 +22,10 @@ import tomli_w
 
 from airship_fc.campaign.fly import fly_batch
 from airship_fc.campaign.journal import append, flight_code_sha256, read_journal
-from airship_fc.campaign.spec import CampaignSpec, Run
+from airship_fc.campaign.spec import CampaignSpec, Run, resolve_files
+from airship_fc.campaign.split import SEP, VARIANTS, attribute, split_ids, variant_document
+from airship_fc.files import read_toml
+from airship_fc.scenario import scenario_from_dict
 from airship_fc.errors import AirshipFcError
 from airship_fc.progress import Progress
 
@@ -158,3 +161,72 @@ def _dask(batches, address: str):
         for f in dask_completed(futures):
             yield f.result()
             f.release()
+
+
+SPLIT_JOURNAL = "split.jsonl"
+
+
+def split_candidates(rows: list[dict], laws, n: int) -> list[dict]:
+    """Per law, its ``n`` runs that left the schedule by the most (failed and crashed runs are
+    not split: they did not fly to the end)."""
+    out = []
+    for law in laws:
+        left = [r for r in rows if r["law"] == law and "failed" not in r and "crashed" not in r
+                and not r.get("schedule_held") and r.get("schedule_max_normalized_error") is not None]
+        out += sorted(left, key=lambda r: r["schedule_max_normalized_error"], reverse=True)[:n]
+    return out
+
+
+def execute_split(spec: CampaignSpec, out: Path, rows: list[dict], n: int, workers: int | None = None,
+                  scheduler: str | None = None, quiet: bool = False, fly: bool = True) -> list[dict]:
+    """The cause split (campaign/split.py) of each law's ``n`` worst runs: their variants flown
+    (those not yet in ``out/split.jsonl``; none when not ``fly``) and every stored variant row
+    of those runs returned."""
+    chosen = split_candidates(rows, spec.laws, n)
+    plan = {r.id: r for r in spec.plan()}
+    path = out / SPLIT_JOURNAL
+    stored = []
+    if path.exists() and path.stat().st_size:
+        lines, _ = read_journal(path, header(spec), "campaign split", 
+                                 lambda h, m: h == m or (not fly and h.get("campaign") == m["campaign"]))
+        stored = [line for line in lines if "id" in line]
+    have = {r["id"] for r in stored}
+    todo = [(vid, variant_document(spec.document(plan[r["id"]]), vid.split(SEP)[1]))
+            for r in chosen for vid in split_ids(r["id"]) if vid not in have]
+    if fly and todo:
+        bar = Progress(f"cause split of {len(chosen)} runs", len(todo), unit="run", disable=quiet, unit_scale=False)
+        done = 0
+        with open(path, "a") as fh:
+            if fh.tell() == 0:
+                append(fh, header(spec))
+            batches = [[job] for job in todo]
+            for _, result in (_dask(batches, scheduler) if scheduler else _local(batches, workers)):
+                for row in result:
+                    append(fh, row)
+                    stored.append(row)
+                    done += 1
+                bar(done)
+        bar.close()
+    wanted = {vid for r in chosen for vid in split_ids(r["id"])}
+    return [r for r in stored if r["id"] in wanted]
+
+
+def split_scenario(path: Path, law: str | None, duration_s: float | None, workers: int | None = None) -> dict:
+    """``airship-fc split``: the scenario at ``path`` flown as it is (``as_flown``) and in each
+    variant of the cause split, on local processes. Returns {"scenario", "runs": flight ->
+    its row, "held": flight -> held the schedule (None: failed or crashed), "cause": None when
+    the flight as it is holds, else :func:`~airship_fc.campaign.split.attribute`'s}."""
+    doc = resolve_files(read_toml(path, AirshipFcError, "scenario"), path.parent)
+    if law is not None:
+        doc.setdefault("controller", {})["law"] = law
+    if duration_s is not None:
+        doc.setdefault("scenario", {})["duration_s"] = duration_s
+    scenario_from_dict(doc, source=str(path))  # a wrong scenario refused here, once, not in five workers
+    jobs = [("as_flown", doc)] + [(v, variant_document(doc, v)) for v in VARIANTS]
+    rows = {}
+    for _, result in _local([[job] for job in jobs], workers):
+        for row in result:
+            rows[row["id"]] = row
+    rows = {v: rows[v] for v, _ in jobs}
+    held = {v: (None if "failed" in r or "crashed" in r else bool(r.get("schedule_held"))) for v, r in rows.items()}
+    return {"scenario": str(path), "runs": rows, "held": held, "cause": None if held["as_flown"] else attribute(held)}

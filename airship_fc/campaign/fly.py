@@ -20,9 +20,12 @@ from airship_fc.simulation import simulate
 #: the metrics a row keeps (docs/metrics.md); vectors are per axis n, e, d, roll, pitch, yaw
 #: (errors) or Fx..Mz (wrenches)
 SCALARS = ("schedule_max_normalized_error", "schedule_violations", "schedule_first_violation_s",
-           "max_normalized_error", "bound_violations", "convergence_spread", "settle_spread",
+           "schedule_worst_axis", "max_normalized_error", "bound_violations", "convergence_spread", "settle_spread",
            "electric_energy_j", "saturation_fraction", "duration_s")
-VECTORS = ("error_rms", "control_rms", "control_increment_rms")
+VECTORS = ("error_rms", "control_rms", "control_increment_rms", "schedule_axis_max_normalized_error")
+#: the actuator-health metrics a row keeps (docs/metrics.md "Actuator health")
+HEALTH = ("fin_rate_rms_rad_s", "fin_command_rate_rms_rad_s", "tilt_travel_mean_rad_per_h", "fins_at_limit_fraction",
+          "power_mean_w", "power_peak_w")
 
 
 def fly(run_id: str, doc: dict) -> dict:
@@ -40,6 +43,12 @@ def fly(run_id: str, doc: dict) -> dict:
     row.update({k: m.get(k) for k in SCALARS})
     row.update({k: m.get(k) for k in VECTORS})
     row["schedule_held"] = m.get("schedule_violations") == 0
+    v = m.get("schedule_violation") or {}  # the first violation: which axis, was the allocation short, the estimate
+    row["violation_axis"], row["violation_time_s"] = v.get("axis"), v.get("time_s")
+    row["violation_allocation_short"] = v.get("allocation_short_fraction")
+    row["violation_estimate_error_bound_fraction"] = v.get("estimate_error_bound_fraction")
+    health = m.get("actuator_health") or {}
+    row.update({k: health.get(k) for k in HEALTH})
     row["estimator_error_rms"] = m.get("estimator_error_rms")  # y then x, 12 (None with exact state)
     row["estimate_max_normalized_error"] = (m.get("estimate") or {}).get("max_normalized_error")
     act = m.get("actuators") or {}

@@ -19,7 +19,7 @@ from airship_fc.errors import AirshipFcError
 
 #: the sources a flight's numbers depend on: a journal continues only if they are what it began with
 FLIGHT_SOURCES = ("core", "sim", "data", "simulation.py", "build.py", "compiled.py", "scenario.py", "validate.py",
-                  "files.py", "airframe.py", "analysis/metrics.py", "campaign/fly.py")
+                  "files.py", "airframe.py", "analysis/metrics.py", "analysis/actuator_health.py", "campaign/fly.py")
 
 
 def flight_code_sha256() -> str:

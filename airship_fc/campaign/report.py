@@ -12,8 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
+from airship_fc.analysis.metrics import COMPONENTS as AXES
 from airship_fc.analysis.metrics import json_safe
+from airship_fc.campaign.fly import HEALTH
 from airship_fc.campaign.spec import CampaignSpec
+from airship_fc.campaign.split import SEP, VARIANTS, attribute
 
 RESULTS = "results.parquet"
 FIGURES = ("distributions.png", "violation_vs_parameters.png")
@@ -52,6 +55,10 @@ def _values(rows, key):
     return np.array([r[key] for r in rows if r.get(key) is not None], dtype=float)
 
 
+def _median(v: np.ndarray) -> float | None:
+    return float(np.median(v)) if v.size else None
+
+
 def _quantiles(v: np.ndarray) -> dict:
     return {q: (float(np.percentile(v, p)) if v.size else None)
             for q, p in (("min", 0), ("median", 50), ("p90", 90), ("max", 100))}
@@ -66,6 +73,7 @@ def summarize(rows: list[dict], laws) -> dict:
         ok = [r for r in mine if "failed" not in r and "crashed" not in r]
         held = sum(bool(r.get("schedule_held")) for r in ok)
         energy = _values(ok, "electric_energy_j")
+        left = [r for r in ok if r.get("violation_axis")]
         out[law] = {
             "runs": len(mine), "failed": sum("failed" in r for r in mine), "crashed": sum("crashed" in r for r in mine),
             "schedule_held_fraction": held / len(mine) if mine else None,
@@ -75,10 +83,46 @@ def summarize(rows: list[dict], laws) -> dict:
             "settle_spread": _quantiles(_values(ok, "settle_spread")),
             "unsettled": sum(r.get("settle_spread") is None for r in ok),
             "electric_energy_mj_median": float(np.median(energy)) / 1e6 if energy.size else None,
+            "electric_energy_mj_mean": float(np.mean(energy)) / 1e6 if energy.size else None,
+            # where the runs that left the schedule left it first, and whether the allocation was short then
+            "first_violation_axis": {a: sum(r["violation_axis"] == a for r in left) for a in AXES
+                                     if any(r["violation_axis"] == a for r in left)},
+            "violation_allocation_short_median": _median(_values(left, "violation_allocation_short")),
+            "saturation_fraction_median": _median(_values(ok, "saturation_fraction")),
+            **{f"{k}_median": _median(_values(ok, k)) for k in HEALTH},
             "control_rms_median": (np.median(np.array([r["control_rms"] for r in ok]), axis=0).tolist()
                                    if ok else None),
         }
     return out
+
+
+def split_summary(rows: list[dict], split_rows: list[dict]) -> dict | None:
+    """The cause split (campaign/split.py) of the runs whose variants were flown: per run, each
+    variant's max normalized truth error against the schedule and whether it held, and the
+    cause attributed; per law, how often each cause was."""
+    if not split_rows:
+        return None
+    by_run: dict = {}
+    for r in split_rows:
+        run_id, variant = r["id"].split(SEP)
+        by_run.setdefault(run_id, {})[variant] = r
+    runs = []
+    for r in rows:
+        if r["id"] not in by_run:
+            continue
+        got = by_run[r["id"]]
+        held = {v: (None if v not in got or "failed" in got[v] or "crashed" in got[v] else bool(got[v].get("schedule_held")))
+                for v in VARIANTS}
+        runs.append({"id": r["id"], "law": r["law"], "max_normalized_error": r.get("schedule_max_normalized_error"),
+                     "axis": r.get("violation_axis"),
+                     "variants": {v: (None if v not in got else got[v].get("schedule_max_normalized_error"))
+                                  for v in VARIANTS},
+                     "held": held, "cause": attribute(held)})
+    tally: dict = {}
+    for run in runs:
+        causes = tally.setdefault(run["law"], {})
+        causes[run["cause"]] = causes.get(run["cause"], 0) + 1
+    return {"runs": runs, "causes": tally}
 
 
 def varied_components(spec: CampaignSpec, rows: list[dict]) -> list[tuple[str, str, int | None]]:
@@ -114,7 +158,8 @@ def worst(rows: list[dict], n: int = 10) -> list[dict]:
     return sorted(rows, key=badness, reverse=True)[:n]
 
 
-def campaign_json(spec: CampaignSpec, rows: list[dict], found: dict, summary: dict, out: Path) -> dict:
+def campaign_json(spec: CampaignSpec, rows: list[dict], found: dict, summary: dict, out: Path,
+                  split: dict | None = None) -> dict:
     sessions = found["sessions"]
     sim = sum(s["simulated_s"] for s in sessions)
     wall = sum(s["wall_s"] for s in sessions)
@@ -131,6 +176,7 @@ def campaign_json(spec: CampaignSpec, rows: list[dict], found: dict, summary: di
         "journal": {"torn_lines_dropped": found["torn"], "duplicates_dropped": found["duplicates"],
                     "stored_outside_plan": found["stored_outside_plan"]},
         "summary": summary,
+        "cause_split": split,
     }
     (out / "campaign.json").write_text(json.dumps(json_safe(doc), indent=1) + "\n")
     return doc
@@ -170,6 +216,17 @@ def write_report(spec: CampaignSpec, rows: list[dict], summary: dict, doc: dict,
         lambda s: f"{fmt(s['convergence_time_s']['median'], '.0f')} ({s['unconverged']})")
     row("settle spread, median (runs unsettled)", lambda s: f"{fmt(s['settle_spread']['median'])} ({s['unsettled']})")
     row("electric energy MJ, median", lambda s: fmt(s["electric_energy_mj_median"], ".1f"))
+    row("left the schedule first on (runs)",
+        lambda s: ", ".join(f"{a} {n}" for a, n in s["first_violation_axis"].items()) or "—")
+    row("allocation short in the 10 s before, median", lambda s: _pct(s["violation_allocation_short_median"]))
+    row("allocation short, periods, median", lambda s: _pct(s["saturation_fraction_median"]))
+    row("fin rate RMS rad/s, median (commands)",
+        lambda s: f"{fmt(s['fin_rate_rms_rad_s_median'])} ({fmt(s['fin_command_rate_rms_rad_s_median'], '.2f')})")
+    row("tilt travel rad/h, median", lambda s: fmt(s["tilt_travel_mean_rad_per_h_median"], ".0f"))
+    row("fins at a limit, median", lambda s: _pct(s["fins_at_limit_fraction_median"]))
+    row("electric power kW, median of mean / of peak",
+        lambda s: ("—" if s["power_mean_w_median"] is None else
+                   f"{s['power_mean_w_median'] / 1e3:.1f} / {s['power_peak_w_median'] / 1e3:.1f}"))
     lines += ["", "## Worst runs", "",
               "Failed and crashed runs first, then by the largest normalized truth error against the schedule. "
               "Each re-flies alone with its command.", "",
@@ -181,6 +238,23 @@ def write_report(spec: CampaignSpec, rows: list[dict], summary: dict, doc: dict,
         lines.append(f"| {r['id']} | {r['law']} | {fmt(r.get('schedule_max_normalized_error'))} | {outcome} | "
                      f"`airship-fc simulate --scenario {out_label}/runs/{r['id']}.toml --out {out_label}/refly/{r['id']}`"
                      " |")
+    split = doc.get("cause_split")
+    if split:
+        lines += ["", "## Cause split", "",
+                  "Each law's worst runs that left the schedule, flown again with one cause taken away at a time "
+                  "(docs/campaigns.md, \"Cause split\"): the max normalized truth error against the schedule of "
+                  "each variant (bold: held), and the cause whose removal alone makes the run hold.", ""]
+        for law, causes in split["causes"].items():
+            lines.append(f"- {law.upper()}: " + ", ".join(f"{c} {n}" for c, n in sorted(causes.items(),
+                                                                                      key=lambda kv: -kv[1])))
+        lines += ["", "| run | law | as flown (axis) | " + " | ".join(v.replace("_", " ") for v in VARIANTS)
+                  + " | cause |", "|---|---|---|" + "---|" * len(VARIANTS) + "---|"]
+        for run in split["runs"]:
+            cells = [("—" if run["variants"][v] is None else
+                      (f"**{run['variants'][v]:.2f}**" if run["held"][v] else f"{run['variants'][v]:.2f}"))
+                     for v in VARIANTS]
+            lines.append(f"| {run['id']} | {run['law']} | {fmt(run['max_normalized_error'], '.2f')} ({run['axis']}) | "
+                         + " | ".join(cells) + f" | {run['cause']} |")
     rtf = doc["aggregate_realtime_factor"]
     lines += ["", f"Simulated {doc['simulated_s'] / 3600:.1f} h; aggregate real-time factor "
               f"{fmt(rtf, '.0f')} (simulated seconds / wall seconds of the sessions that flew them).", ""]
@@ -188,6 +262,10 @@ def write_report(spec: CampaignSpec, rows: list[dict], summary: dict, doc: dict,
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path
+
+
+def _pct(v) -> str:
+    return "—" if v is None else f"{100 * v:.0f} %"
 
 
 def _listed(args):
