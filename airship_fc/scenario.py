@@ -54,7 +54,7 @@ _SECTIONS = {
     "wind": None,  # checked by sim.wind.make_wind
     "sensors": None,  # checked by sim.sensors.make_sensors
     "estimator": None,  # checked by core.estimator.EstimatorSpec
-    "actuators": {"enabled", "fault", "bound_governor", "governor_time_constant_s", "governor_threshold"},
+    "actuators": {"enabled", "fault", "bound_governor", "governor_time_constant_s", "governor_threshold", "smoothing"},
 }
 _TRAJECTORY_KEYS = {
     "rose": {"amplitude_m", "omega1_rad_s", "omega2_rad_s", "altitude0_m", "climb_rate_m_s"},
@@ -90,6 +90,7 @@ class Scenario:
     faults: tuple = ()
     governor: BoundGovernor | None = None
     weathervane: Weathervane | None = None
+    allocation_smoothing: tuple = (0.0, 0.0)
     source: str | None = None
 
     @property
@@ -315,6 +316,9 @@ def scenario_from_dict(doc: dict, base_dir: Path | None = None, source: str | No
         faults=make_faults(act.get("fault"), acts[1] if acts else None) if enabled else (),
         governor=_governor(act) if enabled else None,
         weathervane=_weathervane(ctrl.get("weathervane")),
+        allocation_smoothing=tuple(numbers(act.get("smoothing", [0.0, 0.0]), "actuators.smoothing", 2, ge=0, le=100,
+                                           error=ScenarioError,
+                                           expected="2 numbers >= 0: the propellers' and the fins' smoothing")),
         source=source,
     )
     validate_scenario(scenario)

@@ -83,7 +83,8 @@ class SimVehicle:
         self.substeps = scenario.substeps
         self.plant = build_plant(scenario)
         self.vehicle = build_actuated_plant(scenario, self.plant)  # None: the airship takes a wrench
-        self.onboard = None if self.vehicle is None else Actuation(scenario.actuators, self.dt)
+        self.onboard = None if self.vehicle is None else Actuation(scenario.actuators, self.dt,
+                                                                  smoothing=scenario.allocation_smoothing)
         self.commands = None if self.vehicle is None else np.zeros(self.vehicle.actuators.n_commands)
         self.command_source = "wrench"  # or "actuators": what the last setpoint was
         self.lockstep = lockstep

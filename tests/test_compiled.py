@@ -262,7 +262,7 @@ def test_the_actuator_and_allocation_equations_compiled_alone_equal_the_readable
 
     s = load_scenario(default_scenario_path().parent / "stratosphere_wind.toml")
     acts = s.actuators
-    alloc = Allocator(acts)
+    allocs = (Allocator(acts), Allocator(acts, smoothing=(0.1, 1.0)))  # the plain and the smoothed allocation
     fns = {f: compiled.jit(f) for f in (allocate_wrench, solve_box_qp, actuator_step, actuator_wrench,
                                         commands_from_virtual_inputs, virtual_inputs, gram, solve_compiled)}
     rng = np.random.default_rng(11)
@@ -272,8 +272,9 @@ def test_the_actuator_and_allocation_equations_compiled_alone_equal_the_readable
     for k in range(300):
         tau = rng.normal(0.0, 1.0, 6) * acts.authority(8.0) * rng.uniform(0.1, 1.5)
         va = float(rng.uniform(0.0, 12.0))
+        alloc = allocs[k % 2]
         r = alloc.record
-        args = (tau, alloc.effectiveness(va), r.scale, r.lo, r.hi, r.axis_weights, r.damping, r.tolerance, True,
+        args = (tau, alloc.effectiveness(va), r.scale, r.lo, r.hi, r.axis_weights, r.damping, r.smoothing, r.tolerance, True,
                 r.tilt_every, r.layout, r.prop_vi, r.prop_ci, r.thrust_lo, r.thrust_hi, r.fin_v, r.fin_c, pos, *state)
         ref, got = allocate_wrench(*args), fns[allocate_wrench](*args)
         for a, b in zip(ref, got):
@@ -289,8 +290,9 @@ def test_the_actuator_and_allocation_equations_compiled_alone_equal_the_readable
         props, fins = acts.unit_columns()
         np.testing.assert_array_equal(actuator_wrench(props, fins, v, 3.2), fns[actuator_wrench](props, fins, v, 3.2))
         u = rng.normal(0.0, 1.0, len(pos)) * r.scale
-        np.testing.assert_array_equal(commands_from_virtual_inputs(u, *acts.layout),
-                                      fns[commands_from_virtual_inputs](u, *acts.layout))
+        for now in (np.zeros(0), pos):  # without and with the present tilts (the smoothed allocation's)
+            np.testing.assert_array_equal(commands_from_virtual_inputs(u, *acts.layout, now),
+                                          fns[commands_from_virtual_inputs](u, *acts.layout, now))
         A, b = rng.normal(size=(9, 9)) + 9 * np.eye(9), rng.normal(size=9)
         np.testing.assert_array_equal(solve(A, b), fns[solve_compiled](A, b))
         np.testing.assert_array_equal(gram(A[:6]), fns[gram](A[:6]))

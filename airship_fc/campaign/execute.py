@@ -24,10 +24,10 @@ from airship_fc.campaign.fly import fly_batch
 from airship_fc.campaign.journal import append, flight_code_sha256, read_journal
 from airship_fc.campaign.spec import CampaignSpec, Run, resolve_files
 from airship_fc.campaign.split import SEP, VARIANTS, attribute, split_ids, variant_document
-from airship_fc.files import read_toml
-from airship_fc.scenario import scenario_from_dict
 from airship_fc.errors import AirshipFcError
+from airship_fc.files import read_toml
 from airship_fc.progress import Progress
+from airship_fc.scenario import scenario_from_dict
 
 JOURNAL = "rows.jsonl"
 log = logging.getLogger(__name__)

@@ -55,14 +55,47 @@ def thrust_and_tilt(a: float, b: float, lo: float, hi: float, tilt_max: float) -
     return (t2, lam2) if err2 < err1 else (t1, lam1)
 
 
-def commands_from_virtual_inputs(u, vectored, thrust_lo, thrust_hi, tilt_max, fin_max) -> np.ndarray:
+#: a vectored propeller asked for less than this share of its largest thrust keeps its tilt
+#: (the direction of a near-zero force is noise); and a tilt change of 1 rad costs as much as this
+#: share of its largest thrust of force error (between equally good forward and reversed choices)
+TILT_HOLD_FRACTION = 0.05
+
+
+def thrust_at_tilt(a: float, b: float, lo: float, hi: float, tilt_max: float, now: float) -> tuple[float, float]:
+    """:func:`thrust_and_tilt` with the present tilt ``now`` (rad): below
+    :data:`TILT_HOLD_FRACTION` of the largest thrust the tilt stays and the thrust is the force's
+    component along it; above, of the forward and the reversed choice the one whose force error
+    plus the tilt change's cost is least (a force along ±90° is met tilted up and forward, or
+    down and reversed: without the cost the choice flips with the sign of a small a, and the
+    swivel sweeps 180°)."""
+    big = max(abs(lo), abs(hi))
+    now = min(max(now, -tilt_max), tilt_max)
+    mag = math.sqrt(a * a + b * b)
+    if mag < TILT_HOLD_FRACTION * big:
+        return min(max(a * math.cos(now) + b * math.sin(now), lo), hi), now
+    kappa = (TILT_HOLD_FRACTION * big) ** 2
+    lam1 = min(max(math.atan2(b, a), -tilt_max), tilt_max)
+    t1 = min(max(mag, lo), hi)
+    c1 = (t1 * math.cos(lam1) - a) ** 2 + (t1 * math.sin(lam1) - b) ** 2 + kappa * (lam1 - now) ** 2
+    lam2 = min(max(math.atan2(-b, -a), -tilt_max), tilt_max)
+    t2 = min(max(-mag, lo), hi)
+    c2 = (t2 * math.cos(lam2) - a) ** 2 + (t2 * math.sin(lam2) - b) ** 2 + kappa * (lam2 - now) ** 2
+    return (t2, lam2) if c2 < c1 else (t1, lam1)
+
+
+def commands_from_virtual_inputs(u, vectored, thrust_lo, thrust_hi, tilt_max, fin_max, now) -> np.ndarray:
     """:meth:`ActuatorSet.commands_from_virtual` on the set's layout arrays: per propeller
-    ``vectored`` (0/1), its thrust range and tilt limit; per fin its deflection limit."""
+    ``vectored`` (0/1), its thrust range and tilt limit; per fin its deflection limit. With
+    ``now`` (the present positions, command order; empty: none) a tilt moves only as
+    :func:`thrust_at_tilt` lets it."""
     out = np.empty(len(u))
     i = 0
     for n in range(len(vectored)):
         if vectored[n]:
-            out[i], out[i + 1] = thrust_and_tilt(u[i], u[i + 1], thrust_lo[n], thrust_hi[n], tilt_max[n])
+            if now.shape[0] > 0:
+                out[i], out[i + 1] = thrust_at_tilt(u[i], u[i + 1], thrust_lo[n], thrust_hi[n], tilt_max[n], now[i + 1])
+            else:
+                out[i], out[i + 1] = thrust_and_tilt(u[i], u[i + 1], thrust_lo[n], thrust_hi[n], tilt_max[n])
             i += 2
         else:
             out[i] = min(max(u[i], thrust_lo[n]), thrust_hi[n])
@@ -348,7 +381,7 @@ class ActuatorSet:
         """Commands each actuator can take for virtual inputs ``u``: a vectored propeller's
         force (a, b) becomes the thrust and tilt within their ranges that come closest to it
         (forward or reversed thrust, never tilting past ±tilt_max); fins clamped."""
-        return commands_from_virtual_inputs(np.asarray(u, dtype=float), *self.layout)
+        return commands_from_virtual_inputs(np.asarray(u, dtype=float), *self.layout, np.zeros(0))
 
     def virtual_from_commands(self, c) -> np.ndarray:
         """The virtual inputs actuator positions ``c`` (thrust, tilt, deflection) amount to."""

@@ -98,23 +98,30 @@ def solve_box_qp(H: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, z
     return z, it
 
 
-def box_stage(B, lo, hi, scale, tau, w, damping, warm):
+def box_stage(B, lo, hi, scale, tau, w, damping, warm, smoothing=NO_START, near=NO_START):
     """The bounded weighted least squares of :class:`Allocator` on the effectiveness ``B``:
-    ``min ‖W (B u − τ)‖² + damping ‖u/s‖²`` over ``lo ≤ u ≤ hi``, solved in the scaled inputs
-    ``z = u/s`` from the warm start ``warm`` (scaled; empty: none); returns (z, iterations)."""
+    ``min ‖W (B u − τ)‖² + damping ‖u/s‖² + smoothing ‖(u − u_near)/s‖²`` over ``lo ≤ u ≤ hi``,
+    solved in the scaled inputs ``z = u/s`` from the warm start ``warm`` (scaled; empty: none);
+    ``near`` the scaled u_near (empty: no such term); returns (z, iterations)."""
     A = np.ascontiguousarray((w.reshape(-1, 1) * B) * scale.reshape(1, -1))  # one layout in both forms
     H = gram(A)
+    g = A.T @ (w * tau)
+    pulled = near.shape[0] == g.shape[0] and smoothing.shape[0] == g.shape[0]
     for i in range(H.shape[0]):
         H[i, i] += damping
-    g = A.T @ (w * tau)
+        if pulled:
+            H[i, i] += smoothing[i]
+            g[i] += smoothing[i] * near[i]
     return solve_box_qp(H, g, lo / scale, hi / scale, warm)
 
 
 def thrust_stage(B, tau, w, commands, positions, vectored, prop_vi, prop_ci, thrust_lo, thrust_hi, lo, hi, fin_v,
-                 fin_c, damping, warm):
+                 fin_c, damping, warm, smoothing=NO_START):
     """Stage 2 of :meth:`Allocator.allocate`: thrusts and fins along the present tilts (a
     vectored propeller's two columns combined at its tilt in ``positions``); writes the thrust
-    and fin commands into ``commands``; returns (the wrench they give, iterations, z)."""
+    and fin commands into ``commands``; returns (the wrench they give, iterations, z). With
+    ``smoothing`` (the box stage's, per virtual input) each thrust and fin is pulled toward its
+    previous command (the warm start)."""
     n_p = vectored.shape[0]
     n_f = B.shape[1] - fin_v
     B2 = np.empty((6, n_p + n_f))
@@ -129,7 +136,13 @@ def thrust_stage(B, tau, w, commands, positions, vectored, prop_vi, prop_ci, thr
     lo2 = np.concatenate((thrust_lo, lo[fin_v:]))
     hi2 = np.concatenate((thrust_hi, hi[fin_v:]))
     scale = np.maximum(np.maximum(np.abs(lo2), np.abs(hi2)), 1e-12)
-    z, it = box_stage(B2, lo2, hi2, scale, tau, w, damping, warm)
+    s2 = NO_START
+    if smoothing.shape[0] > 0:
+        s2 = np.empty(n_p + n_f)
+        for n in range(n_p):
+            s2[n] = smoothing[prop_vi[n]]
+        s2[n_p:] = smoothing[fin_v:]
+    z, it = box_stage(B2, lo2, hi2, scale, tau, w, damping, warm, s2, warm)
     v = z * scale
     for n in range(n_p):
         commands[prop_ci[n]] = v[n]
@@ -137,7 +150,7 @@ def thrust_stage(B, tau, w, commands, positions, vectored, prop_vi, prop_ci, thr
     return B2 @ v, it, z
 
 
-def allocate_wrench(tau, B, scale, lo, hi, axis_weights, damping, tolerance, staged, tilt_every, layout, prop_vi,
+def allocate_wrench(tau, B, scale, lo, hi, axis_weights, damping, smoothing, tolerance, staged, tilt_every, layout, prop_vi,
                     prop_ci, thrust_lo, thrust_hi, fin_v, fin_c, positions, z, z2, tilt_commands, since_tilt):
     """One :meth:`Allocator.allocate` on arrays: the effectiveness ``B`` at this airspeed, the
     allocator's bounds and settings, the set's ``layout`` (ActuatorSet.layout), its state
@@ -149,9 +162,11 @@ def allocate_wrench(tau, B, scale, lo, hi, axis_weights, damping, tolerance, sta
     it = 0
     u = NO_START
     if not staged or tilt_commands.shape[0] == 0 or since_tilt >= tilt_every:
-        z, it = box_stage(B, lo, hi, scale, tau, w, damping, z)
+        near = virtual_inputs(positions, layout[0]) / scale if staged and smoothing.shape[0] > 0 else NO_START
+        z, it = box_stage(B, lo, hi, scale, tau, w, damping, z, smoothing, near)
         u = z * scale
-        commands = commands_from_virtual_inputs(u, layout[0], layout[1], layout[2], layout[3], layout[4])
+        commands = commands_from_virtual_inputs(u, layout[0], layout[1], layout[2], layout[3], layout[4],
+                                                positions if smoothing.shape[0] > 0 else positions[:0])
         tilt_commands = commands.copy()
         since_tilt = 1
     else:  # the tilts' targets move slowly: the box stage every tilt_every periods
@@ -159,7 +174,7 @@ def allocate_wrench(tau, B, scale, lo, hi, axis_weights, damping, tolerance, sta
         since_tilt += 1
     if staged:
         achieved, it2, z2 = thrust_stage(B, tau, w, commands, positions, layout[0], prop_vi, prop_ci, thrust_lo,
-                                         thrust_hi, lo, hi, fin_v, fin_c, damping, z2)
+                                         thrust_hi, lo, hi, fin_v, fin_c, damping, z2, smoothing)
         it += it2
     else:
         achieved = B @ virtual_inputs(commands, layout[0])
@@ -182,6 +197,7 @@ class AllocatorRecord(NamedTuple):
     hi: np.ndarray
     axis_weights: np.ndarray
     damping: float
+    smoothing: np.ndarray
     tolerance: float
     tilt_every: int
     vectored: bool
@@ -210,7 +226,7 @@ def allocate(a: AllocatorRecord, tau, airspeed_m_s: float, positions, staged: bo
     a_z, has_z, a_z2, has_z2, a_tilt, has_tilt, a_since = a.z, a.has_z, a.z2, a.has_z2, a.tilt, a.has_tilt, a.since
     B = effectiveness_matrix(a.props, a.fins, a.q_half * airspeed_m_s * airspeed_m_s)
     commands, u, achieved, miss, it, z, z2, tilt, since = allocate_wrench(
-        tau, B, a.scale, a.lo, a.hi, a.axis_weights, a.damping, a.tolerance, staged, a.tilt_every, a.layout,
+        tau, B, a.scale, a.lo, a.hi, a.axis_weights, a.damping, a.smoothing, a.tolerance, staged, a.tilt_every, a.layout,
         a.prop_vi, a.prop_ci, a.thrust_lo, a.thrust_hi, a.fin_v, a.fin_c, positions if staged else positions[:0],
         a_z if has_z[0] else a_z[:0], a_z2 if has_z2[0] else a_z2[:0], a_tilt if has_tilt[0] else a_tilt[:0],
         a_since[0])
@@ -243,6 +259,18 @@ class Allocation:
 ATTITUDE_FIRST = (1.0, 1.0, 1.0, 10.0, 10.0, 10.0)
 
 
+def _smoothing(actuators, smoothing) -> np.ndarray:
+    """Per virtual input the weight of ‖(u − u_now)/s‖²: (propellers', fins'); none: empty."""
+    sp, sf = float(smoothing[0]), float(smoothing[1])
+    if sp == 0.0 and sf == 0.0:
+        return NO_START
+    w = []
+    for p in actuators.propellers:
+        w += [sp] * (2 if p.vectored else 1)
+    w += [sf] * len(actuators.fins)
+    return np.array(w)
+
+
 class Allocator:
     """Bounded weighted least squares from a demanded wrench to actuator commands.
 
@@ -256,7 +284,7 @@ class Allocator:
     """
 
     def __init__(self, actuators: ActuatorSet, axis_weights=ATTITUDE_FIRST, damping: float = 1e-6,
-                 tolerance: float = 0.01, tilt_every: int = 10):
+                 tolerance: float = 0.01, tilt_every: int = 10, smoothing=(0.0, 0.0)):
         self.actuators = actuators
         lo, hi = actuators.virtual_bounds()
         props, fins = actuators.unit_columns()
@@ -273,7 +301,7 @@ class Allocator:
         n2 = len(actuators.propellers) + len(actuators.fins)
         self.record = AllocatorRecord(
             props, fins, 0.5 * actuators.air_density_kg_m3, np.maximum(np.maximum(np.abs(lo), np.abs(hi)), 1e-12),
-            lo, hi, np.asarray(axis_weights, dtype=float), float(damping), float(tolerance), int(tilt_every),
+            lo, hi, np.asarray(axis_weights, dtype=float), float(damping), _smoothing(actuators, smoothing), float(tolerance), int(tilt_every),
             any(p.vectored for p in actuators.propellers), actuators.layout, np.array(prop_vi, dtype=np.int64),
             np.array(prop_ci, dtype=np.int64), np.array([p.thrust_range_n[0] for p in actuators.propellers], dtype=float),
             np.array([p.thrust_range_n[1] for p in actuators.propellers], dtype=float), vi, ci,

@@ -13,7 +13,7 @@ from typing import NamedTuple
 from airship_fc.core.bounds import MAX_NORMALIZED_ERROR
 from airship_fc.core.gains import EXPONENT_ABOVE_ONE, EXPONENT_BELOW_ONE, NNS_EPSILON, RATE_GAIN, lemma3_exponents
 from airship_fc.core.nns import sig_pair_gain, sig_pair_gains
-from airship_fc.validate import Number, check, check_fields
+from airship_fc.validate import Number, Numbers, check, check_fields
 
 _HALF_PI = 0.5 * math.pi
 
@@ -34,6 +34,10 @@ class FTSSGains:
     g2: float = check(1.1, EXPONENT_ABOVE_ONE)
     nns_epsilon: float = check(1e-4, NNS_EPSILON)
     anti_windup_rate: float = check(0.0, Number(ge=0, le=1000, why="0: off; as a rate gain"))
+    axis_rate: tuple = check((1.0,) * 6, Numbers(6, gt=0, le=1, why="a share of the rate gains per axis; 1: the "
+                                                                  "paper's law"))
+    velocity_scale: tuple = check((1.0,) * 6, Numbers(6, gt=0, le=1000, why="m/s, rad/s: the norm of step 2 per "
+                                                                          "axis; 1: the paper's"))
 
     def __post_init__(self) -> None:
         check_fields(self, "gains.ftss.")
@@ -53,12 +57,20 @@ class FTSSParams(NamedTuple):
     g2: float
     nns_epsilon: float
     anti_windup_rate: float
+    axis_rate: tuple
+    velocity_scale: tuple
 
 
-def ftss_virtual_control(e1, e2, w, wd, wdd, alpha1, p1, beta1, g1, nns_epsilon):
+#: every axis at the paper's rate, step 2's norm the paper's
+PAPER_AXES = (1.0,) * 6
+
+
+def ftss_virtual_control(e1, e2, w, wd, wdd, alpha1, p1, beta1, g1, nns_epsilon, rate=PAPER_AXES):
     """Step 1 of the FTSS backstepping (eq. 33-47): :meth:`FTSSLaw.virtual_control` on six floats
     each (lists or arrays; ``e1`` is clamped in place: pass a copy) and the step-1 gains. The one
-    home of these equations: the law calls it, and so does the compiled loop (airship_fc.compiled)."""
+    home of these equations: the law calls it, and so does the compiled loop (airship_fc.compiled).
+    ``rate`` (6 floats, ours): axis i's ψ1 is ``rate_i`` times the paper's (and its rate); all 1
+    is the paper's law, bit for bit."""
     tan, sec2, xi1 = [0.0] * 6, [0.0] * 6, [0.0] * 6
     violated = False
     n2 = nns_epsilon * nns_epsilon
@@ -81,7 +93,7 @@ def ftss_virtual_control(e1, e2, w, wd, wdd, alpha1, p1, beta1, g1, nns_epsilon)
         wi, wdi = w[i], wd[i]
         wr = wdi / wi
         om = (_HALF_PI / wi) * sec2[i]  # eq. (37): Ω
-        ps = -k * xi1[i]  # eq. (36): ψ1
+        ps = -(k * rate[i]) * xi1[i]  # eq. (36): ψ1
         es = e1[i] * wr + ps / om  # eq. (35): virtual control e2*
         xd = om * (e2[i] - e1[i] * wr)  # eq. (37): ξ̇1
         u_dot = _HALF_PI * (e2[i] * wi - e1[i] * wdi) / (wi * wi)  # eq. (43): ϱ
@@ -91,7 +103,7 @@ def ftss_virtual_control(e1, e2, w, wd, wdd, alpha1, p1, beta1, g1, nns_epsilon)
         dot += xi1[i] * xd
     psi1_dot, e2s_dot = [0.0] * 6, [0.0] * 6
     for i in range(6):
-        pd = -rho1 * dot * xi1[i] - k * xi1_dot[i]  # eq. (45), (47): ψ̇1
+        pd = rate[i] * (-rho1 * dot * xi1[i] - k * xi1_dot[i])  # eq. (45), (47): ψ̇1
         wi, wdi, om = w[i], wd[i], omega[i]
         psi1_dot[i] = pd
         e2s_dot[i] = (((e2[i] * wdi + e1[i] * wdd[i]) * wi - e1[i] * wdi * wdi) / (wi * wi)
@@ -99,11 +111,19 @@ def ftss_virtual_control(e1, e2, w, wd, wdd, alpha1, p1, beta1, g1, nns_epsilon)
     return e2s, e2s_dot, xi1, xi2, omega, omega_dot, psi1, psi1_dot, violated
 
 
-def ftss_acceleration(e2s_dot, xi2, F, alpha2, p2, beta2, g2, nns_epsilon):
-    """Step 2 (eq. 41, 44): the acceleration ``ė2* + ψ2(ξ2) - F`` (six floats) the wrench
-    ``τ = M R⁻¹ acc - δ̂`` produces."""
+def step2_gain(z, nns_epsilon, alpha2, p2, beta2, g2, scale):
+    """eq. (44)'s ψ2 = c2 z as the scalar c2, of the norm of z_i / ``scale``_i (ours; all 1: the
+    paper's norm, bit for bit)."""
     m2 = nns_epsilon * nns_epsilon
-    for v in xi2:
+    for i in range(6):
+        v = z[i] / scale[i]
         m2 += v * v
-    c2 = -sig_pair_gain(m2, alpha2, p2, beta2, g2)  # eq. (44): ψ2 = c2 ξ2
-    return [e2s_dot[i] + c2 * xi2[i] - F[i] for i in range(6)]
+    return -sig_pair_gain(m2, alpha2, p2, beta2, g2)
+
+
+def ftss_acceleration(e2s_dot, xi2, F, alpha2, p2, beta2, g2, nns_epsilon, rate=PAPER_AXES, scale=PAPER_AXES):
+    """Step 2 (eq. 41, 44): the acceleration ``ė2* + ψ2(ξ2) - F`` (six floats) the wrench
+    ``τ = M R⁻¹ acc - δ̂`` produces; ``rate`` and ``scale`` as :func:`ftss_virtual_control`'s and
+    :func:`step2_gain`'s."""
+    c2 = step2_gain(xi2, nns_epsilon, alpha2, p2, beta2, g2, scale)  # eq. (44): ψ2 = c2 ξ2
+    return [e2s_dot[i] + (c2 * rate[i]) * xi2[i] - F[i] for i in range(6)]

@@ -33,9 +33,8 @@ from airship_fc.core.baseline_laws import (
     pid_acceleration,
     sm_acceleration,
 )
-from airship_fc.core.ftss import FTSSGains, FTSSParams, ftss_acceleration, ftss_virtual_control
+from airship_fc.core.ftss import FTSSGains, FTSSParams, ftss_acceleration, ftss_virtual_control, step2_gain
 from airship_fc.core.gains import gains_from_dict, params_of
-from airship_fc.core.nns import sig_pair_gain
 from airship_fc.validate import one_of
 
 #: the laws' kinds in a LawRecord (a new law: a kind, a params record, a branch of law_acceleration)
@@ -153,7 +152,7 @@ class FTSSLaw(_Law):
         w = w.tolist() if hasattr(w, "tolist") else w
         wd = wd.tolist() if hasattr(wd, "tolist") else wd
         wdd = wdd.tolist() if hasattr(wdd, "tolist") else wdd
-        return ftss_virtual_control(e1, e2, w, wd, wdd, G.alpha1, G.p1, G.beta1, G.g1, G.nns_epsilon)
+        return ftss_virtual_control(e1, e2, w, wd, wdd, G.alpha1, G.p1, G.beta1, G.g1, G.nns_epsilon, G.axis_rate)
 
 
 class FTLaw(_Law):
@@ -220,8 +219,9 @@ def law_acceleration(law: LawRecord, t, e1, e2, F, ydd, w, wd, wdd, saturated, d
     if kind == FTSS:
         G = law.ftss
         e1c = [e1[i] for i in range(6)]  # a copy: the ETF clamps it
+        rate, scale = G.axis_rate, G.velocity_scale
         _, e2s_dot, xi1, xi2, _, _, _, _, _ = ftss_virtual_control(e1c, e2, w, wd, wdd, G.alpha1, G.p1, G.beta1,
-                                                                   G.g1, G.nns_epsilon)
+                                                                   G.g1, G.nns_epsilon, rate)
         for i in range(6):
             xi1_a[i], xi2_a[i] = xi1[i], xi2[i]
         k_chi = G.anti_windup_rate
@@ -229,17 +229,15 @@ def law_acceleration(law: LawRecord, t, e1, e2, F, ydd, w, wd, wdd, saturated, d
             dt = t - t_prev[0] if has_t[0] else 0.0
             t_prev[0], has_t[0] = t, True
             z = [0.0] * 6
-            m2 = G.nns_epsilon * G.nns_epsilon
             for i in range(6):
                 c = chi[i] + dt * (-k_chi * chi[i] + deficit[i])  # χ̇ = −k_χ χ + R M⁻¹ Δτ
                 chi[i] = c
                 z[i] = xi2[i] - c
-                m2 += z[i] * z[i]
-            c2 = -sig_pair_gain(m2, G.alpha2, G.p2, G.beta2, G.g2)
+            c2 = step2_gain(z, G.nns_epsilon, G.alpha2, G.p2, G.beta2, G.g2, scale)
             for i in range(6):
-                acc[i] = e2s_dot[i] + c2 * z[i] - k_chi * chi[i] - F[i]
+                acc[i] = e2s_dot[i] + (c2 * rate[i]) * z[i] - k_chi * chi[i] - F[i]
         else:
-            a = ftss_acceleration(e2s_dot, xi2, F, G.alpha2, G.p2, G.beta2, G.g2, G.nns_epsilon)
+            a = ftss_acceleration(e2s_dot, xi2, F, G.alpha2, G.p2, G.beta2, G.g2, G.nns_epsilon, rate, scale)
             for i in range(6):
                 acc[i] = a[i]
         return True

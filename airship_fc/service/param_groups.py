@@ -41,6 +41,8 @@ _GAIN_TEXT = {
     ("ftss", "g2"): ("", "step-2 exponent g2 > 1"),
     ("ftss", "nns_epsilon"): ("", "NNS regularisation of ‖ξ‖^(p-1) (docs/decisions.md §18)"),
     ("ftss", "anti_windup_rate"): ("1/s", "anti-windup rate k_χ (0: the paper's law)"),
+    ("ftss", "axis_rate"): ("", "share of the rate gains on this axis, ψ1 and ψ2 (1: the paper's law; ours)"),
+    ("ftss", "velocity_scale"): ("m/s, rad/s", "step 2's norm counts this axis's ξ2 over this scale (1: the paper's)"),
     ("ft", "k_a"): ("", "FT1 = k_a, gain of sig^a(e2) (eq. 65)"),
     ("ft", "a"): ("", "FT1' = a, 0 < a < 1"),
     ("ft", "k_b"): ("", "FT2 = k_b, gain of sig^b(ε)"),
