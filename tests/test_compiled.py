@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from airship_fc import compiled
+from airship_fc.campaign.spec import resolve_files
 from airship_fc.core.laws import ftss_virtual_control
 from airship_fc.core.model import AirshipModel, air_derivative, derivative_trig, forces_trig
 from airship_fc.core.observers import paper_ftsdo_update
@@ -38,6 +39,8 @@ def _assert_same_flight(a: SimulationResult, b: SimulationResult) -> None:
         scale = np.maximum(np.abs(x).max(axis=0), 1e-300)
         worst = float((np.abs(x - y) / scale).max())
         assert worst <= RTOL, f"{key}: {worst:.2e} of the column's largest value"
+
+WIND_SCENARIO = default_scenario_path().parent / "stratosphere_wind.toml"
 
 
 @pytest.mark.sim
@@ -121,6 +124,27 @@ def test_an_actuated_compiled_flight_is_the_readable_flight(law, heading):
     assert a.meta["actuators"] == b.meta["actuators"] and a.meta["actuators"]["allocation_calls"] == 3000
     if law == "pid":  # its integrator freezes while the allocation is short: that input is exercised
         assert b.unmet.any()
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("law", ["ftss", "pid"])
+def test_the_authority_settings_compiled_are_the_readable_flight(law):
+    """campaign_authority.toml's settings on the realistic scenario (issue 28): the heading
+    filtered into the estimated relative wind, the FTSS's rates per axis, the smoothed
+    allocation with the swivels' hold and side — every array bit for bit, and the reference's
+    heading is the weathervane's (not the forecast's)."""
+    doc = resolve_files(read_toml(WIND_SCENARIO, ScenarioError, "scenario"), WIND_SCENARIO.parent)
+    doc["controller"]["weathervane"] = {"bandwidth_rad_s": 0.1}
+    doc["gains"]["ftss"]["axis_rate"] = [0.25, 0.25, 0.25, 0.5, 0.5, 1.0]
+    doc["actuators"]["smoothing"] = [0.01, 0.01]
+    doc["wind"]["mean"]["velocity_ned_m_s"] = [1.5, -7.0, 0.0]  # off the forecast: the vane has work
+    s = scenario_from_dict(doc)
+    a = simulate(s, law=law, duration_s=20.0, engine="python")
+    b = simulate(s, law=law, duration_s=20.0, engine="compiled", progress=lambda k, n: None)
+    for key in a.ARRAYS + a.OPTIONAL:
+        np.testing.assert_array_equal(getattr(a, key), getattr(b, key), err_msg=key)
+    forecast = s.trajectory.evaluate(20.0 - s.control_dt)[0, 5]
+    assert abs(b.y_ref[-1, 5] - forecast) > 1e-3
 
 
 @pytest.mark.sim
