@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from airship_fc.analysis.actuator_health import actuator_health
 from airship_fc.analysis.metrics import body_velocity_error, estimator_errors
 from airship_fc.errors import AirshipFcError
 
@@ -280,7 +281,17 @@ def _actuator_figure(plt, results: dict, path: Path, written: list) -> None:
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, ncol=3)
+    act = r.meta.get("actuators") or {}
+    health = actuator_health(r.t, r.commands, r.positions, r.power_w, names, act.get("limits"))
+    travel = health["tilt_travel_mean_rad_per_h"]
     axes[0, 0].set_title(f"Fig. 18  actuators ({_label(law)}): delivered (solid), commanded (dashed)")
+    if travel is not None:
+        axes[1, 0].set_title(f"tilt travel {math.degrees(travel):,.0f} deg/h per swivel (mean)", fontsize=9)
+    if health["fin_rate_rms_rad_s"] is not None:
+        at = health.get("fins_at_limit_fraction")
+        axes[2, 0].set_title(f"fin rate RMS {math.degrees(health['fin_rate_rms_rad_s']):.1f} deg/s "
+                             f"(commands {math.degrees(health['fin_command_rate_rms_rad_s']):.1f} deg/s)"
+                             + ("" if at is None else f"; at a limit {100 * at:.0f} % of the time"), fontsize=9)
     short = r.unmet[i].astype(bool)
     for c, (ax, unit, scale) in enumerate(((axes[0, 1], "force (kN)", 1e-3), (axes[1, 1], "torque (kN·m)", 1e-3))):
         for a, name in enumerate(("x", "y", "z")):
@@ -297,7 +308,9 @@ def _actuator_figure(plt, results: dict, path: Path, written: list) -> None:
                     label=f"allocation short ({100 * np.mean(r.unmet):.0f} % of periods)")
     if r.power_w is not None:
         ax2 = ax.twinx()
-        ax2.plot(t, 1e-3 * r.power_w[i], color="k", lw=0.8, label="electric power")
+        ax2.plot(t, 1e-3 * r.power_w[i], color="k", lw=0.8,
+                 label=f"electric power (mean {1e-3 * health['power_mean_w']:.0f} kW, "
+                       f"peak {1e-3 * health['power_peak_w']:.0f} kW)")
         ax2.set_ylabel("propulsion electric power (kW)")
         ax2.legend(fontsize=7, loc="upper right")
     ax.set_ylim(0, 1.05)
