@@ -48,7 +48,7 @@ def test_a_variant_takes_away_its_cause_and_nothing_else(variant):
 @pytest.mark.unit
 @pytest.mark.parametrize("held, cause", [
     ({"exact_state": True, "no_turbulence": False, "unlimited_actuators": False}, "estimation"),
-    ({"exact_state": False, "no_turbulence": True, "unlimited_actuators": True}, "turbulence, authority"),
+    ({"exact_state": False, "no_turbulence": True, "unlimited_actuators": True}, "turbulence + authority"),
     ({"exact_state": False, "no_turbulence": False, "unlimited_actuators": False, "exact_no_turbulence": True},
      "estimation and turbulence together"),
     ({"exact_state": False, "no_turbulence": False, "unlimited_actuators": False, "exact_no_turbulence": False},

@@ -245,8 +245,8 @@ def write_report(spec: CampaignSpec, rows: list[dict], summary: dict, doc: dict,
                   "(docs/campaigns.md, \"Cause split\"): the max normalized truth error against the schedule of "
                   "each variant (bold: held), and the cause whose removal alone makes the run hold.", ""]
         for law, causes in split["causes"].items():
-            lines.append(f"- {law.upper()}: " + ", ".join(f"{c} {n}" for c, n in sorted(causes.items(),
-                                                                                      key=lambda kv: -kv[1])))
+            lines.append(f"- {law.upper()}: " + "; ".join(f"{c}: {n}" for c, n in sorted(causes.items(),
+                                                                                        key=lambda kv: -kv[1])))
         lines += ["", "| run | law | as flown (axis) | " + " | ".join(v.replace("_", " ") for v in VARIANTS)
                   + " | cause |", "|---|---|---|" + "---|" * len(VARIANTS) + "---|"]
         for run in split["runs"]:

@@ -59,7 +59,7 @@ def attribute(held: dict) -> str:
     schedule; a variant missing or None was not flown or did not finish)."""
     single = [VARIANTS[v] for v in ("exact_state", "no_turbulence", "unlimited_actuators") if held.get(v)]
     if single:
-        return ", ".join(single)
+        return " + ".join(single)
     if held.get("exact_no_turbulence"):
         return VARIANTS["exact_no_turbulence"]
     return "none of these"
