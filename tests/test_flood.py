@@ -70,8 +70,11 @@ def test_a_param_set_flood_costs_the_loop_no_state_and_is_counted(tmp_path):
     arrived = s["frames_received_by_type"].get("PARAM_SET", 0)
     assert ground["handled"] + sum(ground["dropped"].values()) >= arrived - 1 > 0.5 * sent[0]
     assert s["rejected_by_reason"].get("ground_queue_full", 0) == sum(ground["dropped"].values())
-    # overruns are reported, whatever they are (the count and when)
-    assert s["overruns"] == len(s["overrun_times_s"]) or len(s["overrun_times_s"]) == 100
+    # overruns are reported, whatever they are: the periods lost, and when each stall began (one
+    # time per stall, the first 100: a stall of several periods is one time and several overruns)
+    times = s["overrun_times_s"]
+    assert (s["overruns"] == 0) == (times == []) and len(times) <= min(s["overruns"], 100)
+    assert times == sorted(set(times))
     # the file holds the last value set, whole
     values, problems = load_parm(tmp_path / "p.parm")
     assert problems == [] and values["FTSS_ALPHA1"] in (pytest.approx(0.30), pytest.approx(0.31))
