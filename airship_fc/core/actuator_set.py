@@ -38,6 +38,18 @@ def _unit(v, key: str) -> tuple[float, float, float]:
     return tuple(c / n for c in v)
 
 
+def _choices(a: float, b: float, mag: float, lo: float, hi: float, tilt_max: float):
+    """The forward (t1, λ1) and the reversed (t2, λ2) thrust and tilt for the force (a, b) of
+    magnitude ``mag``, each clamped, with their squared force errors err1, err2."""
+    lam1 = min(max(math.atan2(b, a), -tilt_max), tilt_max)
+    t1 = min(max(mag, lo), hi)
+    err1 = (t1 * math.cos(lam1) - a) ** 2 + (t1 * math.sin(lam1) - b) ** 2
+    lam2 = min(max(math.atan2(-b, -a), -tilt_max), tilt_max)
+    t2 = min(max(-mag, lo), hi)
+    err2 = (t2 * math.cos(lam2) - a) ** 2 + (t2 * math.sin(lam2) - b) ** 2
+    return t1, lam1, err1, t2, lam2, err2
+
+
 def thrust_and_tilt(a: float, b: float, lo: float, hi: float, tilt_max: float) -> tuple[float, float]:
     """Thrust and tilt that come closest to the force (a along the axis, b along the tilt
     direction) within the thrust range [lo, hi] and ±tilt_max: forward thrust at atan2(b, a) or
@@ -46,12 +58,7 @@ def thrust_and_tilt(a: float, b: float, lo: float, hi: float, tilt_max: float) -
     mag = math.sqrt(a * a + b * b)  # not math.hypot: CPython's rounds differently from the C library's (numba)
     if mag == 0.0:
         return 0.0, 0.0
-    lam1 = min(max(math.atan2(b, a), -tilt_max), tilt_max)
-    t1 = min(max(mag, lo), hi)
-    err1 = (t1 * math.cos(lam1) - a) ** 2 + (t1 * math.sin(lam1) - b) ** 2
-    lam2 = min(max(math.atan2(-b, -a), -tilt_max), tilt_max)
-    t2 = min(max(-mag, lo), hi)
-    err2 = (t2 * math.cos(lam2) - a) ** 2 + (t2 * math.sin(lam2) - b) ** 2
+    t1, lam1, err1, t2, lam2, err2 = _choices(a, b, mag, lo, hi, tilt_max)
     return (t2, lam2) if err2 < err1 else (t1, lam1)
 
 
@@ -74,12 +81,9 @@ def thrust_at_tilt(a: float, b: float, lo: float, hi: float, tilt_max: float, no
     if mag < TILT_HOLD_FRACTION * big:
         return min(max(a * math.cos(now) + b * math.sin(now), lo), hi), now
     kappa = (TILT_HOLD_FRACTION * big) ** 2
-    lam1 = min(max(math.atan2(b, a), -tilt_max), tilt_max)
-    t1 = min(max(mag, lo), hi)
-    c1 = (t1 * math.cos(lam1) - a) ** 2 + (t1 * math.sin(lam1) - b) ** 2 + kappa * (lam1 - now) ** 2
-    lam2 = min(max(math.atan2(-b, -a), -tilt_max), tilt_max)
-    t2 = min(max(-mag, lo), hi)
-    c2 = (t2 * math.cos(lam2) - a) ** 2 + (t2 * math.sin(lam2) - b) ** 2 + kappa * (lam2 - now) ** 2
+    t1, lam1, err1, t2, lam2, err2 = _choices(a, b, mag, lo, hi, tilt_max)
+    c1 = err1 + kappa * (lam1 - now) ** 2
+    c2 = err2 + kappa * (lam2 - now) ** 2
     return (t2, lam2) if c2 < c1 else (t1, lam1)
 
 

@@ -98,7 +98,7 @@ def solve_box_qp(H: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, z
     return z, it
 
 
-def box_stage(B, lo, hi, scale, tau, w, damping, warm, smoothing=NO_START, near=NO_START):
+def box_stage(B, lo, hi, scale, tau, w, damping, warm, smoothing, near):
     """The bounded weighted least squares of :class:`Allocator` on the effectiveness ``B``:
     ``min ‖W (B u − τ)‖² + damping ‖u/s‖² + smoothing ‖(u − u_near)/s‖²`` over ``lo ≤ u ≤ hi``,
     solved in the scaled inputs ``z = u/s`` from the warm start ``warm`` (scaled; empty: none);
@@ -116,7 +116,7 @@ def box_stage(B, lo, hi, scale, tau, w, damping, warm, smoothing=NO_START, near=
 
 
 def thrust_stage(B, tau, w, commands, positions, vectored, prop_vi, prop_ci, thrust_lo, thrust_hi, lo, hi, fin_v,
-                 fin_c, damping, warm, smoothing=NO_START):
+                 fin_c, damping, warm, smoothing):
     """Stage 2 of :meth:`Allocator.allocate`: thrusts and fins along the present tilts (a
     vectored propeller's two columns combined at its tilt in ``positions``); writes the thrust
     and fin commands into ``commands``; returns (the wrench they give, iterations, z). With
