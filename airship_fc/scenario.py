@@ -48,7 +48,7 @@ _SECTIONS = {
     "bounds": {"initial", "final", "decay_rate_per_s"},
     "disturbance": None,  # checked by sitl.disturbance
     "controller": {"law", "observer", "weathervane"},
-    "gains": {"ftss", "ft", "sm", "pid", "observer"},
+    "gains": {*LAWS, "observer"},
     "model": {"params", "truth_params", "truth_scale"},
     "limits": None,  # checked by WrenchLimits.from_table
     "wind": None,  # checked by sim.wind.make_wind

@@ -172,6 +172,10 @@ def fly(flight: Flight, rows, n: int, loop, progress=None, every: int = 1, windo
                 events += _failed(flight, at)
                 start = at + 1
                 continue
+            if status == loop_codes.PLAN:
+                flight.controller.law.plan(flight.controller)
+                start = at + 1
+                continue
             if status:
                 _raise_for(status, at, flight)
             start = stop
@@ -216,6 +220,9 @@ def _meta(flight: Flight, n: int, wall: float, engine: str, events) -> dict:
     if flight.estimator is not None:
         meta["estimator"] = {"kind": sc.estimator.kind, "late_measurements": flight.estimator.late,
                              "produced": dict(flight.suite.produced)}
+    planner = getattr(flight.controller.law, "planner", None)
+    if planner is not None:
+        meta["mpc"] = planner.summary()
     if flight.vehicle is not None:
         act, gov, veh = flight.controller.actuation, flight.controller.governor, flight.vehicle
         lo, hi = veh.actuators.command_limits()

@@ -12,7 +12,7 @@ def test_every_benchmark_runs_and_reports():
     res = run_all("quick", out=lines.append)
     assert set(res) >= {"machine", "step", "allocation", "plant", "sim", "sim_compiled", "simulate_process",
                         "mavlink_lockstep", "realtime_100hz", "realtime_100hz_gcs",
-                        "realtime_500hz", "memory", "pairs", "timer_floor_100hz"}
+                        "realtime_500hz", "memory", "pairs", "timer_floor_100hz", "mpc"}
     assert set(res["step"]) == {"ftss+paper", "ftss+accel-free", "ft+paper", "sm+paper"}
     for r in res["step"].values():
         assert 0 < r["median_us"] <= r["p99_us"] <= r["max_us"]
@@ -29,6 +29,9 @@ def test_every_benchmark_runs_and_reports():
     assert f["wakeups"] > 0 and 0 <= f["median_us"] <= f["max_us"]
     assert res["pairs"]["pairs"] == 2 and len(res["pairs"]["overruns"]) == 2
     assert res["memory"]["rss_mb_max"] > 10
+    m = res["mpc"]
+    assert m["n"] >= 19 and 0 < m["median_us"] <= m["p99_us"] <= m["max_us"] and m["variables"] == 72
     text = "\n".join(lines)
-    for label in ("control step ftss + paper", "allocation + actuator prediction", "real-time factor", "real time 100 Hz", "500 Hz", "RSS", "pairs", "bare timerfd loop"):
+    for label in ("control step ftss + paper", "allocation + actuator prediction", "real-time factor", "real time 100 Hz", "500 Hz", "RSS", "pairs", "bare timerfd loop",
+                  "mpc plan"):
         assert label in text

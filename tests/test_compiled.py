@@ -45,7 +45,7 @@ WIND_SCENARIO = default_scenario_path().parent / "stratosphere_wind.toml"
 
 @pytest.mark.sim
 @pytest.mark.parametrize("observer", ["paper", "accel-free"])
-@pytest.mark.parametrize("law", ["ftss", "ft", "sm", "pid"])
+@pytest.mark.parametrize("law", ["ftss", "ft", "sm", "pid", "mpc"])
 def test_the_compiled_flight_is_the_readable_flight(law, observer):
     s = load_scenario()
     _assert_same_flight(simulate(s, law=law, observer=observer, duration_s=30.0, engine="python"),
@@ -106,7 +106,7 @@ def _exact_state_stratosphere(**trajectory) -> object:
 
 
 @pytest.mark.sim
-@pytest.mark.parametrize("law", ["ftss", "pid"])
+@pytest.mark.parametrize("law", ["ftss", "pid", "mpc"])
 @pytest.mark.parametrize("heading", ["into-wind", "fixed"])
 def test_an_actuated_compiled_flight_is_the_readable_flight(law, heading):
     """Propellers and fins, the two-stage allocation, the predicted actuators, the governor,
@@ -148,7 +148,7 @@ def test_the_authority_settings_compiled_are_the_readable_flight(law):
 
 
 @pytest.mark.sim
-@pytest.mark.parametrize("law", ["ftss", "pid"])
+@pytest.mark.parametrize("law", ["ftss", "pid", "mpc"])
 def test_a_sensed_compiled_flight_is_the_readable_flight(law):
     """The realistic scenario as shipped: GNSS, AHRS and air data with their rates, latencies,
     biases and noise; the EKF with its latency replays and re-linearisation; the wind estimate

@@ -41,6 +41,7 @@ from airship_fc.runtime.processes import free_port, wait_for_line
 from airship_fc.scenario import load_scenario, paper_scenario
 from airship_fc.simulation import simulate
 from airship_fc.telemetry.zenoh_bus import open_session, subscribe
+from tools.bench_mpc import bench_mpc
 
 PY = sys.executable
 
@@ -315,10 +316,10 @@ PAPER_FLIGHT_S = 2513.2741228718346  # one period of the rose (paper_scenario.to
 SIZES = {
     "full": {"states": 3000, "repeats": 3, "sim": (60.0, 150.0, 300.0), "mavlink_s": 300.0, "rt_s": 60.0,
              "rt500_s": 20.0, "mem_s": 1200.0, "pairs": 10, "pairs_s": 30.0, "alloc_s": 100.0,
-             "sim_compiled": (300.0, PAPER_FLIGHT_S), "process_s": None, "realistic_s": 600.0},
+             "sim_compiled": (300.0, PAPER_FLIGHT_S), "process_s": None, "realistic_s": 600.0, "mpc_s": 120.0},
     "quick": {"states": 50, "repeats": 1, "sim": (1.0, 2.0), "mavlink_s": 2.0, "rt_s": 1.5, "rt500_s": 1.0,
               "mem_s": 5.0, "pairs": 2, "pairs_s": 1.5, "alloc_s": 1.0,
-              "sim_compiled": (1.0, 2.0), "process_s": 2.0, "realistic_s": 2.0},
+              "sim_compiled": (1.0, 2.0), "process_s": 2.0, "realistic_s": 2.0, "mpc_s": 2.0},
 }
 
 
@@ -367,6 +368,10 @@ def run_all(size: str = "full", only: set | None = None, out=print, overrides: d
             r = res["simulate_process"] = bench_simulate_process(z["process_s"])
             out(f"{'airship-fc simulate, whole process':44s} {r['process_wall_s']:.2f} s for {r['simulated_s']:.0f} "
                 f"simulated s (loop {r['loop_wall_s']:.2f} s, real-time factor {r['realtime_factor']:.0f}x)")
+    if want("mpc"):
+        r = res["mpc"] = bench_mpc(z["mpc_s"])
+        row("mpc plan: QP solve (daqp) per plan", r, "us", f"{r['variables']} variables, {r['n']} plans over "
+            f"{z['mpc_s']:g} s of stratosphere_wind")
     if want("mavlink"):
         r = res["mavlink_lockstep"] = bench_mavlink_lockstep(z["mavlink_s"])
         out(f"{'lockstep over MAVLink/UDP, 2 processes':44s} real-time factor {r['realtime_factor']:.1f}x "
@@ -405,8 +410,8 @@ def run_all(size: str = "full", only: set | None = None, out=print, overrides: d
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="airship-bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="tiny sizes (what the smoke test runs)")
-    p.add_argument("--only", default=None, help="comma-separated subset: step,allocation,plant,sim,mavlink,realtime,"
-                                                "realtime500,memory,pairs")
+    p.add_argument("--only", default=None, help="comma-separated subset: step,allocation,plant,sim,mpc,mavlink,"
+                                                "realtime,realtime500,memory,pairs")
     p.add_argument("--json", dest="json_path", default=None, help="also write the results here")
     p.add_argument("--realtime-seconds", type=float, default=None, help="length of the 100 Hz runs (default 60)")
     p.add_argument("--memory-seconds", type=float, default=None,

@@ -313,7 +313,14 @@ class Controller:
             control_step(self.record, k, yl, xl, True, float(air[0]), float(air[1]), float(air[2]))
         if act is not None:
             act.remember(k)
+        self.plan_if_due()
         return self._work.tau.copy()
+
+    def plan_if_due(self) -> None:
+        """A law that plans (``mpc``) solves its plan after a step when one is due (the flight
+        loop stops for it: ``sim.flight.PLAN``)."""
+        if getattr(self.law, "due", None) is not None and self.law.due():
+            self.law.plan(self)
 
 
 def _no_check(reference, times) -> None:

@@ -4,6 +4,7 @@
 - :class:`FTLaw`: finite-time baseline (eq. 65-66, form chosen in docs/decisions.md).
 - :class:`SMLaw`: sliding-mode baseline (eq. 67-68).
 - :class:`PIDLaw`: the cascaded PID practitioners fly (ours, after ArduPilot Blimp's Loiter).
+- :class:`MPCLaw`: the constrained model-predictive law (:mod:`airship_fc.core.mpc`).
 
 ``ctx`` is the :class:`~airship_fc.core.controller.StepContext` of the current step: errors
 ``e1, e2``, bounds, the known dynamics ``F(e1, e2)`` and the matrices ``M R⁻¹``. No law
@@ -35,16 +36,18 @@ from airship_fc.core.baseline_laws import (
 )
 from airship_fc.core.ftss import FTSSGains, FTSSParams, ftss_acceleration, ftss_virtual_control, step2_gain
 from airship_fc.core.gains import gains_from_dict, params_of
+from airship_fc.core.mpc import MPCGains, MPCParams, Planner, mpc_acceleration, plan_due
 from airship_fc.validate import one_of
 
 #: the laws' kinds in a LawRecord (a new law: a kind, a params record, a branch of law_acceleration)
-FTSS, FT, SM, PID = 0, 1, 2, 3
+FTSS, FT, SM, PID, MPC = 0, 1, 2, 3, 4
 
 
 class LawState(NamedTuple):
     """What a law carries from step to step (each law uses its part): FTSS the transformed
     errors ``xi1``, ``xi2`` of its last step and the anti-windup state ``chi``; PID its
-    ``integral``; both the time of the last step (``t_prev``, valid when ``has_t``)."""
+    ``integral``; both the time of the last step (``t_prev``, valid when ``has_t``); MPC its
+    ``plan`` (the error acceleration v₀ it holds), made at ``t_plan`` (valid when ``planned``)."""
 
     xi1: np.ndarray  # (6,)
     xi2: np.ndarray  # (6,)
@@ -52,10 +55,14 @@ class LawState(NamedTuple):
     integral: np.ndarray  # (6,)
     t_prev: np.ndarray  # (1,) s
     has_t: np.ndarray  # (1,) bool
+    plan: np.ndarray  # (6,)
+    t_plan: np.ndarray  # (1,) s
+    planned: np.ndarray  # (1,) bool
 
 
 def law_state() -> LawState:
-    return LawState(np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(1), np.zeros(1, dtype=np.bool_))
+    return LawState(np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(1), np.zeros(1, dtype=np.bool_),
+                    np.zeros(6), np.zeros(1), np.zeros(1, dtype=np.bool_))
 
 
 class ControlLaw(Protocol):
@@ -89,7 +96,8 @@ class _Law:
         self.params = params_of(gains, self.params_record)
         params = {name: (self.params if cls is type(self) else _default_params(name)) for name, (cls, _) in LAWS.items()}
         #: this law as the control step takes it (the other kinds' gains their defaults, unused)
-        self.record = LawRecord(self.kind, params["ftss"], params["ft"], params["sm"], params["pid"], self.state)
+        self.record = LawRecord(self.kind, params["ftss"], params["ft"], params["sm"], params["pid"], params["mpc"],
+                                self.state)
 
     def reset(self) -> None:
         for a in self.state:
@@ -111,7 +119,7 @@ class _Law:
         e1, w, wd, wdd = ctx.floats
         acc = np.empty(6)
         with_dh = law_acceleration(self.record, ctx.t, ctx.e1, ctx.e2, ctx.F, ctx.ref[2], w, wd, wdd,
-                                   bool(ctx.saturated), ctx.deficit, acc)
+                                   bool(ctx.saturated), ctx.deficit, acc, ctx.RMinv)
         tau = np.empty(6)
         np.dot(ctx.MRinv, acc, tau)  # eq. (41)
         return tau - delta_hat if with_dh else tau
@@ -193,6 +201,34 @@ class PIDLaw(_Law):
     params_record = PIDParams
 
 
+class MPCLaw(_Law):
+    """The constrained model-predictive law (:mod:`airship_fc.core.mpc`): a plan every
+    ``period_s`` (:meth:`plan`, by the controller after a step, or the flight loop's caller),
+    its first error acceleration v₀ held in between, ``τ = M R⁻¹ (v₀ − F) − δ̂``."""
+
+    name = "mpc"
+    kind = MPC
+    params_record = MPCParams
+
+    def retune(self, gains) -> None:
+        super().retune(gains)
+        if getattr(self, "planner", None) is None:
+            self.planner = Planner(gains)
+        self.planner.gains = gains
+
+    def reset(self) -> None:
+        super().reset()
+        self.planner.reset()
+
+    def due(self) -> bool:
+        st = self.state
+        return plan_due(self.params.period_s, float(st.t_prev[0]), float(st.t_plan[0]), bool(st.planned[0]))
+
+    def plan(self, controller) -> None:
+        """Solve the plan from ``controller``'s last step (this law's controller)."""
+        self.planner.plan(controller)
+
+
 class LawRecord(NamedTuple):
     """A law as the control step takes it: its ``kind`` (:data:`FTSS` ...), the gains of every
     kind (those of the other kinds unused), its :class:`LawState`."""
@@ -202,20 +238,22 @@ class LawRecord(NamedTuple):
     ft: FTParams
     sm: SMParams
     pid: PIDParams
+    mpc: MPCParams
     state: LawState
 
 
-def law_acceleration(law: LawRecord, t, e1, e2, F, ydd, w, wd, wdd, saturated, deficit, acc) -> bool:
+def law_acceleration(law: LawRecord, t, e1, e2, F, ydd, w, wd, wdd, saturated, deficit, acc, RMinv) -> bool:
     """One step of ``law`` (the one composition of it, readable and compiled alike): the
     acceleration ``acc`` (6,) the wrench ``τ = M R⁻¹ acc - δ̂`` produces; returns whether δ̂ is
     subtracted (the PID uses none). ``t`` s; ``e1``, ``e2``, ``F`` (6,) arrays; ``ydd`` the
     reference's acceleration; ``w, wd, wdd`` the bound (6 floats each); ``saturated`` the last
     allocation or limiter missed an axis; ``deficit`` R M⁻¹ (τ_achieved − τ_demand) of the last
-    period (anti-windup)."""
+    period (anti-windup); ``RMinv`` R M⁻¹ (6, 6) of the step."""
     # (everything taken out once, the record not kept: compiled, a record alive across a branch
     # costs two reference counts per array in it, per call; docs/performance.md)
     kind, st = law.kind, law.state
-    xi1_a, xi2_a, chi, t_prev, has_t, integral = st.xi1, st.xi2, st.chi, st.t_prev, st.has_t, st.integral
+    xi1_a, xi2_a, chi, t_prev, has_t, integral, plan = st.xi1, st.xi2, st.chi, st.t_prev, st.has_t, st.integral, \
+        st.plan
     if kind == FTSS:
         G = law.ftss
         e1c = [e1[i] for i in range(6)]  # a copy: the ETF clamps it
@@ -249,6 +287,9 @@ def law_acceleration(law: LawRecord, t, e1, e2, F, ydd, w, wd, wdd, saturated, d
         G = law.sm
         acc[:] = sm_acceleration(e1, e2, F, G.c, G.rho, G.k, G.eth)
         return True
+    if kind == MPC:
+        t_prev[0], has_t[0] = t, True
+        return mpc_acceleration(plan, F, RMinv, law.mpc.hold_wrench, acc)
     G = law.pid
     dt = t - t_prev[0] if has_t[0] else 0.0
     t_prev[0], has_t[0] = t, True
@@ -278,6 +319,7 @@ LAWS = {
     "ft": (FTLaw, FTGains),
     "sm": (SMLaw, SMGains),
     "pid": (PIDLaw, PIDGains),
+    "mpc": (MPCLaw, MPCGains),
 }
 
 

@@ -76,7 +76,8 @@ class StepWork(NamedTuple):
     ``ref`` (3, 6) (the caller's), ``R``, ``R_inv``, ``RMinv`` = R M⁻¹, ``MRinv`` = M R⁻¹ (6, 6),
     ẏ, Ṙx, the errors, the bound and its derivatives, F (eq. 24), the law's acceleration, the
     wrench applied ``tau`` and demanded ``demand``, δ̂, the anti-windup's ``deficit``
-    R M⁻¹ (τ_applied − τ_demand), scratch."""
+    R M⁻¹ (τ_applied − τ_demand), scratch, and the air's velocity in body axes the model's
+    forces took ``air`` (3,) (zero in still air)."""
 
     ref: np.ndarray
     R: np.ndarray
@@ -98,6 +99,7 @@ class StepWork(NamedTuple):
     deficit: np.ndarray
     net: np.ndarray
     tmp: np.ndarray
+    air: np.ndarray  # (3,)
 
 
 class StepFlags(NamedTuple):
@@ -130,7 +132,8 @@ class ControllerRecord(NamedTuple):
 
 def step_work() -> StepWork:
     R, Ri = frame_matrices()
-    return StepWork(np.zeros((3, 6)), R, Ri, np.zeros((6, 6)), np.zeros((6, 6)), *(np.zeros(6) for _ in range(15)))
+    return StepWork(np.zeros((3, 6)), R, Ri, np.zeros((6, 6)), np.zeros((6, 6)), *(np.zeros(6) for _ in range(15)),
+                    np.zeros(3))
 
 
 def step_flags() -> StepFlags:
@@ -202,10 +205,12 @@ def step_parts(dt, M, B, G, law, observer, lim, act, W, fl, V, k, y, x, air_know
         varpi[i], varpi_dot[i], varpi_ddot[i] = w[i], wd[i], wdd[i]
     np.dot(W.R, M.Minv, RMinv)
     np.dot(M.M, W.R_inv, MRinv)
+    air = W.air
     if air_known:
-        f, n = forces_trig(M.consts, sf, cf, st, ct, x[0], x[1], x[2], x[3], x[4], x[5], x[0] - ur, x[1] - vr,
-                           x[2] - wr)
+        air[0], air[1], air[2] = x[0] - ur, x[1] - vr, x[2] - wr
+        f, n = forces_trig(M.consts, sf, cf, st, ct, x[0], x[1], x[2], x[3], x[4], x[5], air[0], air[1], air[2])
     else:
+        air[0], air[1], air[2] = 0.0, 0.0, 0.0
         f, n = forces_trig(M.consts, sf, cf, st, ct, x[0], x[1], x[2], x[3], x[4], x[5], 0.0, 0.0, 0.0)
     for i in range(6):
         net[i] = f[i] - n[i]
@@ -213,7 +218,7 @@ def step_parts(dt, M, B, G, law, observer, lim, act, W, fl, V, k, y, x, air_know
     for i in range(6):
         F[i] = tmp[i] + rdot_x[i] - ref[2, i]  # eq. (24)
     observer_estimate(observer, e2, F, RMinv, MRinv, tmp, dh)
-    with_dh = law_acceleration(law, t, e1, e2, F, ref[2], w, wd, wdd, last_sat, deficit, W.acc)
+    with_dh = law_acceleration(law, t, e1, e2, F, ref[2], w, wd, wdd, last_sat, deficit, W.acc, RMinv)
     np.dot(MRinv, W.acc, tau)
     total = 0.0
     for i in range(6):

@@ -28,6 +28,7 @@
       <entry value="1" name="AIRSHIP_LAW_FT"><description>Finite-time baseline.</description></entry>
       <entry value="2" name="AIRSHIP_LAW_SM"><description>Sliding-mode baseline.</description></entry>
       <entry value="3" name="AIRSHIP_LAW_PID"><description>Cascaded PID baseline (position, velocity, wrench; after ArduPilot Blimp's loiter controller).</description></entry>
+      <entry value="4" name="AIRSHIP_LAW_MPC"><description>Constrained model-predictive law (the actuators' limits as constraints).</description></entry>
     </enum>
   </enums>
   <messages>

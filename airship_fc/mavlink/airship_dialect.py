@@ -397,8 +397,10 @@ AIRSHIP_LAW_SM = 2
 enums["AIRSHIP_LAW"][2] = EnumEntry("AIRSHIP_LAW_SM", """Sliding-mode baseline.""")
 AIRSHIP_LAW_PID = 3
 enums["AIRSHIP_LAW"][3] = EnumEntry("AIRSHIP_LAW_PID", """Cascaded PID baseline (position, velocity, wrench; after ArduPilot Blimp's loiter controller).""")
-AIRSHIP_LAW_ENUM_END = 4
-enums["AIRSHIP_LAW"][4] = EnumEntry("AIRSHIP_LAW_ENUM_END", """""")
+AIRSHIP_LAW_MPC = 4
+enums["AIRSHIP_LAW"][4] = EnumEntry("AIRSHIP_LAW_MPC", """Constrained model-predictive law (the actuators' limits as constraints).""")
+AIRSHIP_LAW_ENUM_END = 5
+enums["AIRSHIP_LAW"][5] = EnumEntry("AIRSHIP_LAW_ENUM_END", """""")
 
 # RADIO_RC_CHANNELS_FLAGS
 enums["RADIO_RC_CHANNELS_FLAGS"] = Enum()

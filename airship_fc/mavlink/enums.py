@@ -53,6 +53,7 @@ class Law(IntEnum):
     FT = mavlink.AIRSHIP_LAW_FT
     SM = mavlink.AIRSHIP_LAW_SM
     PID = mavlink.AIRSHIP_LAW_PID
+    MPC = mavlink.AIRSHIP_LAW_MPC
 
     @classmethod
     def of(cls, name: str) -> "Law":

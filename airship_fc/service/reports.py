@@ -73,12 +73,15 @@ class StatusReport:
 
 
 def controller_report(controller, send_actuators: bool, wind, monitor: dict) -> dict:
-    """The controller's part of the summary: saturation, and with actuators the allocation,
+    """The controller's part of the summary: saturation, the mpc law's plans (their solve
+    times), and with actuators the allocation,
     the failures and the re-checks after them (``monitor``), the governor and the wind
     estimate."""
     act, gov = controller.actuation, controller.governor
+    planner = getattr(controller.law, "planner", None)
     return {
         "saturated_periods": saturated_periods(controller),
+        **({} if planner is None else {"mpc": planner.summary()}),
         "actuators": None if act is None else {
             "setpoint": "actuators" if send_actuators else "wrench",
             "commands": list(act.actuators.command_names),

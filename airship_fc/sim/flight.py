@@ -23,6 +23,8 @@ from airship_fc.core.ekf import OVERFLOW as EKF_OVERFLOW
 from airship_fc.core.ekf import ekf_add, ekf_applied, ekf_estimate
 from airship_fc.core.ekf_rings import EkfRecord
 from airship_fc.core.kinematics import wrap_angle
+from airship_fc.core.laws import MPC
+from airship_fc.core.mpc import plan_due
 from airship_fc.core.reference import ReferenceRecord, reference_rows
 from airship_fc.core.step import ControllerRecord, StepWork, restart_bound, step_parts
 from airship_fc.core.wind_estimate import WindEstimateRecord, air_relative, wind_estimate_add
@@ -32,8 +34,8 @@ from airship_fc.sim.plant import PlantRecord, plant_period
 from airship_fc.sim.sensors import SensorRecord, sense, sense_air
 
 #: what :func:`fly_periods` returns besides 0 (done), with the period it stopped at:
-#: the plant's NON_FINITE (1) and PITCH (2), and
-REFERENCE, FAILED, OVERFLOW = 3, 4, 5
+#: the plant's NON_FINITE (1) and PITCH (2), and (PLAN: the law's plan is due, after the period)
+REFERENCE, FAILED, OVERFLOW, PLAN = 3, 4, 5, 6
 
 
 class FlightRecord(NamedTuple):
@@ -131,8 +133,8 @@ def _record_control(rows: FlightRows, r: int, W: StepWork, violation: bool) -> N
 
 def fly_periods(k0: int, k1: int, row0: int, F: FlightRecord, rows: FlightRows) -> tuple[int, int]:
     """Periods ``k0 .. k1-1`` of the flight: (0, k1) when done, else (the status, the period it
-    stopped at): :data:`FAILED` after period k is complete (go on from k + 1), the others
-    before it is (the plant's NON_FINITE and PITCH, :data:`REFERENCE`, :data:`OVERFLOW`).
+    stopped at): :data:`FAILED` and :data:`PLAN` after period k is complete (go on from k + 1),
+    the others before it is (the plant's NON_FINITE and PITCH, :data:`REFERENCE`, :data:`OVERFLOW`).
 
     A period: the sensors sample the truth and the estimator fuses what came (a sensed flight);
     the controller steps on the truth or, once the estimator has a state, on the estimate, with
@@ -153,6 +155,8 @@ def fly_periods(k0: int, k1: int, row0: int, F: FlightRecord, rows: FlightRows) 
     out_kind, out_time_ms, out_values, air_time_ms, air, has_air = S.out_kind, S.out_time_ms, S.out_values, \
         S.air_time_ms, S.air, S.has_air
     positions, wind_has, wind_ned = A.actuators.positions, wind.has, wind.wind
+    plans, plan_period, law_t, t_plan, planned = law.kind == MPC, law.mpc.period_s, law.state.t_prev, \
+        law.state.t_plan, law.state.planned
     for k in range(k0, k1):
         r = k - row0
         have = True
@@ -216,4 +220,6 @@ def fly_periods(k0: int, k1: int, row0: int, F: FlightRecord, rows: FlightRows) 
             status = plant_period(plant, tau, substeps)
             if status:
                 return status, k
+        if plans and have and plan_due(plan_period, law_t[0], t_plan[0], planned[0]):
+            return PLAN, k
     return 0, k1
