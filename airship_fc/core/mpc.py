@@ -32,7 +32,6 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from scipy.linalg import expm
 
 from airship_fc.core.actuator_set import effectiveness_matrix, virtual_inputs
 from airship_fc.core.bounds import bound_lists
@@ -117,6 +116,8 @@ def prediction(J, blocks_s) -> tuple[np.ndarray, np.ndarray]:
     ``ż = [[0, I], [J₁, J₂]] z + [0; I] w`` (``J`` = ∂F/∂(e1, e2), (6, 12)) and ``w`` held over
     each block, (Ψ, Θ) with ``z(t_j) = Ψ_j z₀ + Σ_{l≤j} Θ_{j,l} w_l`` — the exact
     discretisation (the matrix exponential of each block's augmented system)."""
+    from scipy.linalg import expm
+
     h = np.asarray(blocks_s, dtype=float)
     n = h.shape[0]
     aug = np.zeros((18, 18))
@@ -295,6 +296,11 @@ class Planner:
     is held then)."""
 
     def __init__(self, gains: MPCGains):
+        # the solver and scipy.linalg loaded now, with the law, not in the first plan's period
+        # (a real-time loop would stall on the import: scipy.linalg takes 0.18 s here)
+        import daqp  # noqa: F401
+        import scipy.linalg  # noqa: F401
+
         self.gains = gains
         self.solve_times: list[float] = []
         self.failed = 0
