@@ -286,3 +286,20 @@ def test_mpc_holds_the_realistic_schedule_with_less_power_than_the_ftss():
     f = compute_metrics(simulate(_wind(600.0), law="ftss"))
     assert m["schedule_violations"] == 0
     assert m["electric_energy_j"] < f["electric_energy_j"]
+
+
+@pytest.mark.unit
+def test_a_planners_record_of_solve_times_is_bounded_and_ordered():
+    """A flight of weeks plans millions of times: the planner keeps the last TIMES_KEPT solve
+    times (oldest first), and its counts go on."""
+    from airship_fc.core import mpc
+
+    p = mpc.Planner(MPCGains())
+    n = mpc.TIMES_KEPT + 5
+    for k in range(n):  # what plan() records, without flying
+        p._times[p.plans % mpc.TIMES_KEPT] = float(k)
+        p.plans += 1
+    t = p.solve_times
+    assert t.shape == (mpc.TIMES_KEPT,) and t[0] == 5.0 and t[-1] == float(n - 1) and np.all(np.diff(t) == 1.0)
+    s = p.summary()
+    assert s["plans"] == n and s["solve_ms_max"] == pytest.approx(1e3 * (n - 1))

@@ -289,11 +289,16 @@ def dynamics_jacobian(consts, Minv, y, y_dot, air_ned) -> np.ndarray:
     return J
 
 
+#: the solve times a planner keeps (the last ones: 1.8 h of plans at 10 Hz, 0.5 MB), so that a
+#: flight of weeks does not grow with them
+TIMES_KEPT = 1 << 16
+
+
 class Planner:
     """The plans of one controller: :meth:`plan` builds the QP from the controller's last step
-    and solves it, and leaves ``v₀`` in the law's
-    state; it keeps the solve times (s) and counts the plans the solver failed (the last plan
-    is held then)."""
+    and solves it, and leaves the plan (B u₀, or v₀) in the law's state; it counts the plans and
+    those the solver failed (the last plan is held then) and keeps the last
+    :data:`TIMES_KEPT` solve times (s)."""
 
     def __init__(self, gains: MPCGains):
         # the solver and scipy.linalg loaded now, with the law, not in the first plan's period
@@ -302,7 +307,7 @@ class Planner:
         import scipy.linalg  # noqa: F401
 
         self.gains = gains
-        self.solve_times: list[float] = []
+        self._times = np.zeros(TIMES_KEPT)
         self.failed = 0
         self.plans = 0
         self._J, self._J_t, self._pred = None, -np.inf, None
@@ -310,10 +315,17 @@ class Planner:
     def reset(self) -> None:
         self._J, self._J_t, self._pred = None, -np.inf, None
 
+    @property
+    def solve_times(self) -> np.ndarray:
+        """The last solve times (s), oldest first (at most :data:`TIMES_KEPT`)."""
+        n = min(self.plans, TIMES_KEPT)
+        i = self.plans % TIMES_KEPT
+        return np.concatenate([self._times[i:], self._times[:i]])[-n:] if n else np.zeros(0)
+
     def summary(self) -> dict:
         """The plans made, the solver's failures (the last plan held) and the solve time per
-        plan (median, p99, max; ms of this machine's wall clock)."""
-        t = np.asarray(self.solve_times) * 1e3
+        plan over the last :data:`TIMES_KEPT` (median, p99, max; ms of this machine's clock)."""
+        t = self.solve_times * 1e3
         out = {"plans": self.plans, "solver_failures": self.failed, "period_s": self.gains.period_s}
         if t.size:
             out.update(solve_ms_median=round(float(np.median(t)), 4), solve_ms_p99=round(float(np.percentile(t, 99)), 4),
@@ -325,7 +337,7 @@ class Planner:
         prob = self.problem(controller)
         t0 = time.perf_counter()
         U = solve_qp(prob)
-        self.solve_times.append(time.perf_counter() - t0)
+        self._times[self.plans % TIMES_KEPT] = time.perf_counter() - t0
         self.plans += 1
         t_now = st.t_prev[0]
         if U is None:
