@@ -173,7 +173,7 @@ def fly(flight: Flight, rows, n: int, loop, progress=None, every: int = 1, windo
                 start = at + 1
                 continue
             if status == loop_codes.PLAN:
-                flight.controller.law.plan(flight.controller)
+                flight.controller.plan_if_due()
                 start = at + 1
                 continue
             if status:

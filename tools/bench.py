@@ -41,15 +41,9 @@ from airship_fc.runtime.processes import free_port, wait_for_line
 from airship_fc.scenario import load_scenario, paper_scenario
 from airship_fc.simulation import simulate
 from airship_fc.telemetry.zenoh_bus import open_session, subscribe
-from tools.bench_mpc import bench_mpc
+from tools.bench_mpc import bench_mpc, percentiles_us
 
 PY = sys.executable
-
-
-def _pct(samples_s) -> dict:
-    a = np.asarray(samples_s) * 1e6
-    return {"median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)), "max_us": float(a.max()),
-            "n": int(a.size)}
 
 
 def _env():
@@ -71,7 +65,7 @@ def bench_step(law: str, observer: str, n_states: int, repeats: int) -> dict:
             t0 = clock()
             ctrl.step(k, y, x)
             times.append(clock() - t0)
-    return _pct(times)
+    return percentiles_us(times)
 
 
 def bench_allocation(seconds: float) -> dict:
@@ -88,7 +82,7 @@ def bench_allocation(seconds: float) -> dict:
         act.apply(tau, va)
         times.append(time.perf_counter() - t0)
         unmet += bool(act.unmet)
-    return {**_pct(times), "unmet_fraction": unmet / max(1, len(times)),
+    return {**percentiles_us(times), "unmet_fraction": unmet / max(1, len(times)),
             "sim_realtime_factor": run.meta["duration_s"] / run.meta["wall_time_s"]}
 
 
@@ -101,7 +95,7 @@ def bench_plant(n: int) -> dict:
         t0 = time.perf_counter()
         plant.advance(tau, s.substeps)
         times.append(time.perf_counter() - t0)
-    return {**_pct(times), "physics_steps_per_period": s.substeps}
+    return {**percentiles_us(times), "physics_steps_per_period": s.substeps}
 
 
 def bench_sim(durations, engine: str = "python", repeats: int = 1) -> dict:
@@ -285,7 +279,7 @@ def bench_timer_floor(seconds: float, rate_hz: float = 100.0, priority: int | No
     d = json.loads(r.stdout)
     late = np.asarray(d["late_s"])
     period = 1.0 / rate_hz
-    return {"rate_hz": rate_hz, "seconds": seconds, **_pct(late.tolist()),
+    return {"rate_hz": rate_hz, "seconds": seconds, **percentiles_us(late.tolist()),
             "wakeups": int(late.size), "skipped_expirations": int(d["expirations"] - late.size),
             "late_over_0_3_period": int((late > 0.3 * period).sum())}
 

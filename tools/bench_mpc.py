@@ -21,7 +21,7 @@ import numpy as np
 from airship_fc.core import mpc
 
 
-def _pct(samples_s) -> dict:
+def percentiles_us(samples_s) -> dict:
     a = np.asarray(samples_s) * 1e6
     return {"median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)), "max_us": float(a.max()),
             "n": int(a.size)}
@@ -57,7 +57,7 @@ def sample_problems(duration_s: float = 120.0, every: int = 10) -> tuple[list, l
 def bench_mpc(duration_s: float = 120.0) -> dict:
     """The plan's solve time per call (daqp, as the law calls it) over a flight's plans."""
     times, problems = sample_problems(duration_s)
-    out = _pct(times)
+    out = percentiles_us(times)
     out["variables"] = int(problems[0].g.shape[0]) if problems else 0
     return out
 
@@ -85,7 +85,7 @@ def compare_solvers(problems, repeats: int = 3) -> dict:
     for prob in problems:
         mpc.solve_qp(prob)
     direct = (time.perf_counter() - t0) / max(1, len(problems))
-    res = {n: {**_pct(times[n]), "cost_excess_max": float(np.max((np.array(costs[n]) - best) / scale))}
+    res = {n: {**percentiles_us(times[n]), "cost_excess_max": float(np.max((np.array(costs[n]) - best) / scale))}
            for n in names}
     res["daqp (direct, as the law calls it)"] = {"mean_us": direct * 1e6}
     return res
@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--solvers", action="store_true", help="also compare every installed qpsolvers backend")
     args = p.parse_args(argv)
     times, problems = sample_problems(args.duration)
-    out = {"plan": _pct(times), "variables": int(problems[0].g.shape[0])}
+    out = {"plan": percentiles_us(times), "variables": int(problems[0].g.shape[0])}
     if args.solvers:
         out["solvers"] = compare_solvers(problems)
     print(json.dumps(out, indent=2))
