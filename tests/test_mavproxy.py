@@ -25,6 +25,7 @@ from tests.mavlink_peer import (
     summary,
     zenoh_endpoint,
 )
+from tests.test_param_protocol import documented_parameters
 from tests.test_telemetry import Listener
 
 pytestmark = pytest.mark.e2e
@@ -107,7 +108,7 @@ def test_mavproxy_sets_parameters_switches_modes_by_name_and_arms(tmp_path):
         # PARAM_REQUEST_LIST well within its own FTP timeout
         t0 = time.monotonic()
         mp.send("param fetch")
-        mp.expect(r"Received 109 parameters")
+        mp.expect(rf"Received {len(documented_parameters())} parameters")
         assert time.monotonic() - t0 < 4.0 and not any("FTP: request timed out" in line for line in mp.seen)
         mp.send("param show FTSS_ALPHA1")
         assert float(mp.expect(r"^(?:\w+> )*FTSS_ALPHA1\s+(\S+)").group(1)) == pytest.approx(0.3)
@@ -184,7 +185,7 @@ def test_mavproxy_loads_a_waypoint_file_that_is_then_flown_item_by_item(tmp_path
         observer.wait_service_home()
         mp.expect(r"Detected vehicle 1:191")
         mp.send("param fetch")
-        mp.expect(r"Received 109 parameters")
+        mp.expect(rf"Received {len(documented_parameters())} parameters")
         for name, value in (("MIS_SPEED", 5), ("MIS_ACCEL", 1), ("MIS_YAW_RATE", 30), ("MIS_YAW_ACCEL", 30)):
             mp.send(f"param set {name} {value}")
             mp.expect(rf"AP: {name} = {value}")

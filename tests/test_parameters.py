@@ -18,6 +18,7 @@ from airship_fc.service.parameters import MAX_NAME, ParamRefused, load_parm, sav
 from airship_fc.service.service import ControlService
 from airship_fc.service.telemetry_out import TelemetryOut
 from tests.mavlink_peer import LOOPBACK, Peer, finish, free_port, mavlink, start_service, start_sitl, summary
+from tests.test_param_protocol import documented_parameters
 
 WIND = "airship_fc/data/stratosphere_wind.toml"
 
@@ -191,7 +192,7 @@ def test_a_ground_station_lists_reads_and_sets_parameters_through_the_sitl(tmp_p
         got = gcs.receive(10.0, until=lambda m: m.get_type() == "PARAM_VALUE" and m.param_index == m.param_count - 1)
         vals = _values(got)
         count = vals[0].param_count
-        assert count == 109 and sorted(v.param_index for v in vals) == list(range(count))
+        assert count == len(documented_parameters()) and sorted(v.param_index for v in vals) == list(range(count))
         by_name = {v.param_id: v for v in vals}
         assert by_name["FS_PERIODS"].param_type == mavlink.MAV_PARAM_TYPE_INT32
         assert by_name["FTSS_ALPHA1"].param_type == mavlink.MAV_PARAM_TYPE_REAL32
@@ -270,7 +271,7 @@ def test_telemetry_rates_are_parameters_applied_from_the_next_period():
 def test_wrench_limits_are_parameters_of_a_scenario_that_has_them_and_not_while_tracking():
     table = _table(load_scenario("airship_fc/data/gust_saturation.toml"))
     names = [p.name for p in table.params]
-    assert len(table) == 121 and names[-12:] == [f"LIM_{k}_{a}" for k in ("MAG", "RATE")
+    assert len(table) == len(documented_parameters()) + 12 and names[-12:] == [f"LIM_{k}_{a}" for k in ("MAG", "RATE")
                                                  for a in ("FX", "FY", "FZ", "MX", "MY", "MZ")]
     assert table.value("LIM_MAG_FX") == 1e5  # the scenario's [limits] force_n
     with pytest.raises(ParamRefused, match="cannot change while tracking"):
@@ -278,4 +279,4 @@ def test_wrench_limits_are_parameters_of_a_scenario_that_has_them_and_not_while_
     with pytest.raises(ParamRefused, match="limits.magnitude"):
         table.set("LIM_MAG_FX", -1.0)
     assert table.set("LIM_MAG_FX", 5e4) == 5e4 and table.value("LIM_MAG_FY") == 1e5
-    assert len(_table()) == 109 and not any(p.name.startswith("LIM_") for p in _table().params)  # none: no [limits]
+    assert len(_table()) == len(documented_parameters()) and not any(p.name.startswith("LIM_") for p in _table().params)  # none: no [limits]

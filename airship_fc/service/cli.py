@@ -16,7 +16,7 @@ _DIRECT = {"connect": "connection", "scenario": "scenario", "law": "law", "obser
            "tlog": "tlog", "record": "record", "connect_timeout": "connect_timeout_s",
            "vehicle_sysid": "vehicle_system_id", "realtime_priority": "realtime_priority",
            "signing_key": "signing_key_file", "setpoint": "setpoint", "allow_non_airship": "allow_non_airship",
-           "params": "params_file"}
+           "params": "params_file", "state_filter": "state_filter"}
 _TELEMETRY = {"zenoh_listen": "listen", "zenoh_connect": "connect", "vehicle_id": "vehicle_id",
               "telemetry_log": "log", "log_mavlink": "log_mavlink"}
 
@@ -37,6 +37,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sitl", action="store_true",
                    help="also start the built-in SITL airship (airship-sitl) on the --connect port")
     p.add_argument("--failsafe-periods", type=int, default=None)
+    p.add_argument("--state-filter", choices=("auto", "ekf", "off"), default=None,
+                   help="filter a vehicle's state stream (no [sensors]): auto (when it is noisy; default), ekf, off")
     p.add_argument("--duration", type=float, default=None, help="stop after this many control periods' time (s)")
     p.add_argument("--tlog", default=None, help="write all MAVLink traffic here")
     p.add_argument("--record", default=None, help="write the flight record (.npz) here at exit")

@@ -15,6 +15,7 @@ from airship_fc.errors import ConfigError
 from airship_fc.files import read_toml
 from airship_fc.mavlink.enums import COMP_ID_ONBOARD_COMPUTER, GCS_SYSTEM_ID
 from airship_fc.runtime.realtime import check_priority
+from airship_fc.service.state_filter import MODES as STATE_FILTER_MODES
 from airship_fc.telemetry.config import TelemetryConfig
 from airship_fc.validate import (
     Custom,
@@ -99,6 +100,13 @@ class ServiceConfig:
     mission_yaw_accel_deg_s2: float = check(0.05, Number(ge=1e-4, le=30, why="as the yaw rate"))
     mission_radius_m: float = check(5.0, Number(ge=0.1, le=1000, why="below 0.1 m no GNSS tells it is reached; 1 km"))
     mission_max_distance_m: float = check(20_000.0, Number(ge=1, le=1_000_000, why="1 m to 1000 km from home"))
+    #: a vehicle that streams its state (no [sensors]): auto | ekf | off (service/state_filter.py,
+    #: docs/estimation.md); the measurement σ of each group (0: estimated from the stream)
+    state_filter: str = check("auto", Text(choices=STATE_FILTER_MODES))
+    state_pos_std_m: float = check(0.0, Number(ge=0, le=100, why="0: estimated; at most 100 m"))
+    state_vel_std_m_s: float = check(0.0, Number(ge=0, le=10, why="0: estimated; at most 10 m/s"))
+    state_att_std_rad: float = check(0.0, Number(ge=0, le=0.5, why="0: estimated; at most 0.5 rad (29°)"))
+    state_rate_std_rad_s: float = check(0.0, Number(ge=0, le=0.5, why="0: estimated; at most 0.5 rad/s"))
     home: tuple[float, float, float] | None = check(None, Numbers(3, optional=True, expected="[lat_deg, lon_deg, alt_m]"))
     status_rate_hz: float = check(10.0, Number(gt=0))
     duration_s: float | None = check(None, _SECONDS)

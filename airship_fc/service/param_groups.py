@@ -109,6 +109,10 @@ LIMIT_FIELDS = {"magnitude": ("N, N·m", "[limits] largest |force| / |torque| th
                               "> 0", "a limit, not an off switch"),
                 "rate_per_s": ("N/s, N·m/s", "[limits] largest change of force / torque per second, body axis",
                                "> 0", "a limit, not an off switch")}
+STATE_FIELDS = {"state_pos_std_m": ("m", "position noise σ of the vehicle's state stream (0: estimated from it)"),
+                "state_vel_std_m_s": ("m/s", "velocity noise σ of the vehicle's state stream (0: estimated)"),
+                "state_att_std_rad": ("rad", "attitude noise σ of the vehicle's state stream (0: estimated)"),
+                "state_rate_std_rad_s": ("rad/s", "body-rate noise σ of the vehicle's state stream (0: estimated)")}
 TELEMETRY_FIELDS = {name: ("Hz", f"Zenoh telemetry rate of the {name} topic (0: off)")
                     for name in DEFAULT_RATES_HZ}
 
@@ -176,6 +180,7 @@ def parameter_table(t: Tunables) -> ParameterTable:
 
     groups.append(Group("telemetry", "TEL", lambda: TelemetryRates.of(t.settings.current.telemetry.rates_hz),
                         set_rates, TELEMETRY_FIELDS))
+    groups.append(Group("state_filter", "EST", lambda: t.settings.current, set_config, STATE_FIELDS))
     if ctrl.limiter is not None:  # a scenario with [limits]: its wrench limits (not while tracking)
         def set_limits(new):
             ctrl.limiter = WrenchLimiter(new, ctrl.dt)

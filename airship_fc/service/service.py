@@ -52,6 +52,7 @@ from airship_fc.service.sensor_intake import EstimatedState
 from airship_fc.service.setpoints import SetpointOut
 from airship_fc.service.settings import Settings
 from airship_fc.service.sitl_child import start_sitl, stop_sitl
+from airship_fc.service.state_filter import StateFilter
 from airship_fc.service.streams import Streams
 from airship_fc.service.telemetry_out import TelemetryOut, open_telemetry
 from airship_fc.service.vehicle_link import VehicleLink
@@ -73,8 +74,7 @@ class _Inbox:
     def state(self, state) -> None:
         svc = self.svc
         svc.modes.state_accepted()
-        svc.intake.accept(state)
-        svc.pacing.on_state(state)
+        svc.pacing.on_state(svc.intake.accept(state))
 
     def state_rejected(self) -> None:
         self.svc.events.publish(self.svc.modes.state_rejected())
@@ -142,7 +142,8 @@ class ControlService:
         # with [sensors] the vehicle streams sensor outputs and the service estimates its state
         estimation = EstimatedState.of(scenario, build_estimator)
         assembler = StateAssembler(home=Home(*config.home) if config.home else None)
-        self.intake = VehicleStateIntake(self.settings, self.dt, assembler, estimation)
+        self.intake = VehicleStateIntake(self.settings, self.dt, assembler, estimation,
+                                         StateFilter.of(scenario, self.settings))
         self.link = link = VehicleLink(config, assembler, _Inbox(self), estimating=estimation is not None)
         say, send = link.send_statustext, link.send
         self.events = events = EventLog(say)
@@ -257,10 +258,9 @@ class ControlService:
                 except Exception as exc:  # a bug: as on the control path (failsafe from the next period)
                     self._internal_error(exc)
                     stepped = False
-            if self.intake.estimation is not None and state is not None:
-                # what the vehicle applies from the state's step on (and δ̂ if the law ran)
-                self.intake.estimation.applied(state.step, out.wrench, self.controller.delta_hat if stepped else None,
-                                               self.wind.wind_ned)
+            if state is not None:  # what the vehicle applies from the state's step on (and δ̂ if the law ran)
+                self.intake.applied(state, time.monotonic(), out.wrench, self.controller.delta_hat if stepped else None,
+                                    self.wind.wind_ned)
             self.stats.compute.add(time.perf_counter() - c0)
         self._period_done(k_ref, stepped)
 

@@ -17,6 +17,7 @@ from collections import deque
 from airship_fc.mavlink.state import Home, StateAssembler, VehicleState
 from airship_fc.service.sensor_intake import EstimatedState
 from airship_fc.service.settings import Settings
+from airship_fc.service.state_filter import StateFilter
 
 #: a state is stale after this many of the vehicle's own state intervals (when that is longer
 #: than failsafe_periods), but never later than MAX_STALE_S (a slower stream cannot be flown)
@@ -30,11 +31,13 @@ class VehicleStateIntake:
     its state) makes the state from sensor outputs."""
 
     def __init__(self, settings: Settings, dt: float, assembler: StateAssembler,
-                 estimation: EstimatedState | None = None):
+                 estimation: EstimatedState | None = None, state_filter: StateFilter | None = None):
         self.settings = settings
         self.dt = dt
         self.assembler = assembler
         self.estimation = estimation
+        #: without sensors: the filter of the vehicle's state stream (None: ``state_filter`` off)
+        self.state_filter = state_filter
         self.state: VehicleState | None = None
         self._intervals: deque = deque(maxlen=32)  # s between valid states received
         #: the vehicle's own state interval: the median of those (robust to a lost frame or a
@@ -52,10 +55,13 @@ class VehicleStateIntake:
         return self.settings.current.lockstep
 
     # -- what arrives ---------------------------------------------------------------------
-    def accept(self, state: VehicleState) -> None:
-        """A valid decoded state (direct states only). A jump in the vehicle's step counter
+    def accept(self, state: VehicleState) -> VehicleState:
+        """A valid decoded state (direct states only) -> the state to fly (the filter's estimate
+        once it is engaged, else the sample). A jump in the vehicle's step counter
         (AIRSHIP_STATE.step) counts the states that never arrived (``states_missed``: lost on the
         way, or dropped by a full socket buffer while the loop was busy)."""
+        if self.state_filter is not None:
+            state = self.state_filter.filtered(state)
         prev = None if self.state is None else self.state.step
         if prev is not None and state.step is not None and state.step > prev + 1:
             self.states_missed += state.step - prev - 1
@@ -66,6 +72,15 @@ class VehicleStateIntake:
             n = len(ordered)
             self.state_interval_s = ordered[n // 2] if n % 2 else 0.5 * (ordered[n // 2 - 1] + ordered[n // 2])
         self.state = state
+        return state
+
+    def applied(self, state: VehicleState, now_s: float, wrench, delta_hat=None, wind_ned=None) -> None:
+        """What the period sent for ``state`` (the law's δ̂ when it ran, the wind estimate): the
+        estimator's or the state filter's prediction carries it to the next output."""
+        if self.estimation is not None:
+            self.estimation.applied(state.step, wrench, delta_hat, wind_ned)
+        elif self.state_filter is not None:
+            self.state_filter.applied(now_s, self.lockstep, wrench, delta_hat, wind_ned)
 
     def accept_output(self, m, now_s: float) -> None:
         """A sensor output (with [sensors])."""
@@ -146,4 +161,5 @@ class VehicleStateIntake:
         return {"state_source": self.state.source if self.state else None,
                 "state_interval_ms": None if self.state_interval_s is None else round(1e3 * self.state_interval_s, 3),
                 "stale_after_s": self.stale_after_s, "states_missed": self.states_missed,
-                "estimator": None if est is None else est.summary()}
+                "estimator": None if est is None else est.summary(),
+                "state_filter": None if self.state_filter is None else self.state_filter.summary()}
