@@ -137,3 +137,49 @@ def main_check(scenario: Scenario, law: str | None, report=print) -> int:
     report("no schedule tried was achievable")
     return 2
 
+
+
+def main_predict(args, report=print) -> int:
+    """``check-bounds --batch N``: the schedule's probability of holding, flown (campaign/
+    predict.py); 0 when it is accepted, 1 when a proposal is, 2 when none is. ``--out`` writes
+    every prediction as JSON."""
+    import json
+
+    from airship_fc.campaign.predict import batch_documents, batch_spec, predict
+    from airship_fc.errors import AirshipFcError
+    from airship_fc.scenario import scenario_from_dict
+
+    if args.batch < 2:
+        raise AirshipFcError(f"--batch must be at least 2 flights, got {args.batch}")
+    if not 0 < args.target < 1:
+        raise AirshipFcError(f"--target must be a probability between 0 and 1, got {args.target}")
+    spec = batch_spec(args.scenario, args.campaign, args.batch, args.seed, args.duration)
+    if not 0 <= args.cell < len(spec.cells):
+        raise AirshipFcError(f"--cell must be 0 to {len(spec.cells) - 1} (the campaign's sweep cells), got {args.cell}")
+    law = args.controller or (spec.laws[0] if args.campaign else (spec.base.get("controller") or {}).get("law", "ftss"))
+    jobs = batch_documents(spec, law, args.batch, args.cell)
+    first = scenario_from_dict(jobs[0][1], source=spec.source)
+    if first.actuators is not None:
+        ref = check_reference(first)
+        report(f"reference{' (the first draw: its wind)' if args.campaign else ''}: {ref.describe()}")
+    report(f"bound schedule with law {law}: {args.batch} flights of {spec.source} (cell {args.cell}) with its "
+           f"turbulence, sensors and actuators; accepted at P(hold) >= {args.target:g}")
+    preds = predict(jobs, first.bound, args.target, workers=args.workers, scheduler=args.scheduler, report=report,
+                    propose=not args.no_proposal)
+    own, last = preds[0], preds[-1]
+    if last is not own and last.verdict == "accepted":
+        b = last.bound
+        report("proposed [bounds]:\n"
+               f"initial = {[round(v, 6) for v in b.initial]}\nfinal = {[round(v, 6) for v in b.final]}\n"
+               f"decay_rate_per_s = {list(b.decay_rate_per_s)}")
+    if args.out is not None:
+        rows = [{"verdict": p.verdict, "n": p.n, "held": p.held, "lost": p.lost, "probability": p.probability,
+                 "interval": list(p.interval), "initial": list(p.bound.initial), "final": list(p.bound.final),
+                 "decay_rate_per_s": list(p.bound.decay_rate_per_s),
+                 "peak_quantiles": {q: np.nanquantile(p.peaks, q, axis=0).tolist() for q in (0.5, 0.9, 0.95)}
+                 if p.n else None} for p in preds]
+        args.out.write_text(json.dumps({"source": spec.source, "cell": args.cell, "law": law, "target": args.target,
+                                        "seed": spec.seed, "predictions": rows}, indent=1) + "\n")
+    if own.verdict == "accepted":
+        return 0
+    return 1 if last.verdict == "accepted" else 2

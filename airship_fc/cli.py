@@ -114,9 +114,19 @@ def _parser(command: str | None = None) -> argparse.ArgumentParser:
     add_verbosity_arguments(sp)
     cb = sub.add_parser("check-bounds", help="is the scenario's bound schedule achievable with its actuators? "
                                              "(exit 0 yes, 1 another is proposed, 2 no)")
-    cb.add_argument("--scenario", type=Path, required=True)
+    cb.add_argument("--scenario", type=Path, default=None, help="the scenario (or --campaign's, with --batch)")
     cb.add_argument("--controller", choices=sorted(LAWS), default=None, help="law (default: the scenario's)")
     cb.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the scenario's)")
+    cb.add_argument("--batch", type=int, default=None, metavar="N",
+                    help="predict P(hold) from N flights with turbulence, sensors and actuators (docs/campaigns.md)")
+    cb.add_argument("--campaign", type=Path, default=None, help="with --batch: draw the N flights from this campaign")
+    cb.add_argument("--cell", type=int, default=0, help="with --campaign: its sweep cell (default 0)")
+    cb.add_argument("--seed", type=int, default=None, help="with --batch: the draws' seed (default: the campaign's)")
+    cb.add_argument("--target", type=float, default=0.95, help="with --batch: the P(hold) to accept (default 0.95)")
+    cb.add_argument("--workers", type=int, default=None, help="with --batch: local worker processes")
+    cb.add_argument("--scheduler", default=None, help="with --batch: a Dask scheduler address")
+    cb.add_argument("--out", type=Path, default=None, help="with --batch: write the predictions here (JSON)")
+    cb.add_argument("--no-proposal", action="store_true", help="with --batch: predict the schedule only")
     add_verbosity_arguments(cb)
     return p
 
@@ -148,9 +158,15 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "split":
             return _split(args)
         if args.command == "check-bounds":
-            from airship_fc.check_bounds import main_check  # here: it flies simulations, the others need not
+            from airship_fc import check_bounds  # here: it flies simulations, the others need not
 
-            return main_check(_load(args), args.controller)
+            if args.batch is not None:
+                if (args.scenario is None) == (args.campaign is None):
+                    raise AirshipFcError("check-bounds --batch needs --scenario or --campaign (one of them)")
+                return check_bounds.main_predict(args)
+            if args.scenario is None or args.campaign is not None:
+                raise AirshipFcError("check-bounds needs --scenario (--campaign goes with --batch)")
+            return check_bounds.main_check(_load(args), args.controller)
         if args.command == "demo":
             from airship_fc.demo import run_demo
 

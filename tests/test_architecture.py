@@ -32,7 +32,8 @@ ALLOWED = {
     "telemetry": {"runtime", "errors", "validate"},
     "compiled": {"core", "sim"},
     "simulation": {"build", "compiled", "core", "sim", "scenario", "errors"},
-    "check_bounds": {"core", "scenario", "sim", "simulation", "errors"},  # sim: the scenario wind's deterministic part
+    # sim: the scenario wind's deterministic part; campaign: --batch flies a campaign's draws
+    "check_bounds": {"campaign", "core", "scenario", "sim", "simulation", "errors"},
     "analysis": {"build", "core", "simulation", "scenario", "mavlink", "telemetry", "errors", "validate"},
     "service": {"build", "core", "scenario", "mavlink", "telemetry", "runtime", "errors", "files", "validate"},
     "demo": {"analysis", "mavlink", "progress", "runtime", "scenario", "simulation", "errors"},

@@ -136,6 +136,12 @@ def execute(spec: CampaignSpec, out: Path, workers: int | None = None, scheduler
                   "stored_outside_plan": len(done - set(order))}
 
 
+def fly_batches(batches, workers: int | None = None, scheduler: str | None = None):
+    """(flight code, rows) of each batch of (run id, document) jobs as it finishes: on the Dask
+    scheduler at ``scheduler``, else on ``workers`` local processes."""
+    return _dask(batches, scheduler) if scheduler else _local(batches, workers)
+
+
 def _local(batches, workers):
     if not batches:
         return

@@ -17,6 +17,7 @@ from airship_fc.analysis.metrics import json_safe
 from airship_fc.campaign.fly import HEALTH
 from airship_fc.campaign.spec import CampaignSpec
 from airship_fc.campaign.split import SEP, VARIANTS, attribute
+from airship_fc.campaign.stats import wilson_interval
 
 RESULTS = "results.parquet"
 FIGURES = ("distributions.png", "violation_vs_parameters.png")
@@ -77,6 +78,7 @@ def summarize(rows: list[dict], laws) -> dict:
         out[law] = {
             "runs": len(mine), "failed": sum("failed" in r for r in mine), "crashed": sum("crashed" in r for r in mine),
             "schedule_held_fraction": held / len(mine) if mine else None,
+            "schedule_held_interval": list(wilson_interval(held, len(mine))) if mine else None,
             "schedule_max_normalized_error": _quantiles(_values(ok, "schedule_max_normalized_error")),
             "convergence_time_s": _quantiles(_values(ok, "convergence_time_s")),
             "unconverged": sum(r.get("convergence_time_s") is None for r in ok),
@@ -208,7 +210,9 @@ def write_report(spec: CampaignSpec, rows: list[dict], summary: dict, doc: dict,
 
     row("runs (failed, crashed)", lambda s: f"{s['runs']} ({s['failed']}, {s['crashed']})")
     row("held the bound schedule (no truth sample past it)",
-        lambda s: "—" if s["schedule_held_fraction"] is None else f"{100 * s['schedule_held_fraction']:.0f} %")
+        lambda s: "—" if s["schedule_held_fraction"] is None else
+        f"{100 * s['schedule_held_fraction']:.1f} % ({100 * s['schedule_held_interval'][0]:.1f}–"
+        f"{100 * s['schedule_held_interval'][1]:.1f})")
     for q in ("median", "p90", "max"):
         row(f"max normalized truth error against the schedule, {q}",
             lambda s, q=q: fmt(s["schedule_max_normalized_error"][q]))
