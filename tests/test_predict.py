@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.stats import binomtest
 
-from airship_fc.campaign.predict import batch_documents, verdict, widened
+from airship_fc.campaign.predict import GROW, batch_documents, verdict, widened
 from airship_fc.campaign.spec import load_spec
 from airship_fc.campaign.stats import wilson_interval
 from airship_fc.cli import main
@@ -38,12 +38,12 @@ def test_the_verdict_is_against_the_target_and_the_interval():
 def test_a_proposal_widens_each_axis_by_its_quantile_over_the_margin_and_only_where_needed():
     b = PrescribedBound((40.0, 40.0, 30.0, 0.2, 0.2, 0.3), (15.0, 15.0, 10.0, 0.07, 0.07, 0.09), (0.02,) * 6)
     peaks = np.tile([0.5, 1.8, 0.2, 0.95, 0.1, 3.0], (20, 1))
-    peaks[0] = [9.0, 9.0, 9.0, 9.0, 9.0, 9.0]  # one outlier: above the 0.95 quantile of 20
+    peaks[0] = [0.5, 9.0, 1.5, 0.95, 0.1, 9.0]  # one flight far out on two axes, just out on a third
     w = widened(b, peaks, 0.95, 0.1)
     f = np.array(w.final) / np.array(b.final)
-    q = np.sort(peaks, axis=0)[18] / 0.9  # the 19th of 20: 95 % of the batch at or below it
-    assert f == pytest.approx(np.maximum(1.0, q))
-    assert f[0] == 1.0 and f[2] == 1.0 and f[4] == 1.0 and f[1] == pytest.approx(2.0) and f[5] == pytest.approx(3.0 / 0.9)
+    # the 19th of 20 (95 % of the batch at or below it) over 0.9; an axis left by any flight at
+    # least GROW; the others kept
+    assert f == pytest.approx([1.0, 2.0, GROW, 0.95 / 0.9, 1.0, 3.0 / 0.9])
     assert np.array(w.initial) / np.array(b.initial) == pytest.approx(f)
     assert np.array(w.decay_rate_per_s) * f == pytest.approx(b.decay_rate_per_s)  # shrinking as much slower
 

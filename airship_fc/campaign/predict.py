@@ -16,9 +16,9 @@ fraction with its Wilson 95 % interval, and a verdict against the ``target`` pro
 Not accepted, a schedule is **proposed**: each axis's final and initial bound widened by the
 target quantile of the batch's per-axis peak |e|/bound over (1 − margin) (at least 1: an axis
 that holds keeps its bound) and its decay rate slowed as much, then flown as a batch again;
-while it is not accepted, widened again from that batch's peaks (a tight axis moves the errors
-into the others: the law's authority is shared) — or by ``GROW`` when no quantile is past the
-margin — at most ``TRIES`` times.
+every axis some flight left is widened by at least ``GROW``; while not accepted, widened again
+from that batch's peaks (a tight axis moves the errors into the others: the law's authority is
+shared), at most ``TRIES`` times.
 """
 
 from __future__ import annotations
@@ -121,13 +121,18 @@ def fly_prediction(jobs, bound: PrescribedBound, target: float, workers: int | N
 
 
 def widened(bound: PrescribedBound, peaks: np.ndarray, target: float, margin: float) -> PrescribedBound:
-    """Each axis's bounds times f = max(1, q_target(peak) / (1 − margin)), its decay rate over f
-    (wider and shrinking more slowly, as the noise-free check's proposals: a transient that left
-    the bound gets the time as well as the room). The
-    quantile is the empirical one (the smallest peak with at least ``target`` of the batch at
-    or below it): had the errors not changed with the bound, that share of the batch would hold."""
-    q = np.nanquantile(peaks, target, axis=0, method="inverted_cdf") if len(peaks) else np.ones(6)
-    return scaled(bound, np.maximum(1.0, np.nan_to_num(q, nan=1.0) / (1.0 - margin)))
+    """Each axis's bounds times f = max(1, q_target(peak) / (1 − margin)), and at least ``GROW``
+    on an axis some flight left (peak ≥ 1: the few failures spread over six axes may sit above
+    every axis's quantile), its decay rate over f (wider and shrinking more slowly, as the
+    noise-free check's proposals: a transient that left the bound gets the time as well as the
+    room). The quantile is the empirical one (the smallest peak with at least ``target`` of the
+    batch at or below it): had the errors not changed with the bound, that share would hold."""
+    if not len(peaks):
+        return scaled(bound, GROW)
+    q = np.nan_to_num(np.nanquantile(peaks, target, axis=0, method="inverted_cdf"), nan=1.0)
+    f = np.maximum(1.0, q / (1.0 - margin))
+    left = np.nanmax(peaks, axis=0) >= 1.0
+    return scaled(bound, np.where(left, np.maximum(f, GROW), f))
 
 
 def scaled(bound: PrescribedBound, factor) -> PrescribedBound:
@@ -154,6 +159,5 @@ def predict(jobs, bound: PrescribedBound, target: float = 0.95, margin: float = 
         report(f"  proposal {attempt + 1}: {p.describe()}")
         if p.verdict == "accepted":
             break
-        wider = widened(b, p.peaks, target, margin)  # the axes that left it this time (tighter axes move errors)
-        b = wider if wider != b else scaled(b, GROW)
+        b = widened(b, p.peaks, target, margin)  # from this batch: a tight axis moves errors into the others
     return out
