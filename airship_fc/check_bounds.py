@@ -138,7 +138,6 @@ def main_check(scenario: Scenario, law: str | None, report=print) -> int:
     return 2
 
 
-
 def main_predict(args, report=print) -> int:
     """``check-bounds --batch N``: the schedule's probability of holding, flown (campaign/
     predict.py); 0 when it is accepted, 1 when a proposal is, 2 when none is. ``--out`` writes

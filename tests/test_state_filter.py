@@ -224,3 +224,20 @@ def test_a_noisy_state_stream_is_filtered_closer_to_the_truth_and_the_demand_sto
     # from the second second on (before it engages, the filter flies the samples as they are)
     assert np.all(np.percentile(jumps[100:], 99, axis=0) < 0.1 * np.percentile(raw_jumps[100:], 99, axis=0))
     assert np.all(track < 1.0), track
+
+
+@pytest.mark.unit
+def test_a_resent_sample_through_the_intake_changes_neither_the_stream_interval_nor_the_state():
+    from airship_fc.mavlink.state import StateAssembler
+    from airship_fc.service.vehicle_state import VehicleStateIntake
+
+    sc = load_scenario("airship_fc/data/gust_saturation.toml")
+    settings = Settings(ServiceConfig(state_filter="ekf"))
+    intake = VehicleStateIntake(settings, sc.control_dt, StateAssembler(), None, StateFilter.of(sc, settings))
+    states = [st for _, st in _model_stream(sc, 50)]
+    for st in states:
+        intake.accept(st)
+    interval, newest = intake.state_interval_s, intake.state
+    again = dataclasses.replace(states[-1], received_s=states[-1].received_s + 0.003)  # the same step, re-sent
+    assert intake.accept(again) is newest and intake.state is newest
+    assert intake.state_interval_s == interval == pytest.approx(sc.control_dt) and intake.states_missed == 0

@@ -62,6 +62,8 @@ class VehicleStateIntake:
         way, or dropped by a full socket buffer while the loop was busy)."""
         if self.state_filter is not None:
             state = self.state_filter.filtered(state)
+            if state is self.state:
+                return state  # a re-sent sample: the newest estimate again, nothing new arrived
         prev = None if self.state is None else self.state.step
         if prev is not None and state.step is not None and state.step > prev + 1:
             self.states_missed += state.step - prev - 1
