@@ -173,6 +173,14 @@ def test_a_campaign_writes_every_run_its_results_and_a_command_that_refiles_the_
     assert m["schedule_max_normalized_error"] == worst["schedule_max_normalized_error"]  # the very same flight
     assert m["error_rms"] == worst["error_rms"]
     assert (out / "distributions.png").stat().st_size > 0 and (out / "violation_vs_parameters.png").exists()
+    # the summary pools the two sweep cells; each cell's held count is given on its own as well
+    for cell in doc["held_by_cell"]:
+        for law, got in cell["laws"].items():
+            mine = [r for r in rows if r["cell"] == cell["cell"] and r["law"] == law]
+            assert got["runs"] == len(mine) == 4 and got["held"] == sum(bool(r["schedule_held"]) for r in mine)
+    assert [c["values"]["bounds.decay_rate_per_s"][0] for c in doc["held_by_cell"]] == [0.05, 0.1]
+    section = report.split("## Held, sweep cell by cell")[1].split("## ")[0]
+    assert len([line for line in section.splitlines() if line.startswith("| 0 ") or line.startswith("| 1 ")]) == 2
 
 
 @pytest.mark.e2e

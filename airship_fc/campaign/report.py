@@ -148,6 +148,23 @@ def varied_components(spec: CampaignSpec, rows: list[dict]) -> list[tuple[str, s
     return out
 
 
+def held_by_cell(spec: CampaignSpec, rows: list[dict]) -> list[dict] | None:
+    """With more than one sweep cell: per cell its swept values and, per law, the held count of
+    its runs with the Wilson interval (the summary above pools the cells); None with one cell."""
+    if len(spec.cells) < 2:
+        return None
+    out = []
+    for c, values in enumerate(spec.cells):
+        by_law = {}
+        for law in spec.laws:
+            mine = [r for r in rows if r["law"] == law and r.get("cell") == c]
+            held = sum(bool(r.get("schedule_held")) for r in mine if "failed" not in r and "crashed" not in r)
+            by_law[law] = {"runs": len(mine), "held": held,
+                           "interval": list(wilson_interval(held, len(mine))) if mine else None}
+        out.append({"cell": c, "values": values, "laws": by_law})
+    return out
+
+
 def worst(rows: list[dict], n: int = 10) -> list[dict]:
     """The ``n`` worst runs: failed and crashed first, then by the largest normalized truth
     error against the schedule."""
@@ -178,6 +195,7 @@ def campaign_json(spec: CampaignSpec, rows: list[dict], found: dict, summary: di
         "journal": {"torn_lines_dropped": found["torn"], "duplicates_dropped": found["duplicates"],
                     "stored_outside_plan": found["stored_outside_plan"]},
         "summary": summary,
+        "held_by_cell": held_by_cell(spec, rows),
         "cause_split": split,
     }
     (out / "campaign.json").write_text(json.dumps(json_safe(doc), indent=1) + "\n")
@@ -231,6 +249,18 @@ def write_report(spec: CampaignSpec, rows: list[dict], summary: dict, doc: dict,
     row("electric power kW, median of mean / of peak",
         lambda s: ("—" if s["power_mean_w_median"] is None else
                    f"{s['power_mean_w_median'] / 1e3:.1f} / {s['power_peak_w_median'] / 1e3:.1f}"))
+    cells = doc.get("held_by_cell")
+    if cells:
+        swept = [k for k, vals in spec.sweep if len(vals) > 1]
+        lines += ["", "## Held, sweep cell by cell", "",
+                  "The table above pools every cell; here each cell's runs (held, Wilson 95 % interval).", "",
+                  "| cell | " + " | ".join(f"`{k}`" for k in swept) + " | " + " | ".join(spec.laws) + " |",
+                  "|---|" + "---|" * (len(swept) + len(spec.laws))]
+        for cell in cells:
+            held = [(f"{v['held']}/{v['runs']} ({100 * v['interval'][0]:.1f}–{100 * v['interval'][1]:.1f} %)"
+                     if v["runs"] else "—") for v in cell["laws"].values()]
+            lines.append(f"| {cell['cell']} | " + " | ".join(json.dumps(json_safe(cell["values"][k])) for k in swept)
+                         + " | " + " | ".join(held) + " |")
     lines += ["", "## Worst runs", "",
               "Failed and crashed runs first, then by the largest normalized truth error against the schedule. "
               "Each re-flies alone with its command.", "",
