@@ -66,7 +66,7 @@ class Prediction:
 
 
 def verdict(held: int, n: int, target: float) -> str:
-    lo, hi = wilson_interval(held, n)
+    hi = wilson_interval(held, n)[1]
     if n and held / n >= target:
         return "accepted"
     return "marginal" if hi >= target else "rejected"

@@ -20,6 +20,7 @@ the estimate moves (docs/estimation.md "A vehicle that sends its state").
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 
@@ -182,14 +183,11 @@ class StateFilter:
         return out
 
     def _spec(self, sigma: dict) -> EstimatorSpec:
+        """The scenario's [estimator] with this measurement noise (process noise, window kept)."""
         self.sigma_used = sigma
-        s = self.spec
-        return EstimatorSpec(kind="ekf", accel_std_m_s2=s.accel_std_m_s2,
-                             angular_accel_std_rad_s2=s.angular_accel_std_rad_s2,
-                             gnss_position_std_m=sigma["pos"], gnss_velocity_std_m_s=sigma["vel"],
-                             ahrs_attitude_std_rad=sigma["att"], ahrs_rate_std_rad_s=sigma["rate"],
-                             window_s=s.window_s, relinearize_steps=s.relinearize_steps,
-                             use_disturbance_estimate=s.use_disturbance_estimate)
+        return dataclasses.replace(self.spec, kind="ekf", gnss_position_std_m=sigma["pos"],
+                                   gnss_velocity_std_m_s=sigma["vel"], ahrs_attitude_std_rad=sigma["att"],
+                                   ahrs_rate_std_rad_s=sigma["rate"])
 
     def _retune(self, sigma: dict) -> None:
         """The measurement noise the filter fuses with, changed in place (state and covariance
