@@ -27,16 +27,7 @@ from airship_fc.core.feasibility import WrenchCheck, check_wrenches, reference_w
 from airship_fc.core.model import AirshipModel
 from airship_fc.errors import ScenarioError
 from airship_fc.scenario import Scenario
-from airship_fc.sim.wind import uniform_wind_at
 from airship_fc.simulation import simulate
-
-
-def expected_air(scenario: Scenario, t: float, altitude_m: float):
-    """The deterministic part of the scenario's wind at ``t``: mean (+ shear, variation) + gusts."""
-    if scenario.wind is None:
-        return None
-    v, a = uniform_wind_at(scenario.wind.mean.packed, tuple(g.packed for g in scenario.wind.gusts), t, altitude_m)
-    return list(v), list(a)
 
 
 def check_reference(scenario: Scenario, sample_s: float = 1.0, margin: float = 0.8,
@@ -51,7 +42,7 @@ def check_reference(scenario: Scenario, sample_s: float = 1.0, margin: float = 0
     taus, speeds = [], []
     for t in times:
         alt = -scenario.trajectory.evaluate(t)[0][2]
-        tau, va = reference_wrench(model, scenario.trajectory, t, expected_air(scenario, t, alt))
+        tau, va = reference_wrench(model, scenario.trajectory, t, scenario.expected_air(t, alt))
         taus.append(tau)
         speeds.append(va)
     return check_wrenches(alloc, times, taus, speeds, margin)
@@ -113,6 +104,16 @@ def check_schedule(scenario: Scenario, law: str | None = None, factors=(1.0, 1.5
     return out
 
 
+def gains_used(scenario: Scenario, law: str) -> str:
+    """Which gains ``law`` flies in ``scenario``, in words: the gain rule's (with what it derived
+    them from), the scenario's own ``[gains.<law>]``, or the law's defaults."""
+    if law in scenario.ruled_laws:
+        return f"gains of {law}: derived by the {scenario.gain_rule.describe()}"
+    if law in scenario.gains:
+        return f"gains of {law}: the scenario's [gains.{law}]"
+    return f"gains of {law}: the law's defaults (Table 1 for the paper's laws)"
+
+
 def main_check(scenario: Scenario, law: str | None, report=print) -> int:
     """The command: 0 when the scenario's own schedule is accepted, 1 when another is
     proposed, 2 when the reference itself is infeasible (or nothing tried passes)."""
@@ -122,6 +123,7 @@ def main_check(scenario: Scenario, law: str | None, report=print) -> int:
         report("no bound schedule can be met: slow the trajectory down or add authority")
         return 2
     law = law or scenario.law
+    report(gains_used(scenario, law))
     report(f"bound schedule with law {law} (noise-free, no turbulence; accepted below "
            f"{1 - 0.1:.1f} of the bound with the governor never holding it):")
     checks = check_schedule(scenario, law, report=report)
@@ -161,6 +163,7 @@ def main_predict(args, report=print) -> int:
     if first.actuators is not None:
         ref = check_reference(first)
         report(f"reference{' (the first draw: its wind)' if args.campaign else ''}: {ref.describe()}")
+    report(gains_used(first, law) + (" (the first draw's)" if args.campaign else ""))
     report(f"bound schedule with law {law}: {args.batch} flights of {spec.source} (cell {args.cell}) with its "
            f"turbulence, sensors and actuators; accepted at P(hold) >= {args.target:g}")
     preds = predict(jobs, first.bound, args.target, workers=args.workers, scheduler=args.scheduler, report=report,

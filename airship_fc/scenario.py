@@ -24,10 +24,11 @@ from airship_fc.core.actuator_set import ActuatorSet
 from airship_fc.core.bounds import PrescribedBound
 from airship_fc.core.controller import BoundGovernor
 from airship_fc.core.estimator import EstimatorSpec
+from airship_fc.core.gain_rule import RULED_LAWS, GainRule, derive, holding_wrench
 from airship_fc.core.kinematics import MAX_PITCH_RAD, wrap_angle
 from airship_fc.core.laws import LAWS
 from airship_fc.core.limits import WrenchLimits
-from airship_fc.core.model import AirshipParams
+from airship_fc.core.model import AirshipModel, AirshipParams
 from airship_fc.core.observers import OBSERVERS
 from airship_fc.core.reference import RoseTrajectory, SplineTrajectory, Trajectory
 from airship_fc.core.weathervane import Weathervane
@@ -36,7 +37,7 @@ from airship_fc.files import read_text, read_toml
 from airship_fc.sim.actuated_plant import make_faults
 from airship_fc.sim.disturbance import Disturbance, make_disturbance
 from airship_fc.sim.sensors import SensorSpec, make_sensors
-from airship_fc.sim.wind import WindSpec, make_wind
+from airship_fc.sim.wind import WindSpec, make_wind, uniform_wind_at
 from airship_fc.validate import from_table, known_keys, number, numbers, one_of
 
 SCHEMA = "airship_fc.scenario/1"
@@ -92,6 +93,10 @@ class Scenario:
     weathervane: Weathervane | None = None
     allocation_smoothing: tuple = (0.0, 0.0)
     source: str | None = None
+    #: what the gain rule derived (core/gain_rule.py), and for which laws: those of an actuated
+    #: scenario without a ``[gains.<law>]`` table, or with ``rule = "authority"`` in it
+    gain_rule: GainRule | None = None
+    ruled_laws: tuple = ()
 
     @property
     def control_dt(self) -> float:
@@ -106,6 +111,14 @@ class Scenario:
     def n_steps(self) -> int:
         """Control steps in ``duration_s`` (rounded down)."""
         return int(math.floor(self.duration_s * self.control_rate_hz + 1e-9))
+
+    def expected_air(self, t: float, altitude_m: float):
+        """The deterministic part of the wind at ``t`` ((velocity, acceleration) NED, or None
+        without wind): mean (+ shear, variation) + gusts, not the turbulence."""
+        if self.wind is None:
+            return None
+        v, a = uniform_wind_at(self.wind.mean.packed, tuple(g.packed for g in self.wind.gusts), t, altitude_m)
+        return list(v), list(a)
 
     def with_overrides(self, **changes) -> "Scenario":
         """A copy with fields replaced, re-validated (e.g. ``law="ft"``, ``duration_s=60``)."""
@@ -322,7 +335,46 @@ def scenario_from_dict(doc: dict, base_dir: Path | None = None, source: str | No
         source=source,
     )
     validate_scenario(scenario)
-    return scenario
+    return _with_gain_rule(scenario)
+
+
+#: how often the gain rule samples the reference for the wrench holding it takes (s)
+RULE_SAMPLE_S = 10.0
+
+
+def _with_gain_rule(s: Scenario) -> Scenario:
+    """``s`` with the gain rule's tables for the laws it rules (docs/decisions.md §28): every
+    law of :data:`RULED_LAWS` without a ``[gains.<law>]`` table when the scenario has actuators,
+    and any table saying ``rule = "authority"`` (its other keys override the rule's);
+    ``rule = "paper"`` keeps the law's own defaults (Table 1) for the keys a table does not name."""
+    tables = {k: dict(v) for k, v in s.gains.items()}
+    ruled = []
+    for law, table in tables.items():
+        rule = table.pop("rule", None)
+        if rule is None:
+            continue
+        one_of(rule, f"gains.{law}.rule", ("authority", "paper"), error=ScenarioError, what="gain rule")
+        if rule == "authority":
+            if law not in RULED_LAWS:
+                raise ScenarioError(f"the gain rule derives gains for {', '.join(RULED_LAWS)} only", key=f"gains.{law}.rule")
+            ruled.append(law)
+    if s.actuators is not None:
+        ruled += [law for law in RULED_LAWS if law not in s.gains]
+    if not ruled:
+        return dataclasses.replace(s, gains=tables)
+    if s.actuators is None:
+        raise ScenarioError("the gain rule derives gains from the actuators' authority: the scenario has no "
+                            "[actuators]", key=f"gains.{ruled[0]}.rule")
+    model = AirshipModel(s.nominal_params)
+    times = np.arange(0.0, s.duration_s + 1e-9, RULE_SAMPLE_S)
+    hold, airspeed, diverging = holding_wrench(model, s.trajectory, times, s.expected_air)
+    try:
+        rule = derive(np.diag(model.M), s.actuators.authority, hold, airspeed, s.bound.final, diverging)
+    except ValueError as exc:
+        raise ScenarioError(str(exc), key=f"gains.{ruled[0]}") from None
+    for law in ruled:
+        tables[law] = {**rule.gains[law], **tables.get(law, {})}
+    return dataclasses.replace(s, gains=tables, gain_rule=rule, ruled_laws=tuple(ruled))
 
 
 def _limits(table) -> WrenchLimits:
