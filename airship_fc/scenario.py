@@ -24,7 +24,7 @@ from airship_fc.core.actuator_set import ActuatorSet
 from airship_fc.core.bounds import PrescribedBound
 from airship_fc.core.controller import BoundGovernor
 from airship_fc.core.estimator import EstimatorSpec
-from airship_fc.core.gain_rule import RULED_LAWS, GainRule, derive, holding_wrench
+from airship_fc.core.gain_rule import RULED_LAWS, GainRule, IntoWind, derive, holding_wrench
 from airship_fc.core.kinematics import MAX_PITCH_RAD, wrap_angle
 from airship_fc.core.laws import LAWS
 from airship_fc.core.limits import WrenchLimits
@@ -367,10 +367,11 @@ def _with_gain_rule(s: Scenario) -> Scenario:
                             "[actuators]", key=f"gains.{ruled[0]}.rule")
     model = AirshipModel(s.nominal_params)
     times = np.arange(0.0, s.duration_s + 1e-9, RULE_SAMPLE_S)
-    hold, airspeed, diverging = holding_wrench(model, s.trajectory, times, s.expected_air)
+    flown = s.trajectory if s.weathervane is None else IntoWind(s.trajectory, s.expected_air)
+    hold, airspeed, diverging = holding_wrench(model, flown, times, s.expected_air)
     try:
         rule = derive(np.diag(model.M), s.actuators.authority, hold, airspeed, s.bound.final, diverging)
-    except ValueError as exc:
+    except ValueError as exc:  # an axis without any actuator on it
         raise ScenarioError(str(exc), key=f"gains.{ruled[0]}") from None
     for law in ruled:
         tables[law] = {**rule.gains[law], **tables.get(law, {})}

@@ -310,7 +310,7 @@ def test_an_unreachable_scheduler_is_a_clear_error(tmp_path):
 
 
 @pytest.mark.unit
-@pytest.mark.parametrize("name, runs", [("campaign_example.toml", 200), ("campaign_paper.toml", 60)])
+@pytest.mark.parametrize("name, runs", [("campaign_example.toml", 250), ("campaign_paper.toml", 60)])
 def test_the_shipped_specs_load_and_every_run_of_them_is_a_valid_scenario(name, runs):
     spec = load_spec(PAPER.parent / name)
     plan = spec.plan()

@@ -129,10 +129,10 @@ def test_an_actuated_compiled_flight_is_the_readable_flight(law, heading):
 @pytest.mark.sim
 @pytest.mark.parametrize("law", ["ftss", "pid"])
 def test_the_authority_settings_compiled_are_the_readable_flight(law):
-    """campaign_authority.toml's settings on the realistic scenario (issue 28): the heading
-    filtered into the estimated relative wind, the FTSS's rates per axis, the smoothed
-    allocation with the swivels' hold and side — every array bit for bit, and the reference's
-    heading is the weathervane's (not the forecast's)."""
+    """The authority settings of issue 28 on the realistic scenario: the heading filtered into
+    the estimated relative wind, the FTSS's rates per axis (the PID's from the gain rule), the
+    smoothed allocation with the swivels' hold and side — every array bit for bit, and the
+    reference's heading is the weathervane's (not the forecast's)."""
     doc = resolve_files(read_toml(WIND_SCENARIO, ScenarioError, "scenario"), WIND_SCENARIO.parent)
     doc["controller"]["weathervane"] = {"bandwidth_rad_s": 0.1}
     doc["gains"]["ftss"]["axis_rate"] = [0.25, 0.25, 0.25, 0.5, 0.5, 1.0]

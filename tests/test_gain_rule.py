@@ -33,7 +33,7 @@ def _untuned(drop=("ftss", "pid"), **gains):
     """stratosphere_wind.toml's document without the gains tables ``drop``, plus ``gains``."""
     doc = copy.deepcopy(_doc(WIND))
     for law in drop:
-        doc["gains"].pop(law)
+        doc["gains"].pop(law, None)
     doc["gains"].update(gains)
     return doc
 
@@ -78,8 +78,11 @@ def test_half_the_final_bound_asks_the_share_of_each_axis_budget(law):
 def test_the_budget_is_the_authority_left_over_the_mass_of_the_weaker_body_axis():
     """On stratosphere_wind's airship (docs/model.md's 19 km hull): north and east take the weaker
     of surge and sway — sway, with 70 % more mass (added mass) and 60 % of the thrust — and
-    every budget is (A − h)/M of the body axis it names, at the design airspeed's authority."""
-    s = _load(_untuned())
+    every budget is (A − h)/M of the body axis it names, at the design airspeed's authority
+    (the forecast's heading flown: check-bounds' reference check flies it)."""
+    doc = _untuned()
+    doc["controller"].pop("weathervane")
+    s = _load(doc)
     rule = s.gain_rule
     M = np.diag(AirshipModel(s.nominal_params).M)
     A = s.actuators.authority(rule.airspeed_m_s)
@@ -115,6 +118,21 @@ def test_the_hull_diverges_in_yaw_at_the_munk_rate_and_roll_restores():
 
 
 @pytest.mark.unit
+def test_a_weathervaning_scenario_is_ruled_on_the_heading_it_flies():
+    """With [controller.weathervane] the hold is reckoned nose into the expected relative wind,
+    not on the forecast's heading: a mean wind 17° off the forecast costs the forecast's heading
+    the Munk moment's worth of yaw (a budget cut by more than half), the weathervane's nothing."""
+    doc = _untuned()
+    doc["wind"]["mean"]["velocity_ned_m_s"] = [-2.4, -8.0, 0.0]
+    vaned = _load(doc).gain_rule
+    doc["controller"].pop("weathervane")
+    fixed = _load(doc).gain_rule
+    assert fixed.accel[5] < 0.5 * vaned.accel[5]
+    calm = _load(_untuned()).gain_rule
+    assert vaned.accel[5] == pytest.approx(calm.accel[5], rel=0.1)
+
+
+@pytest.mark.unit
 def test_more_authority_gives_faster_rates_as_the_square_root_and_never_past_the_paper():
     accel = np.array([0.05, 0.05, 0.1, 0.015, 0.0035, 0.0046])
     final = np.array([15.0, 15.0, 10.0, 0.07, 0.07, 0.0873])
@@ -132,9 +150,9 @@ def test_more_authority_gives_faster_rates_as_the_square_root_and_never_past_the
 @pytest.mark.unit
 def test_which_laws_are_ruled():
     """Without a table the actuated scenario's FTSS and PID are ruled; a table keeps its own
-    values (the shipped tuned gains fly as shipped); ``rule = "authority"`` rules a table and
+    values (the shipped tuned FTSS gains fly as shipped); ``rule = "authority"`` rules a table and
     its keys override the rule's; FT, SM, the MPC and an unactuated scenario are not ruled."""
-    assert _load(_doc(WIND)).ruled_laws == ()
+    assert _load(_doc(WIND)).ruled_laws == ("pid",)  # shipped: the FTSS tuned (§25), the PID ruled
     s = _load(_untuned())
     assert s.ruled_laws == ("ftss", "pid") and s.gain_rule is not None
     assert s.gains["ft"] == _doc(WIND)["gains"]["ft"]
@@ -161,18 +179,24 @@ def test_a_bad_rule_is_named(gains, key, words):
 
 
 @pytest.mark.unit
-def test_the_rule_without_actuators_or_without_authority_left_is_refused_by_name():
+def test_the_rule_without_actuators_is_refused_and_a_reference_past_the_authority_is_named():
+    """Without actuators there is nothing to rule from (a named error); a reference that takes
+    more than the authority still loads — ruled on a tenth of it, the axis named — so that
+    check-bounds can say the reference itself does not fit (the more useful message)."""
     paper = copy.deepcopy(_doc(default_scenario_path()))
     paper.setdefault("gains", {})["ftss"] = {"rule": "authority"}
     with pytest.raises(ScenarioError, match="no \\[actuators\\]"):
         _load(paper)
-    with pytest.raises(ValueError, match="the yaw axis has no authority left"):
-        gain_rule.acceleration_budget([1.0] * 6, [1.0] * 6, [0.0] * 5 + [1.0])
+    with pytest.raises(ValueError, match="the yaw axis has no authority"):
+        gain_rule.acceleration_budget([1.0] * 6, [1.0] * 5 + [0.0], [0.0] * 6)
     doc = _untuned()
-    doc["wind"]["mean"]["velocity_ned_m_s"] = [0.0, -60.0, 0.0]  # a hull held across a gale
-    with pytest.raises(ScenarioError) as err:
-        _load(doc)
-    assert "has no authority left" in str(err.value) and err.value.key.startswith("gains.")
+    doc["trajectory"].pop("heading_into_wind_ned_m_s")
+    doc["trajectory"]["heading_rad"] = math.pi / 2  # the leg crabbed across the wind (issue 10) ...
+    doc["controller"].pop("weathervane")  # ... and flown so (a weathervane would turn into the wind)
+    s = _load(doc)
+    assert "north" in s.gain_rule.starved or "east" in s.gain_rule.starved
+    assert "the reference takes more than 90% of the authority on north, east" in s.gain_rule.describe()
+    assert not check_reference(s).feasible
 
 
 @pytest.mark.unit

@@ -50,7 +50,7 @@ def test_a_proposal_widens_each_axis_by_its_quantile_over_the_margin_and_only_wh
 
 @pytest.mark.unit
 def test_the_batch_flies_exactly_the_campaigns_first_draws_of_the_cell():
-    spec = load_spec(DATA / "campaign_authority.toml")
+    spec = load_spec(DATA / "campaign_example.toml")
     jobs = batch_documents(spec, "ftss", 3, cell=0)
     plan = {r.id: r for r in spec.plan()}
     for rid, doc in jobs:
@@ -90,6 +90,6 @@ def test_wrong_batch_arguments_are_named(capsys):
     assert "--scenario or --campaign" in capsys.readouterr().err
     assert main(["check-bounds", "--scenario", str(DATA / "stratosphere_wind.toml"), "--batch", "1"]) == 2
     assert "--batch must be at least 2" in capsys.readouterr().err
-    assert main(["check-bounds", "--campaign", str(DATA / "campaign_authority.toml"), "--batch", "4",
+    assert main(["check-bounds", "--campaign", str(DATA / "campaign_example.toml"), "--batch", "4",
                  "--cell", "3"]) == 2
     assert "--cell must be 0 to 0" in capsys.readouterr().err

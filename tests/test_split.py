@@ -65,7 +65,10 @@ def test_split_flies_a_scenario_and_its_variants_and_names_the_cause(tmp_path):
     cause, split.json with each flight's row; exit 1 when the flight as it is leaves its
     schedule, 0 when it holds."""
     doc = _doc()
-    doc["wind"]["mean"]["velocity_ned_m_s"] = [2.5, -6.0, 0.0]  # 22° off the forecast heading: it leaves
+    doc["wind"]["mean"]["velocity_ned_m_s"] = [2.5, -6.0, 0.0]  # 22° off the forecast heading ...
+    doc["controller"].pop("weathervane")  # ... flown at that heading (not into the wind), with the
+    doc["gains"]["ftss"].pop("axis_rate")  # paper's one rate and the plain allocation: it leaves
+    doc["actuators"].pop("smoothing")
     import tomli_w
 
     path = tmp_path / "s.toml"

@@ -120,6 +120,9 @@ def test_a_crosswind_the_forecast_did_not_know_is_flown_nose_into_it():
     base["wind"].pop("turbulence")
     base["wind"]["mean"]["velocity_ned_m_s"] = [2.0, -6.0, 0.0]
     base["scenario"]["duration_s"] = 250.0
+    base["controller"].pop("weathervane")  # shipped with it: the forecast's heading first, and
+    base["gains"]["ftss"].pop("axis_rate")  # the paper's one rate and the plain allocation (the
+    base["actuators"].pop("smoothing")  # shipped rates hold this crosswind even broadside: 0.49)
     fixed = compute_metrics(simulate(scenario_from_dict(copy.deepcopy(base))))
     base["controller"]["weathervane"] = {"bandwidth_rad_s": 0.1}
     r = simulate(scenario_from_dict(base))

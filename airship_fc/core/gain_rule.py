@@ -25,8 +25,9 @@ Per axis i of the law's coordinates [north, east, down, roll, pitch, yaw]:
    (ζ = 0.9, ``vel_p = 2ζω``, ``pos_p = ω/(2ζ)``, ``vel_i = vel_p ω/8``) at each axis's ω, at
    most §18's tuned 0.7 rad/s.
 
-An axis whose budget is not positive (its authority spent holding the reference) cannot be
-ruled: :func:`derive` raises, naming it.
+An axis whose reference takes more than 90 % of its authority is ruled on a tenth of it and
+named (``GainRule.starved``): the scenario still loads, so that ``check-bounds`` can say the
+reference itself does not fit. An axis with no authority at all raises, naming it.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ import numpy as np
 
 from airship_fc.core.feasibility import reference_wrench
 from airship_fc.core.kinematics import FrameTerms
+from airship_fc.core.reference import into_wind_heading
 
 #: η: the share of an axis's acceleration budget a static error of half the final bound may ask
 SHARE = 0.5
@@ -50,6 +52,8 @@ PID_INTEGRAL_SHARE = 1.0 / 8.0
 PID_MAX_BANDWIDTH = 0.7
 #: the NNS regularisation the rule's FTSS gains carry (docs/decisions.md §18)
 RULE_NNS_EPSILON = 0.05
+#: the least share of an axis's authority the rule counts as left over holding the reference
+MIN_LEFT = 0.1
 #: how many times faster than the hull diverges from its heading (or attitude) an axis is held
 OUTRUN = 2.0
 #: the laws the rule derives gains for (the others keep their own defaults: FT and SM are the
@@ -73,13 +77,37 @@ class GainRule:
     diverging: tuple
     airspeed_m_s: float
     gains: dict
+    starved: tuple = ()
 
     def describe(self) -> str:
         rows = [f"  {a:5s} budget {x:.4g} ({b}), diverging {d:.3g} /s: FTSS rate {r:.3g} /s, PID bandwidth "
                 f"{w:.3g} rad/s" for a, x, b, d, r, w in zip(AXES, self.accel, self.limited_by, self.diverging,
                                                             self.ftss_rate, self.pid_bandwidth)]
+        if self.starved:
+            rows.append(f"  the reference takes more than {1 - MIN_LEFT:.0%} of the authority on {', '.join(self.starved)}:"
+                        f" its budget counted as {MIN_LEFT:.0%} of the authority")
         return (f"gain rule (docs/decisions.md §28; authority at {self.airspeed_m_s:.1f} m/s airspeed, "
                 f"share {SHARE:g} at half the final bound):\n" + "\n".join(rows))
+
+
+class IntoWind:
+    """``trajectory`` with its heading row turned into the expected relative wind ``air_at(t,
+    altitude_m)`` gives (what a weathervaning controller flies, core/weathervane.py, once its
+    filter has settled; the jerk taken as zero). A scenario with ``[controller.weathervane]`` is
+    ruled on it: holding the forecast's heading in a wind 15° off it takes the Munk moment's
+    worth of yaw authority, which the weathervane does not spend."""
+
+    def __init__(self, trajectory, air_at):
+        self.trajectory, self.air_at = trajectory, air_at
+
+    def evaluate(self, t: float) -> np.ndarray:
+        ref = np.array(self.trajectory.evaluate(t), dtype=float)
+        air = self.air_at(t, -ref[0][2])
+        if air is not None:
+            psi, psi_dot, psi_ddot, hh = into_wind_heading(ref[1], ref[2], (0.0, 0.0, 0.0), air[0][0], air[0][1])
+            if hh >= 0.01:
+                ref[0, 5], ref[1, 5], ref[2, 5] = psi, psi_dot, psi_ddot
+        return ref
 
 
 def holding_wrench(model, trajectory, times, air_at) -> tuple[np.ndarray, float, np.ndarray]:
@@ -119,19 +147,23 @@ def divergence_rates(model, trajectory, t: float, tau, air, step_rad: float = 1e
     return out
 
 
-def acceleration_budget(mass_diag, authority, hold) -> tuple[np.ndarray, tuple]:
-    """Per law axis, ``(A − h)/M`` of the weakest body axis it is flown by, and which that is."""
-    per_body = (np.asarray(authority, float) - np.asarray(hold, float)) / np.asarray(mass_diag, float)
+def acceleration_budget(mass_diag, authority, hold) -> tuple[np.ndarray, tuple, tuple]:
+    """Per law axis, ``(A − h)/M`` of the weakest body axis it is flown by, which that is, and the
+    axes whose holding wrench leaves less than :data:`MIN_LEFT` of their authority (their budget
+    is that floor: the rule still gives gains; ``check-bounds`` says the reference does not fit)."""
+    A, h = np.asarray(authority, float), np.asarray(hold, float)
+    per_body = np.maximum(A - h, MIN_LEFT * A) / np.asarray(mass_diag, float)
     names = ("surge", "sway", "heave", "roll", "pitch", "yaw")
-    accel, by = [], []
+    accel, by, starved = [], [], []
     for axis, body in zip(AXES, _BODY):
         j = min(body, key=lambda k: per_body[k])
         if not per_body[j] > 0:
-            raise ValueError(f"the {axis} axis has no authority left: the reference needs "
-                             f"{hold[j]:.4g} of the {authority[j]:.4g} the actuators give in {names[j]}")
+            raise ValueError(f"the {axis} axis has no authority: the actuators give nothing in {names[j]}")
+        if A[j] - h[j] < MIN_LEFT * A[j]:
+            starved.append(axis)
         accel.append(float(per_body[j]))
         by.append(names[j])
-    return np.array(accel), tuple(by)
+    return np.array(accel), tuple(by), tuple(starved)
 
 
 def ftss_rates(accel, final_bound, share: float = SHARE, diverging=None) -> np.ndarray:
@@ -178,9 +210,9 @@ def derive(mass_diag, authority_at, hold, airspeed_m_s: float, final_bound, dive
     ``authority_at(airspeed)`` per body axis, holding its reference with ``hold`` (6,) at
     ``airspeed_m_s`` at least, diverging from it at ``diverging`` (6,) at most, under the final
     bound ``final_bound`` (6,)."""
-    accel, by = acceleration_budget(mass_diag, authority_at(airspeed_m_s), hold)
+    accel, by, starved = acceleration_budget(mass_diag, authority_at(airspeed_m_s), hold)
     sigma = np.zeros(6) if diverging is None else np.asarray(diverging, float)
     lam = ftss_rates(accel, final_bound, share, sigma)
     omega = pid_bandwidths(accel, final_bound, share, sigma)
     return GainRule(tuple(accel.tolist()), by, tuple(lam.tolist()), tuple(omega.tolist()), tuple(sigma.tolist()),
-                    float(airspeed_m_s), {"ftss": ftss_gains(lam, final_bound), "pid": pid_gains(omega)})
+                    float(airspeed_m_s), {"ftss": ftss_gains(lam, final_bound), "pid": pid_gains(omega)}, starved)
