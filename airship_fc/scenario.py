@@ -24,11 +24,11 @@ from airship_fc.core.actuator_set import ActuatorSet
 from airship_fc.core.bounds import PrescribedBound
 from airship_fc.core.controller import BoundGovernor
 from airship_fc.core.estimator import EstimatorSpec
-from airship_fc.core.gain_rule import RULED_LAWS, GainRule, IntoWind, derive, holding_wrench
+from airship_fc.core.gain_rule import RULED_LAWS, GainRule, derive_for
 from airship_fc.core.kinematics import MAX_PITCH_RAD, wrap_angle
 from airship_fc.core.laws import LAWS
 from airship_fc.core.limits import WrenchLimits
-from airship_fc.core.model import AirshipModel, AirshipParams
+from airship_fc.core.model import AirshipParams
 from airship_fc.core.observers import OBSERVERS
 from airship_fc.core.reference import RoseTrajectory, SplineTrajectory, Trajectory
 from airship_fc.core.weathervane import Weathervane
@@ -338,10 +338,6 @@ def scenario_from_dict(doc: dict, base_dir: Path | None = None, source: str | No
     return _with_gain_rule(scenario)
 
 
-#: how often the gain rule samples the reference for the wrench holding it takes (s)
-RULE_SAMPLE_S = 10.0
-
-
 def _with_gain_rule(s: Scenario) -> Scenario:
     """``s`` with the gain rule's tables for the laws it rules (docs/decisions.md §28): every
     law of :data:`RULED_LAWS` without a ``[gains.<law>]`` table when the scenario has actuators,
@@ -365,12 +361,9 @@ def _with_gain_rule(s: Scenario) -> Scenario:
     if s.actuators is None:
         raise ScenarioError("the gain rule derives gains from the actuators' authority: the scenario has no "
                             "[actuators]", key=f"gains.{ruled[0]}.rule")
-    model = AirshipModel(s.nominal_params)
-    times = np.arange(0.0, s.duration_s + 1e-9, RULE_SAMPLE_S)
-    flown = s.trajectory if s.weathervane is None else IntoWind(s.trajectory, s.expected_air)
-    hold, airspeed, diverging = holding_wrench(model, flown, times, s.expected_air)
     try:
-        rule = derive(np.diag(model.M), s.actuators.authority, hold, airspeed, s.bound.final, diverging)
+        rule = derive_for(s.nominal_params, s.actuators, s.trajectory, s.bound.final, s.duration_s, s.expected_air,
+                          into_wind=s.weathervane is not None)
     except ValueError as exc:  # an axis without any actuator on it
         raise ScenarioError(str(exc), key=f"gains.{ruled[0]}") from None
     for law in ruled:

@@ -39,6 +39,7 @@ import numpy as np
 
 from airship_fc.core.feasibility import reference_wrench
 from airship_fc.core.kinematics import FrameTerms
+from airship_fc.core.model import AirshipModel
 from airship_fc.core.reference import into_wind_heading
 
 #: η: the share of an axis's acceleration budget a static error of half the final bound may ask
@@ -59,7 +60,7 @@ OUTRUN = 2.0
 #: the laws the rule derives gains for (the others keep their own defaults: FT and SM are the
 #: paper's baselines, the MPC takes the authority as its constraints)
 RULED_LAWS = ("ftss", "pid")
-AXES = ("north", "east", "down", "roll", "pitch", "yaw")
+LAW_AXES = ("north", "east", "down", "roll", "pitch", "yaw")
 #: the body axis (or the two) each law axis's budget is taken from
 _BODY = ((0, 1), (0, 1), (2,), (3,), (4,), (5,))
 
@@ -68,7 +69,9 @@ _BODY = ((0, 1), (0, 1), (2,), (3,), (4,), (5,))
 class GainRule:
     """What the rule derived: per axis the budget ``accel`` (m/s², rad/s²), the body axis it came
     from (``limited_by``), FTSS's ``ftss_rate`` λ1 and PID's ``pid_bandwidth`` ω (1/s), the
-    hull's divergence rate ``diverging`` σ (1/s) they outrun, the design airspeed (m/s), and the gains tables (``gains[law]``, as a scenario's ``[gains.law]``)."""
+    hull's divergence rate ``diverging`` σ (1/s) they outrun, the design airspeed (m/s), the gains
+    tables (``gains[law]``, as a scenario's ``[gains.law]``) and the axes whose reference takes
+    (nearly) all their authority (``starved``)."""
 
     accel: tuple
     limited_by: tuple
@@ -81,7 +84,7 @@ class GainRule:
 
     def describe(self) -> str:
         rows = [f"  {a:5s} budget {x:.4g} ({b}), diverging {d:.3g} /s: FTSS rate {r:.3g} /s, PID bandwidth "
-                f"{w:.3g} rad/s" for a, x, b, d, r, w in zip(AXES, self.accel, self.limited_by, self.diverging,
+                f"{w:.3g} rad/s" for a, x, b, d, r, w in zip(LAW_AXES, self.accel, self.limited_by, self.diverging,
                                                             self.ftss_rate, self.pid_bandwidth)]
         if self.starved:
             rows.append(f"  the reference takes more than {1 - MIN_LEFT:.0%} of the authority on {', '.join(self.starved)}:"
@@ -155,7 +158,7 @@ def acceleration_budget(mass_diag, authority, hold) -> tuple[np.ndarray, tuple, 
     per_body = np.maximum(A - h, MIN_LEFT * A) / np.asarray(mass_diag, float)
     names = ("surge", "sway", "heave", "roll", "pitch", "yaw")
     accel, by, starved = [], [], []
-    for axis, body in zip(AXES, _BODY):
+    for axis, body in zip(LAW_AXES, _BODY):
         j = min(body, key=lambda k: per_body[k])
         if not per_body[j] > 0:
             raise ValueError(f"the {axis} axis has no authority: the actuators give nothing in {names[j]}")
@@ -202,6 +205,23 @@ def pid_gains(bandwidths) -> dict:
     w = [float(x) for x in bandwidths]
     return {"pos_p": [x / (2 * PID_ZETA) for x in w], "vel_p": [2 * PID_ZETA * x for x in w],
             "vel_i": [2 * PID_ZETA * x * x * PID_INTEGRAL_SHARE for x in w]}
+
+
+#: how often the rule samples the reference for the wrench holding it takes (s)
+RULE_SAMPLE_S = 10.0
+
+
+def derive_for(params, actuators, trajectory, final_bound, duration_s: float, air_at, into_wind: bool) -> GainRule:
+    """The rule for a scenario's parts: the nominal model's ``params``, its ``actuators``
+    (ActuatorSet), the reference over ``duration_s`` sampled every :data:`RULE_SAMPLE_S`, the
+    expected air ``air_at(t, altitude_m)``; ``into_wind`` (a weathervaning controller): the hold
+    reckoned on the heading into that air (:class:`IntoWind`). Raises ValueError for an axis
+    without any actuator."""
+    model = AirshipModel(params)
+    times = np.arange(0.0, duration_s + 1e-9, RULE_SAMPLE_S)
+    flown = IntoWind(trajectory, air_at) if into_wind else trajectory
+    hold, airspeed, diverging = holding_wrench(model, flown, times, air_at)
+    return derive(np.diag(model.M), actuators.authority, hold, airspeed, final_bound, diverging)
 
 
 def derive(mass_diag, authority_at, hold, airspeed_m_s: float, final_bound, diverging=None,
