@@ -115,6 +115,17 @@ def test_the_hull_diverges_in_yaw_at_the_munk_rate_and_roll_restores():
     assert sigma[5] == pytest.approx(math.sqrt((M[1] - M[0]) * airspeed ** 2 / M[5]), rel=0.02)
     assert sigma[3] == 0.0 and np.all(sigma[:3] == 0.0)
     assert s.gain_rule.diverging[5] >= sigma[5]  # the rule keeps the fastest along the reference
+    # the same hull moving at 6 m/s nose first through still air: the same moment, from its own motion
+    V = 6.0
+
+    class Straight:
+        def evaluate(self, t):
+            return np.array([[V * t, 0.0, -19000.0, 0.0, 0.0, 0.0], [V, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0] * 6])
+
+    tau, airspeed = reference_wrench(model, Straight(), 10.0, None)
+    sigma = gain_rule.divergence_rates(model, Straight(), 10.0, tau, None)
+    assert airspeed == pytest.approx(V)
+    assert sigma[5] == pytest.approx(math.sqrt((M[1] - M[0]) * V ** 2 / M[5]), rel=0.02)
 
 
 @pytest.mark.unit

@@ -107,7 +107,8 @@ class IntoWind:
         ref = np.array(self.trajectory.evaluate(t), dtype=float)
         air = self.air_at(t, -ref[0][2])
         if air is not None:
-            psi, psi_dot, psi_ddot, hh = into_wind_heading(ref[1], ref[2], (0.0, 0.0, 0.0), air[0][0], air[0][1])
+            rel_acc = [ref[2][k] - air[1][k] for k in range(3)]  # the heading follows ẏ_c − W: its rate, ÿ_c − Ẇ
+            psi, psi_dot, psi_ddot, hh = into_wind_heading(ref[1], rel_acc, (0.0, 0.0, 0.0), air[0][0], air[0][1])
             if hh >= 0.01:
                 ref[0, 5], ref[1, 5], ref[2, 5] = psi, psi_dot, psi_ddot
         return ref
@@ -133,20 +134,24 @@ def divergence_rates(model, trajectory, t: float, tau, air, step_rad: float = 1e
     when turned by a small angle about axis i — ``√(∂ẋ_i/∂y_i)`` where that stiffness is
     positive (central differences of the model's own derivative), 0 where it restores (roll and
     pitch: the pendulum) or does not depend on the position (translation). Yaw's is the Munk
-    moment's, ``√((m₂₂ − m₁₁) V² / I_zz)`` for the hull's added masses at airspeed V."""
+    moment's, ``√((m₂₂ − m₁₁) V² / I_zz)`` for the hull's added masses at airspeed V. The hull is
+    turned under its motion: its velocity over the ground (NED) stays, so the body velocity is
+    the turned frame's (the sideslip is the turn, whether the air moves or the hull does)."""
     ref = trajectory.evaluate(t)
     y = np.asarray(ref[0], float)
     fr = FrameTerms()
-    fr.update(y[3], y[4], y[5], [0.0] * 6)
-    x = (fr.R_inv @ ref[1]).tolist()
+
+    def body_acceleration(q, i):
+        fr.update(q[3], q[4], q[5], [0.0] * 6)
+        x = (fr.R_inv @ ref[1]).tolist()
+        return model.derivative_list(q.tolist() + x, list(tau), air)[6 + i]
+
     out = np.zeros(6)
     for i in (3, 4, 5):
         yp, ym = y.copy(), y.copy()
         yp[i] += step_rad
         ym[i] -= step_rad
-        hi = model.derivative_list(yp.tolist() + x, list(tau), air)[6 + i]
-        lo = model.derivative_list(ym.tolist() + x, list(tau), air)[6 + i]
-        out[i] = math.sqrt(max(0.0, (hi - lo) / (2 * step_rad)))
+        out[i] = math.sqrt(max(0.0, (body_acceleration(yp, i) - body_acceleration(ym, i)) / (2 * step_rad)))
     return out
 
 
@@ -162,7 +167,7 @@ def acceleration_budget(mass_diag, authority, hold) -> tuple[np.ndarray, tuple, 
         j = min(body, key=lambda k: per_body[k])
         if not per_body[j] > 0:
             raise ValueError(f"the {axis} axis has no authority: the actuators give nothing in {names[j]}")
-        if A[j] - h[j] < MIN_LEFT * A[j]:
+        if any(A[k] - h[k] < MIN_LEFT * A[k] for k in body):
             starved.append(axis)
         accel.append(float(per_body[j]))
         by.append(names[j])
