@@ -23,7 +23,7 @@ import numpy as np
 
 from airship_fc.core.allocation import Allocator
 from airship_fc.core.bounds import PrescribedBound
-from airship_fc.core.feasibility import WrenchCheck, check_wrenches, reference_wrench
+from airship_fc.core.feasibility import WrenchCheck, check_wrenches, reference_wrenches
 from airship_fc.core.model import AirshipModel
 from airship_fc.errors import ScenarioError
 from airship_fc.scenario import Scenario
@@ -40,9 +40,7 @@ def check_reference(scenario: Scenario, sample_s: float = 1.0, margin: float = 0
     alloc = allocator or Allocator(scenario.actuators)
     times = np.arange(t0, scenario.duration_s + 1e-9, sample_s)
     taus, speeds = [], []
-    for t in times:
-        alt = -scenario.trajectory.evaluate(t)[0][2]
-        tau, va = reference_wrench(model, scenario.trajectory, t, scenario.expected_air(t, alt))
+    for _, tau, va, _ in reference_wrenches(model, scenario.trajectory, times, scenario.expected_air):
         taus.append(tau)
         speeds.append(va)
     return check_wrenches(alloc, times, taus, speeds, margin)

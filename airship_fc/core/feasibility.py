@@ -45,6 +45,15 @@ def reference_wrench(model: AirshipModel, trajectory, t: float, air=None, distur
     return tau, math.sqrt(u * u + v * v + w * w)
 
 
+def reference_wrenches(model: AirshipModel, trajectory, times, air_at):
+    """:func:`reference_wrench` at each of ``times`` in the air ``air_at(t, altitude_m)`` gives
+    (None: still air), the altitude the reference's own: yields (t, τ, airspeed, air)."""
+    for t in times:
+        air = air_at(t, -trajectory.evaluate(t)[0][2])
+        tau, airspeed = reference_wrench(model, trajectory, t, air)
+        yield t, tau, airspeed, air
+
+
 @dataclass(frozen=True)
 class WrenchCheck:
     """Result of :func:`check_wrenches`: ``feasible`` (every sample met within the allocator's

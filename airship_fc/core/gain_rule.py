@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from airship_fc.core.feasibility import reference_wrench
+from airship_fc.core.feasibility import reference_wrenches
 from airship_fc.core.kinematics import FrameTerms
 from airship_fc.core.model import AirshipModel
 from airship_fc.core.reference import into_wind_heading
@@ -119,10 +119,7 @@ def holding_wrench(model, trajectory, times, air_at) -> tuple[np.ndarray, float,
     None): the largest |τ_i| the reference needs (6,), its slowest airspeed (m/s) and the hull's
     fastest divergence rate per axis (6,; :func:`divergence_rates`)."""
     worst, slowest, diverging = np.zeros(6), math.inf, np.zeros(6)
-    for t in times:
-        alt = -trajectory.evaluate(t)[0][2]
-        air = air_at(t, alt)
-        tau, airspeed = reference_wrench(model, trajectory, t, air)
+    for t, tau, airspeed, air in reference_wrenches(model, trajectory, times, air_at):
         worst = np.maximum(worst, np.abs(tau))
         slowest = min(slowest, airspeed)
         diverging = np.maximum(diverging, divergence_rates(model, trajectory, t, tau, air))
