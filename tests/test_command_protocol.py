@@ -232,6 +232,48 @@ def test_every_command_gets_exactly_one_ack_addressed_to_its_sender_echoing_the_
         assert out[0].get_type() == "COMMAND_ACK" and len(out) == 2, out  # the ACK, then what was asked
 
 
+MAVSDK = (245, 190)  # MAVSDK's default ground-station identity
+STRANGER = (7, 190)  # not in the bench's list
+
+
+@pytest.mark.parametrize("sender", [GCS, MAVSDK, STRANGER], ids=["mavproxy-qgc", "mavsdk", "other"])
+def test_by_default_any_ground_station_may_command(sender):
+    """No command_sources (the default, as ArduPilot and PX4): MAVProxy's and QGC's 255, MAVSDK's
+    245 and any other sender are each obeyed — a mode change accepted and in force."""
+    bench = Bench(command_sources=())
+    bench.vehicle_ready()
+    out = bench.deliver(command_long(mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, Mode.LOITER), src=sender)
+    assert the_ack(out, mavlink.MAV_CMD_DO_SET_MODE, to=sender).result == ACCEPTED
+    assert bench.svc.modes.requested == Mode.LOITER
+    assert "command_from_unlisted_source" not in bench.svc.link.rejected_by_reason()
+
+
+def test_a_sender_outside_the_list_is_answered_denied_for_each_service_and_counted():
+    """With command_sources listed (the bench: 255 and 42), a sender outside it gets, addressed to
+    it, COMMAND_ACK DENIED for a command (either form), PARAM_ERROR PERMISSION_DENIED for a
+    parameter set or read (naming the parameter), MISSION_ACK DENIED for a mission upload; each is
+    counted; nothing changes (mode, parameters, mission)."""
+    bench = Bench()
+    bench.vehicle_ready()
+    before, value = bench.snapshot(), bench.svc.parameters.table.value("FTSS_ALPHA1")
+    for make in (command_long, command_int):
+        (ack,) = bench.deliver(make(mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, Mode.LOITER), src=STRANGER)
+        assert (ack.get_type(), ack.command, ack.result) == ("COMMAND_ACK", mavlink.MAV_CMD_DO_SET_MODE, DENIED)
+        assert (ack.target_system, ack.target_component) == STRANGER
+    for request in (mavlink.MAVLink_param_set_message(*SERVICE, b"FTSS_ALPHA1", 0.5, mavlink.MAV_PARAM_TYPE_REAL32),
+                    mavlink.MAVLink_param_request_read_message(*SERVICE, b"FTSS_ALPHA1", -1)):
+        (err,) = bench.deliver(request, src=STRANGER)
+        assert (err.get_type(), err.param_id, err.param_index, err.error) == \
+            ("PARAM_ERROR", "FTSS_ALPHA1", -1, mavlink.MAV_PARAM_ERROR_PERMISSION_DENIED)
+        assert (err.target_system, err.target_component) == STRANGER
+    (ack,) = bench.deliver(mavlink.MAVLink_mission_count_message(*SERVICE, 3, mavlink.MAV_MISSION_TYPE_MISSION),
+                           src=STRANGER)
+    assert (ack.get_type(), ack.type, ack.target_system, ack.target_component) == \
+        ("MISSION_ACK", mavlink.MAV_MISSION_DENIED) + STRANGER
+    assert bench.snapshot() == before and bench.svc.parameters.table.value("FTSS_ALPHA1") == value
+    assert bench.svc.link.rejected_by_reason()["command_from_unlisted_source"] == 5
+
+
 @pytest.mark.parametrize("form", ["long", "int"])
 @pytest.mark.parametrize("command", UNKNOWN, ids=command_name)
 def test_an_unknown_command_is_unsupported_and_changes_nothing(command, form):

@@ -203,18 +203,32 @@ def test_a_read_by_name_and_a_read_by_index_answer_the_same_parameter_as_the_lis
         assert as_tuple(by_index) == as_tuple(by_name) == as_tuple(v)
 
 
-def test_reads_of_parameters_that_do_not_exist_are_not_answered_and_are_counted():
-    """An unknown name (also a prefix of a real one), an index past the end: no PARAM_VALUE at all
-    (the spec: a read of a parameter that does not exist is ignored), each one counted in the
-    service's rejected_by_reason."""
+def param_error(got, name: str, index: int, error: int) -> None:
+    """``got`` holds exactly one PARAM_ERROR: to the ground station that asked, naming the
+    parameter as it was asked for, with ``error``."""
+    (e,) = [m for m in got if m.get_type() == "PARAM_ERROR"]
+    assert (e.target_system, e.target_component) == GCS_ID
+    assert (e.param_id, e.param_index, e.error) == (name, index, error)
+
+
+def test_reads_of_parameters_that_do_not_exist_get_param_error_and_are_counted():
+    """An unknown name (also a prefix of a real one), an index past the end: no PARAM_VALUE, one
+    PARAM_ERROR DOES_NOT_EXIST naming what was asked (by name with index -1, by index with an empty
+    id), each counted in the service's rejected_by_reason."""
     svc, gcs, _ = service()
     n = len(svc.parameters.table)
     for name in ("NO_SUCH_PARAM", "FTSS_ALPHA", "FTSS_ALPHA12", ""):
-        assert gcs.read(name) == [], name
+        got = gcs.read(name)
+        assert types(got) == ["PARAM_ERROR"], name
+        param_error(got, name, -1, mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST)
     for index in (n, n + 1, 32767):
-        assert gcs.read("FTSS_ALPHA1", index=index) == [], index  # by index: the valid name is ignored
-    rejected = svc.summary()["rejected_by_reason"]
+        got = gcs.read("FTSS_ALPHA1", index=index)  # by index: the valid name is ignored
+        assert types(got) == ["PARAM_ERROR"], index
+        param_error(got, "", index, mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST)
+    summary = svc.summary()
+    rejected = summary["rejected_by_reason"]
     assert rejected.get("param_unknown") == 4 and rejected.get("param_index_unknown") == 3
+    assert summary["parameters"]["param_errors_sent"] == {"DOES_NOT_EXIST": 7}
 
 
 # -- PARAM_SET -----------------------------------------------------------------------------------
@@ -254,7 +268,8 @@ def test_an_integer_set_reaches_the_mode_machine_and_is_echoed_as_int32():
 
 def test_a_set_of_the_bound_schedule_applies_in_standby_and_is_refused_once_flying():
     """Whether the vehicle flies is asked at each PARAM_SET: the same microservice applies a bound
-    in standby and refuses the next one once tracking (answered with the value in force)."""
+    in standby and refuses the next one once tracking (answered PARAM_ERROR PERMISSION_DENIED and
+    the value in force)."""
     svc = ControlService(ServiceConfig(mode="standby"), paper_scenario())
     flying = [False]
     frames: list = []
@@ -269,6 +284,7 @@ def test_a_set_of_the_bound_schedule_applies_in_standby_and_is_refused_once_flyi
     got = gcs.set("BND_W0_N", 70.0)
     assert only_value(got).param_value == 60.0 and svc.controller.base_bound.initial[0] == 60.0
     assert proto.refused == 1 and any("cannot change while tracking" in t for t in texts(got))
+    param_error(got, "BND_W0_N", -1, mavlink.MAV_PARAM_ERROR_PERMISSION_DENIED)  # valid, but not now
 
 
 def test_exactly_the_parameters_documented_as_not_in_flight_are_refused_while_tracking():
@@ -308,15 +324,19 @@ REFUSALS = [  # (name, value sent, its MAV_PARAM_TYPE, what the STATUSTEXT says 
 @pytest.mark.parametrize("name, value, param_type, why", REFUSALS)
 def test_a_refused_set_keeps_the_value_answers_with_it_and_says_why(name, value, param_type, why):
     """A PARAM_SET the vehicle refuses (while tracking): nothing changes anywhere (every value
-    reads as before), the answer is the PARAM_VALUE of the value in force (the spec: the current
-    value whether the set succeeded or not), then a STATUSTEXT naming the parameter and the
-    reason; the refusal is counted in the run's summary and published as an event."""
+    reads as before), the answer is PARAM_ERROR (TYPE_MISMATCH for a wrong param_type, else
+    VALUE_OUT_OF_RANGE), then the PARAM_VALUE of the value in force (the spec: the current value
+    whether the set succeeded or not), then a STATUSTEXT naming the parameter and the reason; the
+    refusal is counted in the run's summary and published as an event."""
     svc, gcs, sink = service()
     before = [as_tuple(v) for v in gcs.request_list()]
     old = svc.parameters.table.value(name)
     got = gcs.set(name, value, param_type)
-    assert types(got) == ["PARAM_VALUE", "STATUSTEXT"]
-    echo = got[0]
+    assert types(got) == ["PARAM_ERROR", "PARAM_VALUE", "STATUSTEXT"]
+    param_error(got, name, -1, 7 if "param_type" in why  # MAV_PARAM_ERROR_TYPE_MISMATCH (common.xml)
+                else mavlink.MAV_PARAM_ERROR_PERMISSION_DENIED if "tracking" in why
+                else mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE)
+    echo = got[1]
     assert echo.param_id == name and echo.param_value == float32(old)
     assert echo.param_type == (INT32 if name in INTEGER_PARAMS else REAL32)
     (said,) = texts(got)
@@ -328,13 +348,14 @@ def test_a_refused_set_keeps_the_value_answers_with_it_and_says_why(name, value,
     assert name in event.detail and not sink.named("param_set")
 
 
-def test_a_set_of_a_parameter_that_does_not_exist_gets_no_value_but_is_said_and_counted():
-    """PARAM_SET of an unknown name: no PARAM_VALUE (there is no value to send), a STATUSTEXT
-    naming it, counted in rejected_by_reason; no parameter changes."""
+def test_a_set_of_a_parameter_that_does_not_exist_gets_param_error_is_said_and_counted():
+    """PARAM_SET of an unknown name: no PARAM_VALUE (there is no value to send), PARAM_ERROR
+    DOES_NOT_EXIST and a STATUSTEXT naming it, counted in rejected_by_reason; no parameter changes."""
     svc, gcs, _ = service()
     before = [as_tuple(v) for v in gcs.request_list()]
     got = gcs.set("FTSS_ALPHA9", 0.5)
-    assert types(got) == ["STATUSTEXT"] and "FTSS_ALPHA9" in got[0].text and "unknown" in got[0].text
+    assert types(got) == ["PARAM_ERROR", "STATUSTEXT"] and "FTSS_ALPHA9" in got[1].text and "unknown" in got[1].text
+    param_error(got, "FTSS_ALPHA9", -1, mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST)
     assert svc.summary()["rejected_by_reason"].get("param_unknown") == 1
     assert [as_tuple(v) for v in gcs.request_list()] == before
 

@@ -108,7 +108,8 @@ def test_commands_need_a_good_signature_and_a_listed_source(tmp_path):
     enable_signing(gcs.mav, load_key(key))
     stranger = Peer(system_id=42, component_id=190)
     enable_signing(stranger.mav, load_key(key))
-    assert try_mode(stranger, Mode.STANDBY) == []  # good signature, but system 42 may not command
+    denied = try_mode(stranger, Mode.STANDBY, wait_s=3.0)  # good signature, but system 42 may not command:
+    assert denied and (denied[-1].result, denied[-1].target_system) == (mavlink.MAV_RESULT_DENIED, 42)  # told so
     acks = try_mode(gcs, Mode.STANDBY, wait_s=3.0)  # good signature from the listed source
     assert acks and acks[-1].result == mavlink.MAV_RESULT_ACCEPTED
     rc, out, err = finish(fc)

@@ -114,6 +114,11 @@ GCS_SYSTEM_ID = 255
 #: HEARTBEAT types that are never "the vehicle": GCS, onboard controller, gimbal, ADS-B, camera.
 NON_VEHICLE_TYPES = frozenset({mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_TYPE_GIMBAL,
                                mavlink.MAV_TYPE_ADSB, mavlink.MAV_TYPE_CAMERA})
+#: MAV_PARAM_ERROR (PARAM_ERROR.error), by name; TYPE_MISMATCH (7) is in today's common.xml but
+#: not in the one the dialect is generated from (its enum ends at READ_ONLY, 5).
+PARAM_ERRORS = {"DOES_NOT_EXIST": mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST,
+                "VALUE_OUT_OF_RANGE": mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
+                "PERMISSION_DENIED": mavlink.MAV_PARAM_ERROR_PERMISSION_DENIED, "TYPE_MISMATCH": 7}
 #: AIRSHIP_WRENCH_SETPOINT.valid_mask with all six components valid (0: no setpoint).
 ALL_AXES_VALID = 0x3F
 

@@ -138,6 +138,30 @@ def param_value(name: str, value: float, integer: bool, count: int, index: int):
                                                count, index)
 
 
+def param_error(target_system: int, target_component: int, name: str, index: int, error: int):
+    """PARAM_ERROR to the requester: ``name`` and ``index`` as its request named the parameter
+    (``index`` -1 when by name), ``error`` a MAV_PARAM_ERROR."""
+    return mavlink.MAVLink_param_error_message(target_system, target_component, name.encode()[:16], index, error)
+
+
+def denial(request):
+    """The answer to a ground-station request refused for who sent it (an unlisted command
+    source): COMMAND_ACK DENIED for a command, PARAM_ERROR PERMISSION_DENIED for a parameter
+    request, MISSION_ACK DENIED for a mission transfer; None for anything else (FTP). Addressed to
+    the sender."""
+    src, name = (request.get_srcSystem(), request.get_srcComponent()), request.get_type()
+    if name in ("COMMAND_LONG", "COMMAND_INT"):
+        return command_ack(request.command, mavlink.MAV_RESULT_DENIED, *src)
+    if name.startswith("PARAM_"):
+        pid = getattr(request, "param_id", "")
+        return param_error(*src, pid if isinstance(pid, str) else "", getattr(request, "param_index", -1),
+                           mavlink.MAV_PARAM_ERROR_PERMISSION_DENIED)
+    if name.startswith("MISSION_"):
+        return mavlink.MAVLink_mission_ack_message(*src, mavlink.MAV_MISSION_DENIED,
+                                                   getattr(request, "mission_type", mavlink.MAV_MISSION_TYPE_MISSION))
+    return None
+
+
 def ftp_reply(target_system: int, target_component: int, payload: bytes):
     """FILE_TRANSFER_PROTOCOL carrying ``payload`` (an FTP header and data, padded to 251 bytes)."""
     return mavlink.MAVLink_file_transfer_protocol_message(0, target_system, target_component,

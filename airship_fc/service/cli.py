@@ -56,7 +56,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--signing-key", default=None, metavar="FILE",
                    help="MAVLink 2 signing key file (32 bytes, 64 hex digits or a passphrase; mode 600)")
     p.add_argument("--command-source", action="append", default=None, metavar="SYS[/COMP]",
-                   help="who may send commands (repeatable; default 255, any component)")
+                   help="who may send commands, parameters and missions (repeatable; default: anyone; "
+                        "others are answered DENIED and counted)")
     p.add_argument("--zenoh-listen", action="append", default=None,
                    help="Zenoh endpoint to listen on (default tcp/127.0.0.1:7447; repeatable)")
     p.add_argument("--zenoh-connect", action="append", default=None, help="Zenoh endpoint to connect to (repeatable)")

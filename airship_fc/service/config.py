@@ -13,7 +13,7 @@ from airship_fc.core.laws import LAWS
 from airship_fc.core.observers import OBSERVERS
 from airship_fc.errors import ConfigError
 from airship_fc.files import read_toml
-from airship_fc.mavlink.enums import COMP_ID_ONBOARD_COMPUTER, GCS_SYSTEM_ID
+from airship_fc.mavlink.enums import COMP_ID_ONBOARD_COMPUTER
 from airship_fc.runtime.realtime import check_priority
 from airship_fc.service.state_filter import MODES as STATE_FILTER_MODES
 from airship_fc.telemetry.config import TelemetryConfig
@@ -117,8 +117,9 @@ class ServiceConfig:
     record: str | None = check(None, Text(optional=True))
     #: SCHED_FIFO priority of the control thread (1-99); None: normal scheduling
     realtime_priority: int | None = check(None, Custom(lambda v, key, error: check_priority(v, key)))
-    #: who may command (mode changes): [system, component] pairs, component 0 = any component
-    command_sources: tuple = check(((GCS_SYSTEM_ID, 0),), Custom(_command_sources))
+    #: who may command (commands, parameters, missions): [system, component] pairs, component 0 =
+    #: any component; empty (the default): any sender, as ArduPilot and PX4 (signing narrows it)
+    command_sources: tuple = check((), Custom(_command_sources))
     signing_key_file: str | None = check(None, Text(optional=True))  # MAVLink 2 signing (mavlink/signing.py)
     accept_unsigned_telemetry: bool = check(True, Flag())  # with signing on: vehicle telemetry may come unsigned
     telemetry: TelemetryConfig = check(rule=None, default_factory=TelemetryConfig)

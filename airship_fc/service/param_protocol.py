@@ -1,8 +1,9 @@
 """The parameter microservice (mavlink.io/en/services/parameter.html), as GCS_Param does it:
 PARAM_REQUEST_LIST sends the list whole, PARAM_REQUEST_READ answers by name (or by index
 when param_index >= 0), PARAM_SET answers with the value in force — the new one, or on refusal
-the unchanged one plus a STATUSTEXT saying why. A read of an unknown name is not answered (the
-spec's rule); it is counted.
+PARAM_ERROR (why, as a MAV_PARAM_ERROR), the unchanged value and a STATUSTEXT saying why. A read
+or a set of a parameter that does not exist is answered PARAM_ERROR DOES_NOT_EXIST (and a set
+also a STATUSTEXT), and counted.
 
 A value set is applied at once (the next period uses it), told as an event and persisted to
 ``params_file`` off the event loop (:mod:`airship_fc.service.param_store`: a flood of sets costs
@@ -25,6 +26,7 @@ from typing import Callable
 
 from airship_fc.mavlink import airship_dialect as mavlink
 from airship_fc.mavlink import messages
+from airship_fc.mavlink.enums import PARAM_ERRORS
 from airship_fc.runtime.log_limit import LimitedLog
 from airship_fc.service.modes import Event
 from airship_fc.service.param_store import ParamStore
@@ -60,6 +62,7 @@ class ParamProtocol:
         self.load_skipped: list[str] = []  # why each was skipped
         self.refused = 0  # PARAM_SETs refused
         self.unanswered: Counter = Counter()  # reads and sets of unknown parameters, by reason
+        self.errors: Counter = Counter()  # PARAM_ERRORs sent, by MAV_PARAM_ERROR
         self.store = None if path is None else ParamStore(path)
         self.log = LimitedLog(log)  # (a flood of sets must not become a flood of log writes)
 
@@ -130,16 +133,19 @@ class ParamProtocol:
                     self._send(msg.param_index)
                 else:
                     self.unanswered["param_index_unknown"] += 1
+                    self._error(msg, "", msg.param_index, PARAM_ERRORS["DOES_NOT_EXIST"])
                 return
             pid = msg.param_id  # pymavlink: text, its NUL padding stripped
             if pid in table.by_name:
                 self._send(table.index(pid))
             else:
                 self.unanswered["param_unknown"] += 1
+                self._error(msg, pid, -1, PARAM_ERRORS["DOES_NOT_EXIST"])
             return
         pid = msg.param_id  # PARAM_SET
         if pid not in table.by_name:
             self.unanswered["param_unknown"] += 1
+            self._error(msg, pid, -1, PARAM_ERRORS["DOES_NOT_EXIST"])
             self.say(f"param {pid} unknown"[:50])
             return
         p = table.by_name[pid]
@@ -147,17 +153,22 @@ class ParamProtocol:
             self.refused += 1
             why = f"{pid}: param_type {msg.param_type}, expected {'INT32' if p.integer else 'REAL32'}"
             self.publish([Event("param_refused", why)])
+            self._error(msg, pid, -1, PARAM_ERRORS["TYPE_MISMATCH"])
             self._send(table.index(pid))  # the value in force, unchanged
             self.say(why[:50])
             return
-        text = self.set(pid, float(msg.param_value))
-        self._send(table.index(pid))  # the answer first, then what the operator reads
+        text, error = self.set(pid, float(msg.param_value))
+        if error:  # the error first (a client that waits for the new value stops there), then the value
+            self._error(msg, pid, -1, error)
+        self._send(table.index(pid))  # then what the operator reads
         if text:
             self.say(text[:50])
 
-    def set(self, name: str, value: float) -> str:
+    def set(self, name: str, value: float) -> tuple[str, int]:
         """Apply a ground station's value: persisted and told as an event, or refused with the
-        reason as event. Returns the STATUSTEXT to send after the PARAM_VALUE answer."""
+        reason as event. Returns the STATUSTEXT to send after the PARAM_VALUE answer and, for a
+        refusal, its MAV_PARAM_ERROR (0: none): PERMISSION_DENIED for a parameter that cannot
+        change while the law flies, VALUE_OUT_OF_RANGE for any other refused value."""
         old = self.table.value(name)
         try:
             new = self.table.set(name, value, tracking=self.tracking())
@@ -165,7 +176,9 @@ class ParamProtocol:
             self.log.log("PARAM_SET refused", logging.WARNING, "PARAM_SET refused: %s", exc)
             self.refused += 1
             self.publish([Event("param_refused", str(exc))])
-            return f"{name}: {brief(exc.message)}"
+            error = PARAM_ERRORS["PERMISSION_DENIED"] if exc.in_flight else \
+                PARAM_ERRORS["VALUE_OUT_OF_RANGE"]
+            return f"{name}: {brief(exc.message)}", error
         if new != old:
             self.values[name] = new
             self.kept.pop(name, None)
@@ -173,7 +186,11 @@ class ParamProtocol:
                 self.store.save({**self.kept, **self.values})  # written off the loop
         self.log.log("parameter set", logging.INFO, "parameter %s: %g -> %g", name, old, new)
         self.publish([Event("param_set", f"{name} {old:g} -> {new:g}")])
-        return f"{name} = {new:g}"
+        return f"{name} = {new:g}", 0
+
+    def _error(self, request, name: str, index: int, error: int) -> None:
+        self.errors[error] += 1
+        self.send(messages.param_error(request.get_srcSystem(), request.get_srcComponent(), name, index, error))
 
     def _send(self, index: int) -> None:
         table = self.table
@@ -182,5 +199,7 @@ class ParamProtocol:
 
     def report(self, ftp_answered: int) -> dict:
         return {"count": len(self.table), "set": dict(self.values), "ftp_answered": ftp_answered,
-                "refused": self.refused, "file": self.path, "save_errors": self.save_errors,
+                "refused": self.refused, "param_errors_sent": {name: self.errors[e] for name, e in PARAM_ERRORS.items()
+                                                               if self.errors[e]},
+                "file": self.path, "save_errors": self.save_errors,
                 "load_skipped": list(self.load_skipped)}

@@ -87,7 +87,10 @@ class Group:
 
 
 class ParamRefused(ConfigError):
-    """A PARAM_SET or a parameter file line that cannot be applied; the message says why."""
+    """A PARAM_SET or a parameter file line that cannot be applied; the message says why.
+    ``in_flight``: refused only because the law flies (the value itself is valid)."""
+
+    in_flight = False
 
 
 def _name(prefix: str, field: str, axis: int | None, axes=AXES) -> str:
@@ -176,7 +179,9 @@ class ParameterTable:
         if not math.isfinite(value):
             raise ParamRefused(f"{value} is not a finite number", key=name)
         if tracking and not p.in_flight:
-            raise ParamRefused("cannot change while tracking: switch to standby first", key=name)
+            refused = ParamRefused("cannot change while tracking: switch to standby first", key=name)
+            refused.in_flight = True
+            raise refused
         if p.integer:
             if value != round(value):
                 raise ParamRefused(f"must be an integer, got {value}", key=name)

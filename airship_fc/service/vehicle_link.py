@@ -156,14 +156,18 @@ class VehicleLink:
         self.inbox.vehicle_home(Home(lat, lon, alt))
 
     def _for_us_from_allowed(self, msg) -> bool:
-        """Addressed to this component (or to all), from a listed command source (else counted)."""
+        """Addressed to this component (or to all), from a listed command source (else counted and
+        answered with a denial: :func:`messages.denial`); no list: any sender."""
         cfg = self.config
         if msg.target_system not in (0, cfg.system_id) or msg.target_component not in (0, cfg.component_id):
             return False  # for another system or component
         src = (msg.get_srcSystem(), msg.get_srcComponent())
-        if not any(s == src[0] and c in (0, src[1]) for s, c in cfg.command_sources):
+        if cfg.command_sources and not any(s == src[0] and c in (0, src[1]) for s, c in cfg.command_sources):
             self.rejected["command_from_unlisted_source"] += 1
-            return False  # not answered: an unlisted sender learns nothing
+            answer = messages.denial(msg)  # told it is refused, and why (not left to time out)
+            if answer is not None:
+                self.endpoint.send(answer)
+            return False
         return True
 
     # -- sending ---------------------------------------------------------------------------
