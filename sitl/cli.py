@@ -35,6 +35,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="control rate in Hz (default: the scenario's); physics keeps its multiple")
     p.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
     p.add_argument("--sysid", type=int, default=1, help="vehicle system id (default 1)")
+    p.add_argument("--component", type=int, default=158, choices=(1, 158),
+                   help="158 (default): the airframe under the flight controller; 1: a vehicle with its own "
+                        "autopilot, the control service its companion (component 191)")
     p.add_argument("--controller-sysid", type=int, default=None, help="accept setpoints only from this system id")
     p.add_argument("--telemetry-rate", type=float, default=10.0, help="ATTITUDE/LOCAL/GLOBAL_POSITION rate (Hz)")
     p.add_argument("--setpoint-timeout", type=float, default=0.5, help="zero wrench after this long without one (s)")
@@ -84,6 +87,7 @@ def main(argv: list[str] | None = None) -> int:
                              home=home, streams=None if args.streams is None else
                              [s for s in args.streams.split(",") if s], noise_std=noise,
                              seed=args.seed, duration_s=args.duration, truth_log=args.truth_log,
+                             component_id=args.component,
                              truth_rate_hz=args.truth_rate,
                              realtime_priority=args.realtime_priority,
                              signing_key=load_key(args.signing_key) if args.signing_key else None)

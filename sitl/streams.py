@@ -1,5 +1,6 @@
-"""What the SITL airship sends, and when: HEARTBEAT (MAV_TYPE_AIRSHIP), HOME_POSITION and
-SYS_STATUS once a second; AIRSHIP_STATE and ODOMETRY every control period; ATTITUDE,
+"""What the SITL airship sends, and when: HEARTBEAT (MAV_TYPE_AIRSHIP: as an airframe under the
+flight controller, no autopilot; as a vehicle with its own, a generic autopilot), HOME_POSITION and
+(a vehicle) SYS_STATUS once a second; AIRSHIP_STATE and ODOMETRY every control period; ATTITUDE,
 LOCAL_POSITION_NED and GLOBAL_POSITION_INT at the telemetry rate — or, with a scenario's
 ``[sensors]``, what its sensors say instead of the truth (each output after its latency,
 stamped with the instant measured; the truth only when asked for), and in lockstep
@@ -17,10 +18,18 @@ STREAMS = ("airship_state", "odometry", "attitude", "local_position", "global_po
 SENSOR_STREAMS = ("sensors", "sys_status", "airship_state")
 
 
-def chosen_streams(streams, sensors: bool) -> set:
-    """The streams asked for (None: the defaults), checked against what the scenario allows."""
+#: what an airframe under the flight controller sends by default: what the controller reads (the
+#: vehicle's SYS_STATUS and GLOBAL_POSITION_INT are the flight controller's, one per system)
+AIRFRAME_STREAMS = ("airship_state", "odometry", "attitude", "local_position")
+
+
+def chosen_streams(streams, sensors: bool, airframe: bool = False) -> set:
+    """The streams asked for (None: the defaults — an ``airframe``'s leave SYS_STATUS and
+    GLOBAL_POSITION_INT to its flight controller), checked against what the scenario allows."""
     allowed = SENSOR_STREAMS if sensors else STREAMS
-    chosen = set(streams if streams is not None else (("sensors", "sys_status") if sensors else STREAMS))
+    defaults = (("sensors",) if airframe else ("sensors", "sys_status")) if sensors else \
+        (AIRFRAME_STREAMS if airframe else STREAMS)
+    chosen = set(streams if streams is not None else defaults)
     unknown = chosen - set(allowed)
     if unknown:
         why = " with the scenario's [sensors] (they replace the truth streams)" if sensors else ""
@@ -34,8 +43,9 @@ class VehicleStreams:
     ``noise_std`` (12,) white noise added to the truth streams (None: none)."""
 
     def __init__(self, endpoint, dt: float, home, streams: set, plant, vehicle, suite, lockstep: bool,
-                 telemetry_rate_hz: float, noise_std=None, rng=None):
+                 telemetry_rate_hz: float, noise_std=None, rng=None, airframe: bool = False):
         self.endpoint, self.dt, self.home, self.streams = endpoint, dt, home, streams
+        self.airframe = airframe
         self.plant, self.vehicle, self.suite, self.lockstep = plant, vehicle, suite, lockstep
         self.noise_std, self.rng = noise_std, rng
         self.telemetry_every = max(1, round(1.0 / (telemetry_rate_hz * dt)))
@@ -90,7 +100,9 @@ class VehicleStreams:
         are placed) and SYS_STATUS, once a second."""
         if k % self.heartbeat_every != 0:
             return []
-        return [messages.vehicle_heartbeat(controller_mode, controller_armed),
+        beat = messages.airframe_heartbeat() if self.airframe else messages.vehicle_heartbeat(controller_mode,
+                                                                                              controller_armed)
+        return [beat,
                 messages.home_position(self.home)] + ([messages.vehicle_sys_status()] if "sys_status" in self.streams
                                                       else [])
 
@@ -109,7 +121,8 @@ class VehicleStreams:
         batch = self._housekeeping(k, controller_mode, controller_armed)
         if "sensors" in self.streams:
             for m in self._outputs:
-                batch += messages.sensor_output(m, self.home)
+                out = messages.sensor_output(m, self.home)
+                batch += [o for o in out if o.get_type() != "GLOBAL_POSITION_INT"] if self.airframe else out
             if self._air is not None:
                 batch.append(self._air)
         batch += self._actuator_messages(k)

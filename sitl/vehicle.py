@@ -1,8 +1,13 @@
 """``airship-sitl``: the simulated airship as a MAVLink vehicle on UDP.
 
-It sends HEARTBEAT (MAV_TYPE_AIRSHIP) at 1 Hz, AIRSHIP_STATE and ODOMETRY at the control rate,
-ATTITUDE, LOCAL_POSITION_NED and GLOBAL_POSITION_INT at ``--telemetry-rate`` (10 Hz), SYS_STATUS
-at 1 Hz, to every peer that has sent it a frame and to every ``--out``.
+By default it is the airframe under the flight controller (the control service, component 1):
+component 158 (a peripheral), HEARTBEAT MAV_TYPE_AIRSHIP with no autopilot and no mode of its own
+at 1 Hz, AIRSHIP_STATE and ODOMETRY at the control rate, ATTITUDE and LOCAL_POSITION_NED at
+``--telemetry-rate`` (10 Hz), to every peer that has sent it a frame and to every ``--out``; the
+vehicle's SYS_STATUS and GLOBAL_POSITION_INT are the flight controller's (docs/decisions.md §30).
+With ``--component 1`` it plays a vehicle with its own autopilot (the service then its companion,
+component 191): a generic autopilot's HEARTBEAT showing the companion's mode, GLOBAL_POSITION_INT
+and SYS_STATUS too.
 
 With a scenario that has ``[sensors]`` it sends what its sensors say instead of the truth: each
 AHRS output as ATTITUDE and each GNSS output as LOCAL_POSITION_NED + GLOBAL_POSITION_INT, at
@@ -48,7 +53,12 @@ import numpy as np
 from airship_fc.build import build_actuated_plant, build_plant
 from airship_fc.core.actuation import Actuation
 from airship_fc.errors import AirshipFcError
-from airship_fc.mavlink.enums import COMP_ID_AUTOPILOT, COMP_ID_ONBOARD_COMPUTER, MAV_MODE_FLAG_SAFETY_ARMED
+from airship_fc.mavlink.enums import (
+    COMP_ID_AUTOPILOT,
+    COMP_ID_ONBOARD_COMPUTER,
+    COMP_ID_PERIPHERAL,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+)
 from airship_fc.mavlink.link import MavlinkEndpoint
 from airship_fc.mavlink.state import Home
 from airship_fc.runtime.fixed_rate import FixedRateClock
@@ -74,7 +84,8 @@ class SimVehicle:
                  setpoint_timeout_s: float = 0.5, home: Home = Home(47.397742, 8.545594, 0.0),
                  streams=None, noise_std=None, seed: int = 0, duration_s: float | None = None,
                  truth_log: str | None = None, realtime_priority: int | None = None,
-                 signing_key: bytes | None = None, truth_rate_hz: float = 10.0):
+                 signing_key: bytes | None = None, truth_rate_hz: float = 10.0,
+                 component_id: int = COMP_ID_PERIPHERAL):
         check_priority(realtime_priority, "--realtime-priority")
         self.realtime_priority = realtime_priority
         self.scheduling = None
@@ -95,17 +106,21 @@ class SimVehicle:
         self.controller_armed = False
         self.setpoint_timeout_steps = max(1, round(setpoint_timeout_s / self.dt))
         suite = None if scenario.sensors is None else scenario.sensors.suite(self.dt)
-        chosen = chosen_streams(streams, suite is not None)
+        #: the airframe under the flight controller (component 158, the default), or a vehicle with
+        #: its own autopilot on component 1 (the control service its companion: an ArduPilot stand-in)
+        self.component_id = component_id
+        self.airframe = component_id != COMP_ID_AUTOPILOT
+        chosen = chosen_streams(streams, suite is not None, self.airframe)
         if noise_std is not None and suite is not None:
             raise AirshipFcError("--noise adds noise to the truth streams; the scenario has [sensors], which "
                                  "model the noise already: use one of them")
         self.n_steps = None if duration_s is None else int(math.floor(duration_s / self.dt + 1e-9))
         # with a key: sends signed, accepts setpoints and commands only with a good signature
-        self.endpoint = MavlinkEndpoint(listen, system_id, COMP_ID_AUTOPILOT, on_message=self._on_message,
+        self.endpoint = MavlinkEndpoint(listen, system_id, component_id, on_message=self._on_message,
                                         outputs=tuple(outputs), signing_key=signing_key)
         self.streams = VehicleStreams(self.endpoint, self.dt, home, chosen, self.plant, self.vehicle, suite, lockstep,
                                       telemetry_rate_hz, None if noise_std is None else np.asarray(noise_std, float),
-                                      np.random.default_rng(seed))
+                                      np.random.default_rng(seed), self.airframe)
         self.setpoints = SetpointIntake(system_id, controller_system_id, lockstep,
                                         None if self.vehicle is None else self.vehicle.actuators.n_commands)
         self.truth = TruthLog(truth_log, scenario, system_id, lockstep, truth_rate_hz)
@@ -120,12 +135,12 @@ class SimVehicle:
     def _on_message(self, msg, addr) -> None:
         target_sys = getattr(msg, "target_system", 0)
         target_comp = getattr(msg, "target_component", 0)
-        if not (target_sys == self.system_id and target_comp == COMP_ID_AUTOPILOT):
-            # not for this vehicle alone: route it to the other links (a GCS reaches the
-            # companion controller through the vehicle, and sees it, as with ArduPilot)
+        if not (target_sys == self.system_id and target_comp == self.component_id):
+            # not for this vehicle alone: route it to the other links (a GCS reaches the flight
+            # controller through the vehicle, and sees it, as with ArduPilot)
             self.endpoint.forward(bytes(msg.get_msgbuf()), exclude=addr)
         kind = msg.get_type()
-        if kind == "HEARTBEAT" and msg.get_srcComponent() == COMP_ID_ONBOARD_COMPUTER \
+        if kind == "HEARTBEAT" and not self.airframe and msg.get_srcComponent() == COMP_ID_ONBOARD_COMPUTER \
                 and msg.get_srcSystem() in (self.system_id, self.controller_system_id):
             self.controller_mode = msg.custom_mode  # shown in this vehicle's own heartbeat
             self.controller_armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)

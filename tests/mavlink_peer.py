@@ -65,7 +65,7 @@ class Peer:
                     return out
         return out
 
-    def wait_service_home(self, timeout_s=20.0, service=(1, 191)):
+    def wait_service_home(self, timeout_s=20.0, service=(1, 1)):
         """Until the service knows home (it answers MAV_CMD_GET_HOME_POSITION ACCEPTED, FAILED
         while it does not: it takes the vehicle's HOME_POSITION, 1 Hz, once it has identified
         the vehicle); asked again at each HOME_POSITION from another component. Returns the

@@ -29,24 +29,30 @@ from airship_fc.service.service import ControlService
 pytestmark = pytest.mark.unit
 
 SCENARIO = paper_scenario()
-SERVICE = (1, 191)  # ServiceConfig's defaults: system 1, MAV_COMP_ID_ONBOARD_COMPUTER
+SERVICE = (1, 1)  # ServiceConfig's defaults: system 1, the autopilot's component (an airframe under it)
 GCS = (255, 190)  # MAVProxy's identity
 OTHER_GCS = (42, 77)  # a second listed command source (not the default 255: the ACK must follow the sender)
-VEHICLE = (1, 1)  # the airship's autopilot
+VEHICLE = (1, 158)  # the airship's airframe (the SITL's component), under the service
 ADDR = ("127.0.0.1", 14550)  # where the datagrams "come from" (the endpoint only records it)
 NAN, INF = float("nan"), float("inf")
 CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 FORCE_ARM = 21196.0  # ArduPilot's magic number in MAV_CMD_COMPONENT_ARM_DISARM param2
 ACCEPTED, DENIED, FAILED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_FAILED
 UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
-#: the service's streams and their documented default intervals (docs/mavlink.md: 10, 1, 1, 0.5 Hz)
+#: the service's streams and their documented default intervals (docs/mavlink.md: 10, 1, 1, 0.5 Hz;
+#: as the vehicle's autopilot also its position and attitude at 10 Hz, its landed state at 1 Hz)
 STREAM_DEFAULTS_US = {mavlink.MAVLINK_MSG_ID_AIRSHIP_CONTROL_STATUS: 100_000,
                       mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: 1_000_000,
                       mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1_000_000,
-                      mavlink.MAVLINK_MSG_ID_CURRENT_MODE: 2_000_000}
+                      mavlink.MAVLINK_MSG_ID_CURRENT_MODE: 2_000_000,
+                      mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 100_000,
+                      mavlink.MAVLINK_MSG_ID_ATTITUDE: 100_000,
+                      mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1_000_000}
 STREAM_NAMES = {mavlink.MAVLINK_MSG_ID_AIRSHIP_CONTROL_STATUS: "AIRSHIP_CONTROL_STATUS",
                 mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: "MISSION_CURRENT",
-                mavlink.MAVLINK_MSG_ID_SYS_STATUS: "SYS_STATUS", mavlink.MAVLINK_MSG_ID_CURRENT_MODE: "CURRENT_MODE"}
+                mavlink.MAVLINK_MSG_ID_SYS_STATUS: "SYS_STATUS", mavlink.MAVLINK_MSG_ID_CURRENT_MODE: "CURRENT_MODE",
+                mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: "GLOBAL_POSITION_INT",
+                mavlink.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE", mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "EXTENDED_SYS_STATE"}
 
 
 # -- the bench -----------------------------------------------------------------------------
@@ -85,7 +91,7 @@ class Bench:
     def vehicle_ready(self) -> None:
         """The airship's HEARTBEAT and one valid state where the scenario's reference starts:
         every arming check passes (heard, a fresh state, near the reference)."""
-        self.deliver(messages.vehicle_heartbeat(), src=VEHICLE)
+        self.deliver(messages.airframe_heartbeat(), src=VEHICLE)
         y = self.svc.controller.reference.evaluate(0.0)[0]
         self.deliver(messages.airship_state(0, 0, list(y), [0.0] * 6), src=VEHICLE)
         assert self.svc.intake.state is not None and self.svc.link.heard.is_set()
@@ -302,7 +308,7 @@ def test_a_command_whose_every_parameter_is_not_finite_is_answered_once_never_ra
     assert not bench.svc.modes.armed
 
 
-@pytest.mark.parametrize("target", [(2, 191), (1, 1), (1, 190), (255, 0)], ids=["other-system", "the-autopilot",
+@pytest.mark.parametrize("target", [(2, 1), (1, 158), (1, 190), (255, 0)], ids=["other-system", "the-airframe",
                                                                             "other-component", "the-gcs"])
 def test_a_command_or_ftp_request_addressed_to_another_system_or_component_is_not_answered(target):
     """vehicle_link.py: the microservices get only what is addressed to this component (or to
@@ -320,9 +326,9 @@ def test_a_command_or_ftp_request_addressed_to_another_system_or_component_is_no
     assert bench.svc.ftp.answered == 0
 
 
-@pytest.mark.parametrize("target", [(0, 0), (1, 0), (0, 191)], ids=["broadcast", "all-components", "any-system"])
+@pytest.mark.parametrize("target", [(0, 0), (1, 0), (0, 1)], ids=["broadcast", "all-components", "any-system"])
 def test_a_command_or_ftp_request_to_all_is_answered_like_one_to_this_component(target):
-    """Target 0 is "all" (broadcast system or component): answered as if addressed to 1/191,
+    """Target 0 is "all" (broadcast system or component): answered as if addressed to 1/1,
     the answer still addressed to the sender."""
     bench = Bench()
     out = bench.deliver(command_long(mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, Mode.STANDBY, target=target))
@@ -564,7 +570,7 @@ def test_get_message_interval_reports_the_interval_the_stream_is_actually_sent_a
     assert interval_of(bench, mid) == round(sent_every * bench.svc.dt * 1e6)
 
 
-@pytest.mark.parametrize("mid", [mavlink.MAVLINK_MSG_ID_ATTITUDE, 99_999, NAN, -5], ids=["attitude", "no-such-id", "nan", "negative"])
+@pytest.mark.parametrize("mid", [mavlink.MAVLINK_MSG_ID_VFR_HUD, 99_999, NAN, -5], ids=["vfr-hud", "no-such-id", "nan", "negative"])
 def test_an_interval_for_a_message_the_service_does_not_stream_is_refused_and_changes_nothing(mid):
     """Only the service's own streams have intervals here (the vehicle streams the rest):
     SET for another id is refused (UNSUPPORTED, docs/mavlink.md) and no stream changes."""
@@ -576,8 +582,8 @@ def test_an_interval_for_a_message_the_service_does_not_stream_is_refused_and_ch
 
 def test_get_interval_of_a_message_not_streamed_reports_it_not_available():
     """MESSAGE_INTERVAL.interval_us "0 indicates it is not available": the answer for a message
-    the service does not stream (ATTITUDE is the vehicle's), for the id asked."""
-    assert interval_of(Bench(), mavlink.MAVLINK_MSG_ID_ATTITUDE) == 0
+    the service does not stream (VFR_HUD), for the id asked."""
+    assert interval_of(Bench(), mavlink.MAVLINK_MSG_ID_VFR_HUD) == 0
 
 
 @pytest.mark.parametrize("us", [-2, -1_000_000, NAN, -INF], ids=["minus-two", "minus-a-second", "nan", "-inf"])
@@ -645,8 +651,8 @@ def test_request_message_sends_the_message_once_after_its_ack_and_starts_no_stre
         assert sends(bench.serve_periods(300), kind) == []
 
 
-@pytest.mark.parametrize("mid", [mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_MESSAGE_INTERVAL, 99_999,
-                                 NAN, -1], ids=["attitude", "message-interval", "no-such-id", "nan", "negative"])
+@pytest.mark.parametrize("mid", [mavlink.MAVLINK_MSG_ID_VFR_HUD, mavlink.MAVLINK_MSG_ID_MESSAGE_INTERVAL, 99_999,
+                                 NAN, -1], ids=["vfr-hud", "message-interval", "no-such-id", "nan", "negative"])
 def test_request_message_for_a_message_not_served_is_unsupported_and_sends_nothing(mid):
     """docs/mavlink.md: REQUEST_MESSAGE of a message other than the listed ones is UNSUPPORTED,
     and nothing but the ACK is sent."""

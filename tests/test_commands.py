@@ -29,7 +29,9 @@ def test_a_disarmed_machine_sends_nothing_in_any_mode_and_arming_restarts_the_la
 
 
 def _command(gcs, command, p1, p2=0.0):
-    gcs.send(mavlink.MAVLink_command_long_message(1, 191, command, 0, p1, p2, 0, 0, 0, 0, 0))
+    """``command`` to every component of system 1 (the service answers as the autopilot, 1, or
+    as a companion, 191, beside a vehicle's own autopilot): its COMMAND_ACK's result."""
+    gcs.send(mavlink.MAVLink_command_long_message(1, 0, command, 0, p1, p2, 0, 0, 0, 0, 0))
     got = gcs.receive(5.0, until=lambda m: m.get_type() == "COMMAND_ACK" and m.command == command)
     acks = [m for m in got if m.get_type() == "COMMAND_ACK" and m.command == command]
     assert acks, f"command {command} not answered"
@@ -46,27 +48,34 @@ def _gcs_through(vehicle: Peer) -> Peer:
 
 
 def _heartbeats(gcs, until):
-    """The next heartbeats of both components (1: the SITL, 191: the service) satisfying ``until``."""
-    seen = {}
-    got = gcs.receive(10.0, until=lambda m: m.get_type() == "HEARTBEAT" and until(m)
-                      and seen.setdefault(m.get_srcComponent(), m) is not None and {1, 191} <= seen.keys())
-    return {c: m for c, m in seen.items()}, got
+    """The next heartbeat of the vehicle's autopilot (component 1: the service) satisfying
+    ``until``, and every SITL airframe heartbeat (158) heard meanwhile."""
+    seen = {1: None, 158: []}
+    got = gcs.receive(10.0, until=lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1 and until(m))
+    seen[1] = [m for m in got if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1 and until(m)]
+    seen[158] = [m for m in got if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 158]
+    return seen, got
 
 
 @pytest.mark.e2e
-def test_a_ground_station_disarms_and_arms_and_both_heartbeats_say_so():
+def test_a_ground_station_disarms_and_arms_and_the_autopilots_heartbeat_says_so():
+    """Through the SITL's output: the service's HEARTBEAT (component 1, the vehicle's autopilot)
+    shows armed, disarmed, armed as commanded; the airframe's (158) never shows a mode or arming
+    of its own (MAVSDK and QGC take both from component 1)."""
     gcs, sitl, fc = _gcs_via_sitl()
     try:
         hb, _ = _heartbeats(gcs, lambda m: m.base_mode & ARMED)
-        assert all(m.custom_mode == Mode.TRACKING for m in hb.values())  # armed at start, tracking
+        assert hb[1][-1].custom_mode == Mode.TRACKING  # armed at start, tracking
         result, got = _command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
         assert result == mavlink.MAV_RESULT_ACCEPTED
         hb, _ = _heartbeats(gcs, lambda m: not m.base_mode & ARMED)
-        assert set(hb) == {1, 191}
+        assert hb[1]
         result, got = _command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
         assert result == mavlink.MAV_RESULT_ACCEPTED  # a state, a vehicle, inside the bound: checks pass
-        hb, _ = _heartbeats(gcs, lambda m: m.base_mode & ARMED)
-        assert set(hb) == {1, 191}
+        hb, got = _heartbeats(gcs, lambda m: m.base_mode & ARMED)
+        airframe = [m for m in got if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 158]
+        assert airframe and all((m.autopilot, m.base_mode, m.custom_mode) == (mavlink.MAV_AUTOPILOT_INVALID, 0, 0)
+                                for m in airframe)
         result, _ = _command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.5)  # neither arm nor disarm
         assert result == mavlink.MAV_RESULT_DENIED
     finally:

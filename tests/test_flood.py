@@ -25,7 +25,7 @@ RATE_HZ, FLOOD_S = 3000, 5.0
 def _flood(peer: Peer, target, stop: threading.Event, sent: list) -> None:
     """PARAM_SET of FTSS_ALPHA1 (alternately 0.30 and 0.31) at RATE_HZ, in bursts each 10 ms."""
     mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
-    frames = [mavlink.MAVLink_param_set_message(1, 191, b"FTSS_ALPHA1", v, mavlink.MAV_PARAM_TYPE_REAL32).pack(mav)
+    frames = [mavlink.MAVLink_param_set_message(1, 1, b"FTSS_ALPHA1", v, mavlink.MAV_PARAM_TYPE_REAL32).pack(mav)
               for v in (0.30, 0.31)]
     t0, n = time.monotonic(), 0
     while not stop.is_set() and time.monotonic() - t0 < FLOOD_S:
@@ -45,7 +45,7 @@ def test_a_param_set_flood_costs_the_loop_no_state_and_is_counted(tmp_path):
     gcs = Peer(system_id=255, port=gcs_port)
     stop, sent = threading.Event(), []
     try:  # (the ground station learns the service's address from its first heartbeat)
-        heard = gcs.receive(10.0, until=lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 191)
+        heard = gcs.receive(10.0, until=lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1)
         assert heard and heard[-1].get_type() == "HEARTBEAT", "the service was not heard"
         flooder = threading.Thread(target=_flood, args=(gcs, gcs.target, stop, sent))
         flooder.start()

@@ -26,7 +26,7 @@ from airship_fc.service.service import ControlService
 
 pytestmark = pytest.mark.unit
 SCENARIO = load_scenario(default_scenario_path().parent / "gust_saturation.toml")
-GCS, VEHICLE, ADDR = (255, 190), (1, 1), ("127.0.0.1", 14550)
+GCS, VEHICLE, ADDR = (255, 190), (1, 158), ("127.0.0.1", 14550)
 EXAMPLES, PER_EXAMPLE = 500, 20  # 10,000 hostile messages
 
 #: any float, the hostile ones, and the near-valid ones a careless ground station sends (home is
@@ -45,8 +45,8 @@ def _names(svc):
 
 
 def message_strategy(names):
-    """One hostile message of a ground station, addressed to the service (1:191) or to all (0)."""
-    target = st.sampled_from([(1, 191), (0, 0), (1, 0)])
+    """One hostile message of a ground station, addressed to the service (1:1) or to all (0)."""
+    target = st.sampled_from([(1, 1), (0, 0), (1, 0)])
     pname = st.one_of(st.sampled_from([n.encode() for n in names]), st.binary(max_size=16).map(lambda b: b.replace(b"\0", b"")),
                       st.text("ABCDEFGHIJKLMNOPQRSTUVWXYZ_0123456789", max_size=16).map(str.encode))
     param_set = st.builds(lambda t, n, v, ty: mavlink.MAVLink_param_set_message(*t, n, v, ty), target, pname,
@@ -111,7 +111,7 @@ class Harness:
         self.step = 0
         self.limits = np.array(SCENARIO.limits.magnitude)
         self.messages = 0
-        self._deliver(messages.vehicle_heartbeat(), self.vehicle)
+        self._deliver(messages.airframe_heartbeat(), self.vehicle)
 
     def _deliver(self, msg, mav) -> list:
         before = len(self.sent)

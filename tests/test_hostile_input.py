@@ -35,7 +35,7 @@ class Flight(Bench):
 
     def param_set(self, name: str, value: float, param_type: int = REAL32) -> float:
         """PARAM_SET: the value the answer says is in force."""
-        out = self.deliver(mavlink.MAVLink_param_set_message(1, 191, name.encode(), value, param_type))
+        out = self.deliver(mavlink.MAVLink_param_set_message(1, 1, name.encode(), value, param_type))
         [answer] = of_type(out, "PARAM_VALUE")
         return answer.param_value
 

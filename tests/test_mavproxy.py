@@ -1,5 +1,6 @@
 """MAVProxy — the real ground station, installed by the README's test command — on the SITL's
-ground-station output, operating the service behind it (component 191): what an operator types."""
+ground-station output, operating the service behind it — the vehicle's autopilot, component 1, so
+with MAVProxy's defaults (no ``--target-component``): what an operator types."""
 
 import queue
 import re
@@ -39,8 +40,7 @@ class MavProxy:
 
     def __init__(self, port: int, state_dir: Path, modules: str = "link,param,mode,arm,ftp"):
         self.proc = subprocess.Popen(
-            [sys.executable, str(MAVPROXY), f"--master=udpin:{LOOPBACK}:{port}", "--target-system=1",
-             "--target-component=191", "--nowait", f"--state-basedir={state_dir}", f"--default-modules={modules}"],
+            [sys.executable, str(MAVPROXY), f"--master=udpin:{LOOPBACK}:{port}", "--nowait", f"--state-basedir={state_dir}", f"--default-modules={modules}"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1)
         self.lines: queue.Queue = queue.Queue()
         self.seen: list[str] = []
@@ -103,7 +103,7 @@ def test_mavproxy_sets_parameters_switches_modes_by_name_and_arms(tmp_path):
                        "--zenoh-connect", endpoint, "--zenoh-listen", zenoh_endpoint())
     mp = MavProxy(mp_port, tmp_path / "mavproxy")
     try:
-        mp.expect(r"Detected vehicle 1:191")
+        mp.expect(r"Detected vehicle 1:1\b")
         # MAVProxy tries parameter FTP first: answered "no such file" at once, it falls back to
         # PARAM_REQUEST_LIST well within its own FTP timeout
         t0 = time.monotonic()
@@ -181,9 +181,9 @@ def test_mavproxy_loads_a_waypoint_file_that_is_then_flown_item_by_item(tmp_path
     try:
         # the service places a mission about home and refuses one before it knows it (MAVProxy
         # hides GET_HOME_POSITION's ACK): uploaded right at connection, it would be refused
-        observer.receive(20.0, until=lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 191)
+        observer.receive(20.0, until=lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1)
         observer.wait_service_home()
-        mp.expect(r"Detected vehicle 1:191")
+        mp.expect(r"Detected vehicle 1:1\b")
         mp.send("param fetch")
         mp.expect(rf"Received {len(documented_parameters())} parameters")
         for name, value in (("MIS_SPEED", 5), ("MIS_ACCEL", 1), ("MIS_YAW_RATE", 30), ("MIS_YAW_ACCEL", 30)):
@@ -227,7 +227,7 @@ def test_mavproxy_loads_a_waypoint_file_that_is_then_flown_item_by_item(tmp_path
         print("service summary:", out[-3000:])
     # what the ground station received (MAVProxy only reads MISSION_ITEM_REACHED): its own tlog
     reached = [m.seq for _, m in read_tlog(tmp_path / "mavproxy" / "mav.tlog")
-               if m.get_type() == "MISSION_ITEM_REACHED" and (m.get_srcSystem(), m.get_srcComponent()) == (1, 191)]
+               if m.get_type() == "MISSION_ITEM_REACHED" and (m.get_srcSystem(), m.get_srcComponent()) == (1, 1)]
     assert reached == [1, 2, 3]
     s = summary(out)
     assert s["mission"]["reached"] == [1, 2, 3] and s["mission"]["uploads"] == 1 and s["mission"]["downloads"] >= 1

@@ -24,7 +24,7 @@ from airship_fc.service.mission_protocol import ITEM_TIMEOUT_S, MAX_ITEMS, MAX_R
 pytestmark = pytest.mark.unit
 
 HOME = Home(47.397742, 8.545594, 0.0)
-VEHICLE = (1, 191)  # the service's system / component
+VEHICLE = (1, 1)  # the service's system / component (the autopilot)
 MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 FENCE = mavlink.MAV_MISSION_TYPE_FENCE
 RALLY = mavlink.MAV_MISSION_TYPE_RALLY

@@ -1,6 +1,6 @@
 """The mission microservice and the commands around it (home, reposition, message intervals,
 autopilot version, standard modes), conformance over real UDP: a pymavlink ground station on
-the SITL's ground-station output, the service (component 191) behind it, both real processes.
+the SITL's ground-station output, the service (component 1, the autopilot) behind it, both real processes.
 
 The sequences are mavlink.io/en/services/mission.html's: upload item by item, a lost request
 resent after 250 ms, an out-of-order item dropped and the expected one requested again, a
@@ -17,7 +17,7 @@ from airship_fc.mavlink.state import Home, ned_to_global
 from tests.mavlink_peer import LOOPBACK, Peer, finish, free_port, mavlink, start_service, start_sitl, summary
 
 HOME = Home(47.397742, 8.545594, 0.0)  # the SITL's default home
-FC = (1, 191)
+FC = (1, 1)
 NAN = float("nan")
 
 
@@ -40,8 +40,8 @@ MISSION = [home_item(), item(1, 2100.0, 2100.0, p1=5.0), item(2, 2150.0, 2050.0)
 
 class Gcs(Peer):
     def wait(self, kind, timeout_s=5.0, where=lambda m: True):
-        """The next message of type ``kind`` from the service (component 191) satisfying ``where``."""
-        got = self.receive(timeout_s, until=lambda m: m.get_type() == kind and m.get_srcComponent() == 191 and where(m))
+        """The next message of type ``kind`` from the service (component 1) satisfying ``where``."""
+        got = self.receive(timeout_s, until=lambda m: m.get_type() == kind and m.get_srcComponent() == 1 and where(m))
         last = got[-1] if got else None
         assert last is not None and last.get_type() == kind and where(last), f"no {kind} within {timeout_s} s"
         return last
@@ -55,7 +55,7 @@ class Gcs(Peer):
         end = time.monotonic() + 15.0
         while time.monotonic() < end:
             for m in self.receive(1.0, until=lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_ACK")):
-                if m.get_srcComponent() != 191:
+                if m.get_srcComponent() != 1:
                     continue
                 if m.get_type() == "MISSION_ACK":
                     return m, requests
@@ -173,7 +173,7 @@ def test_a_bad_item_rejects_the_upload_with_its_result_and_the_mission_stays(lin
 def test_an_abandoned_upload_is_cancelled_after_five_resends_and_other_mission_types_are_unsupported(link):
     gcs, _ = link
     gcs.send(mavlink.MAVLink_mission_count_message(*FC, 3, 0))
-    got = gcs.receive(4.0, until=lambda m: m.get_type() == "MISSION_ACK" and m.get_srcComponent() == 191)
+    got = gcs.receive(4.0, until=lambda m: m.get_type() == "MISSION_ACK" and m.get_srcComponent() == 1)
     requests = [m for m in got if m.get_type() == "MISSION_REQUEST_INT"]
     assert [r.seq for r in requests] == [0] * 6  # the first and five resends
     assert got[-1].get_type() == "MISSION_ACK" and got[-1].type == mavlink.MAV_MISSION_OPERATION_CANCELLED
@@ -205,7 +205,7 @@ def _until_acked(gcs, msg, attempts: int = 5):
     buffer fills with the vehicle's forwarded streams while nobody reads it (seen beside a CPU hog)."""
     for _ in range(attempts):
         gcs.send(msg)
-        got = gcs.receive(3.0, until=lambda m: m.get_type() == "MISSION_ACK" and m.get_srcComponent() == 191)
+        got = gcs.receive(3.0, until=lambda m: m.get_type() == "MISSION_ACK" and m.get_srcComponent() == 1)
         if got and got[-1].get_type() == "MISSION_ACK":
             return got[-1]
     raise AssertionError(f"no MISSION_ACK after {attempts} attempts")
@@ -247,7 +247,7 @@ def test_sys_status_reports_arming_readiness_and_no_fence_breach(link):
 
 def _rate(gcs, kind, seconds):
     got = gcs.receive(seconds)
-    return sum(1 for m in got if m.get_type() == kind and m.get_srcComponent() == 191) / seconds
+    return sum(1 for m in got if m.get_type() == kind and m.get_srcComponent() == 1) / seconds
 
 
 @pytest.mark.e2e
@@ -264,8 +264,8 @@ def test_message_intervals_are_set_read_and_switched_off(link):
     assert _command(gcs, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mid, 0) == mavlink.MAV_RESULT_ACCEPTED  # its default
     _command(gcs, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, mid)
     assert gcs.wait("MESSAGE_INTERVAL").interval_us == 1_000_000
-    assert _command(gcs, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, 1e5) == \
-        mavlink.MAV_RESULT_UNSUPPORTED  # the service does not stream it (the vehicle does)
+    assert _command(gcs, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_VFR_HUD, 1e5) == \
+        mavlink.MAV_RESULT_UNSUPPORTED  # the service does not stream it
 
 
 @pytest.mark.e2e

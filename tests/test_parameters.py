@@ -165,13 +165,13 @@ def _gcs_via_sitl(*service_args, params_file=None):
     sitl = start_sitl(port, "--out", f"udpout:{LOOPBACK}:{gcs.port}", "--duration", "60")
     args = list(service_args) + (["--params", str(params_file)] if params_file else [])
     fc = start_service(port, "--duration", "30", *args)
-    hb = gcs.receive(15.0, until=lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 191)
-    assert hb and hb[-1].get_srcComponent() == 191, "the service's heartbeat never reached the ground station"
+    hb = gcs.receive(15.0, until=lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1)
+    assert hb and hb[-1].get_srcComponent() == 1, "the service's heartbeat never reached the ground station"
     return gcs, sitl, fc
 
 
 def _values(msgs):
-    return [m for m in msgs if m.get_type() == "PARAM_VALUE" and m.get_srcComponent() == 191]
+    return [m for m in msgs if m.get_type() == "PARAM_VALUE" and m.get_srcComponent() == 1]
 
 
 def _stop(gcs, sitl, fc):
@@ -188,7 +188,7 @@ def test_a_ground_station_lists_reads_and_sets_parameters_through_the_sitl(tmp_p
     params = tmp_path / "airship.parm"
     gcs, sitl, fc = _gcs_via_sitl(params_file=params)
     try:
-        gcs.send(mavlink.MAVLink_param_request_list_message(1, 191))
+        gcs.send(mavlink.MAVLink_param_request_list_message(1, 1))
         got = gcs.receive(10.0, until=lambda m: m.get_type() == "PARAM_VALUE" and m.param_index == m.param_count - 1)
         vals = _values(got)
         count = vals[0].param_count
@@ -198,8 +198,8 @@ def test_a_ground_station_lists_reads_and_sets_parameters_through_the_sitl(tmp_p
         assert by_name["FTSS_ALPHA1"].param_type == mavlink.MAV_PARAM_TYPE_REAL32
         # a lost PARAM_VALUE is re-read by index and by name (what a GCS does for the gaps)
         i = by_name["FTSS_BETA1"].param_index
-        gcs.send(mavlink.MAVLink_param_request_read_message(1, 191, b"", i))
-        gcs.send(mavlink.MAVLink_param_request_read_message(1, 191, b"FTSS_BETA1", -1))
+        gcs.send(mavlink.MAVLink_param_request_read_message(1, 1, b"", i))
+        gcs.send(mavlink.MAVLink_param_request_read_message(1, 1, b"FTSS_BETA1", -1))
         reads = []
         while len([r for r in reads if r.param_id == "FTSS_BETA1"]) < 2:
             more = _values(gcs.receive(5.0, until=lambda m: m.get_type() == "PARAM_VALUE"))
@@ -207,26 +207,26 @@ def test_a_ground_station_lists_reads_and_sets_parameters_through_the_sitl(tmp_p
             reads += more
         assert [(r.param_id, r.param_index) for r in reads if r.param_id == "FTSS_BETA1"] == [("FTSS_BETA1", i)] * 2
         # a good set: answered with the new value (as float32), persisted
-        gcs.send(mavlink.MAVLink_param_set_message(1, 191, b"FTSS_ALPHA1", 0.45, mavlink.MAV_PARAM_TYPE_REAL32))
+        gcs.send(mavlink.MAVLink_param_set_message(1, 1, b"FTSS_ALPHA1", 0.45, mavlink.MAV_PARAM_TYPE_REAL32))
         ans = _values(gcs.receive(5.0, until=lambda m: m.get_type() == "PARAM_VALUE"))
         assert ans[-1].param_id == "FTSS_ALPHA1" and ans[-1].param_value == pytest.approx(float32(0.45))
         assert written(params, lambda v: v == {"FTSS_ALPHA1": pytest.approx(0.45)})
         # repeated (its answer was lost): the same answer, nothing else changes
-        gcs.send(mavlink.MAVLink_param_set_message(1, 191, b"FTSS_ALPHA1", 0.45, mavlink.MAV_PARAM_TYPE_REAL32))
+        gcs.send(mavlink.MAVLink_param_set_message(1, 1, b"FTSS_ALPHA1", 0.45, mavlink.MAV_PARAM_TYPE_REAL32))
         ans = _values(gcs.receive(5.0, until=lambda m: m.get_type() == "PARAM_VALUE"))
         assert ans[-1].param_value == pytest.approx(float32(0.45))
         # out of range: the unchanged value, and a STATUSTEXT saying why
-        gcs.send(mavlink.MAVLink_param_set_message(1, 191, b"FTSS_P1", 1.5, mavlink.MAV_PARAM_TYPE_REAL32))
+        gcs.send(mavlink.MAVLink_param_set_message(1, 1, b"FTSS_P1", 1.5, mavlink.MAV_PARAM_TYPE_REAL32))
         got = gcs.receive(5.0, until=lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "FTSS_P1")
         assert _values(got)[-1].param_value == pytest.approx(0.65)
         got += gcs.receive(1.0, until=lambda m: m.get_type() == "STATUSTEXT" and "FTSS_P1" in m.text)
         assert any(m.get_type() == "STATUSTEXT" and m.text == "FTSS_P1: 1.5 refused: >= 0.01 and < 1" for m in got)
         # the bound schedule while tracking: refused
-        gcs.send(mavlink.MAVLink_param_set_message(1, 191, b"BND_W0_N", 60.0, mavlink.MAV_PARAM_TYPE_REAL32))
+        gcs.send(mavlink.MAVLink_param_set_message(1, 1, b"BND_W0_N", 60.0, mavlink.MAV_PARAM_TYPE_REAL32))
         got = gcs.receive(5.0, until=lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "BND_W0_N")
         assert _values(got)[-1].param_value == pytest.approx(50.0)
         # an unknown name is not answered with a value
-        gcs.send(mavlink.MAVLink_param_request_read_message(1, 191, b"NOPE", -1))
+        gcs.send(mavlink.MAVLink_param_request_read_message(1, 1, b"NOPE", -1))
         assert not _values(gcs.receive(1.0))
     finally:
         rc, out, err = _stop(gcs, sitl, fc)
@@ -236,7 +236,7 @@ def test_a_ground_station_lists_reads_and_sets_parameters_through_the_sitl(tmp_p
     # the next run starts with the persisted value
     gcs, sitl, fc = _gcs_via_sitl(params_file=params)
     try:
-        gcs.send(mavlink.MAVLink_param_request_read_message(1, 191, b"FTSS_ALPHA1", -1))
+        gcs.send(mavlink.MAVLink_param_request_read_message(1, 1, b"FTSS_ALPHA1", -1))
         got = gcs.receive(5.0, until=lambda m: m.get_type() == "PARAM_VALUE")
         assert _values(got)[-1].param_value == pytest.approx(float32(0.45))
     finally:

@@ -91,14 +91,14 @@ def test_commands_need_a_good_signature_and_a_listed_source(tmp_path):
     fc = start_service(port, "--duration", "9", "--signing-key", str(key), "--command-source", "255/190",
                        "--no-telemetry")
     gcs = Peer(system_id=255, component_id=190, port=gcs_port)
-    heard = gcs.receive(10.0, until=lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 191)
-    assert heard and heard[-1].get_srcComponent() == 191
+    heard = gcs.receive(10.0, until=lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1)
+    assert heard and heard[-1].get_srcComponent() == 1
     assert heard[-1]._header.incompat_flags & mavlink.MAVLINK_IFLAG_SIGNED, "the service signs what it sends"
     gcs.target = (LOOPBACK, port)  # through the vehicle, which routes it to the service
 
     def try_mode(peer, mode, wait_s=0.6):
         peer.target = (LOOPBACK, port)
-        peer.send(mavlink.MAVLink_command_long_message(1, 191, 176, 0, 1, mode, 0, 0, 0, 0, 0))
+        peer.send(mavlink.MAVLink_command_long_message(1, 1, 176, 0, 1, mode, 0, 0, 0, 0, 0))
         acks = gcs.receive(wait_s, until=lambda m: m.get_type() == "COMMAND_ACK")
         return [m for m in acks if m.get_type() == "COMMAND_ACK"]
 

@@ -209,7 +209,7 @@ def test_operator_switches_modes_with_command_long():
     def script(t, k):
         vehicle.send(_state(k))
         if k == 30:
-            command(Mode.STANDBY, mav=vehicle.mav)  # from system 1: not a listed command source, ignored
+            command(Mode.STANDBY, mav=vehicle.mav)  # from the vehicle's own autopilot: any sender may command
         if k == 50:
             command(Mode.STANDBY)
         if k == 100:
@@ -221,8 +221,8 @@ def test_operator_switches_modes_with_command_long():
     finish(fc)
     vehicle.close()
     acks = [(m.command, m.result) for m in msgs if m.get_type() == "COMMAND_ACK"]
-    assert acks[:2] == [(176, mavlink.MAV_RESULT_ACCEPTED)] * 2
-    assert (mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_RESULT_UNSUPPORTED) in acks and len(acks) == 3
+    assert acks[:3] == [(176, mavlink.MAV_RESULT_ACCEPTED)] * 3
+    assert (mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_RESULT_UNSUPPORTED) in acks and len(acks) == 4
     modes = [m.mode for m in msgs if m.get_type() == "AIRSHIP_CONTROL_STATUS"]
     assert Mode.STANDBY in modes and modes[-1] == Mode.TRACKING
     # no setpoints while in standby: a gap of at least ~0.4 s between the two commands

@@ -35,9 +35,15 @@ def _setpoint(force, torque=(0.0, 0.0, 0.0), step=0):
 
 
 @pytest.mark.e2e
-def test_gcs_sees_an_airship_and_its_odometry(calm_scenario):
+@pytest.mark.parametrize("component", [158, 1], ids=["airframe", "vehicle-with-its-own-autopilot"])
+def test_gcs_sees_an_airship_and_its_odometry(calm_scenario, component):
+    """The SITL's streams as a ground station hears them. As the airframe under a flight
+    controller (component 158, the default): a HEARTBEAT of no autopilot and no mode, the states,
+    and no SYS_STATUS or GLOBAL_POSITION_INT (the vehicle's are its flight controller's: one per
+    system). As a vehicle with its own autopilot (``--component 1``): a generic autopilot's
+    HEARTBEAT, SYS_STATUS and GLOBAL_POSITION_INT too."""
     port = free_port()
-    sitl = start_sitl(port, "--scenario", str(calm_scenario), "--duration", "30")
+    sitl = start_sitl(port, "--scenario", str(calm_scenario), "--duration", "30", "--component", str(component))
     gcs = Peer(target=(LOOPBACK, port))
     try:
         gcs.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
@@ -48,13 +54,20 @@ def test_gcs_sees_an_airship_and_its_odometry(calm_scenario):
         gcs.close()
     hb = [m for m in msgs if m.get_type() == "HEARTBEAT"]
     assert hb and all(m.type == mavlink.MAV_TYPE_AIRSHIP for m in hb) and hb[0].get_srcSystem() == 1
+    assert {m.get_srcComponent() for m in msgs} == {component}
+    autopilot = mavlink.MAV_AUTOPILOT_INVALID if component == 158 else mavlink.MAV_AUTOPILOT_GENERIC
+    assert all(m.autopilot == autopilot for m in hb)
+    if component == 158:
+        assert all((m.base_mode, m.custom_mode) == (0, 0) for m in hb)
     odo = _odometry(msgs)
     assert len(odo) > 100  # the control rate, 100 Hz
     o = odo[0]
     assert (o.frame_id, o.child_frame_id) == (1, 12)  # MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_FRD
     np.testing.assert_allclose([o.x, o.y, o.z], [1970.0, 2050.0, -18930.0], atol=0.01)
     types = {m.get_type() for m in msgs}
-    assert {"ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "SYS_STATUS", "AIRSHIP_STATE"} <= types
+    assert {"ATTITUDE", "LOCAL_POSITION_NED", "AIRSHIP_STATE"} <= types
+    vehicle_only = {"GLOBAL_POSITION_INT", "SYS_STATUS"}
+    assert vehicle_only <= types if component == 1 else not vehicle_only & types
 
 
 @pytest.mark.e2e
@@ -111,7 +124,7 @@ def test_setpoints_from_another_system_or_with_nan_are_ignored(calm_scenario):
 @pytest.mark.e2e
 def test_a_ground_station_on_the_vehicle_output_sees_and_commands_the_service():
     """Routing through the vehicle, as with ArduPilot: a GCS on the SITL's --out sees the
-    service (component 191) and its DO_SET_MODE reaches it and is acknowledged."""
+    service (component 1, the autopilot) and its DO_SET_MODE reaches it and is acknowledged."""
     from tests.mavlink_peer import start_service
 
     gcs = Peer(system_id=255, component_id=190)
@@ -119,11 +132,11 @@ def test_a_ground_station_on_the_vehicle_output_sees_and_commands_the_service():
     sitl = start_sitl(port, "--out", f"udp:{LOOPBACK}:{gcs.port}", "--duration", "60")
     fc = start_service(port, "--duration", "6")
     try:
-        got = gcs.receive(6.0, until=lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 191)
+        got = gcs.receive(6.0, until=lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1)
         hb = got[-1]
         assert hb.type == mavlink.MAV_TYPE_AIRSHIP and hb.custom_mode == Mode.TRACKING
         gcs.target = (LOOPBACK, port)
-        gcs.send(mavlink.MAVLink_command_long_message(1, 191, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, Mode.STANDBY, 0, 0, 0, 0, 0))
+        gcs.send(mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, Mode.STANDBY, 0, 0, 0, 0, 0))
         acks = [m for m in gcs.receive(2.0, until=lambda m: m.get_type() == "COMMAND_ACK")
                 if m.get_type() == "COMMAND_ACK"]
         status = [m for m in gcs.receive(0.5) if m.get_type() == "AIRSHIP_CONTROL_STATUS"]

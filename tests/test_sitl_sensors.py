@@ -53,8 +53,8 @@ def lockstep_outputs():
 @pytest.mark.e2e
 def test_each_output_stream_has_its_rate_and_latency(lockstep_outputs):
     """ATTITUDE (the AHRS) every 20 ms, 20 ms late; LOCAL_POSITION_NED (the GNSS) every 200 ms,
-    120 ms late, each with a GLOBAL_POSITION_INT for ground stations; AIRSHIP_SIM_STEP counts
-    the outputs of its step."""
+    120 ms late (as the airframe under a flight controller: no GLOBAL_POSITION_INT, the flight
+    controller's is the vehicle's); AIRSHIP_SIM_STEP counts the outputs of its step."""
     for name, every_ms, late_steps in (("ATTITUDE", 20, 2), ("LOCAL_POSITION_NED", 200, 12)):
         got = [(k, m.time_boot_ms) for k, msgs in lockstep_outputs.items() for m in msgs if m.get_type() == name]
         stamps = np.array([t for _, t in got])
@@ -64,7 +64,7 @@ def test_each_output_stream_has_its_rate_and_latency(lockstep_outputs):
         names = [m.get_type() for m in msgs]
         outputs = names.count("ATTITUDE") + names.count("LOCAL_POSITION_NED")
         assert msgs[-1].outputs == outputs
-        assert names.count("GLOBAL_POSITION_INT") == names.count("LOCAL_POSITION_NED")
+        assert "GLOBAL_POSITION_INT" not in names
         assert names.count("AIRSHIP_STATE") == 1  # asked for: the truth, once per step
         assert "ODOMETRY" not in names  # the truth streams are replaced
 
@@ -103,7 +103,7 @@ def test_the_outputs_are_the_sensor_models_and_their_noise_has_the_specified_spr
 def test_without_asking_there_is_no_truth_on_the_wire():
     steps = _fly_lockstep_with_a_peer("sensors,sys_status")
     names = {m.get_type() for msgs in steps.values() for m in msgs}
-    assert {"ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "AIRSHIP_SIM_STEP"} <= names
+    assert {"ATTITUDE", "LOCAL_POSITION_NED", "AIRSHIP_SIM_STEP"} <= names
     assert not names & {"AIRSHIP_STATE", "ODOMETRY"}
 
 

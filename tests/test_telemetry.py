@@ -94,7 +94,7 @@ def _flight(tmp_path, seconds, endpoint, extra=(), listener_delay=None, gcs_comm
     listener = Listener(endpoint, listener_delay) if listener_delay is not None else None
     gcs = Peer(system_id=255, port=gcs_port)
     if gcs_commands:
-        heard = gcs.receive(10.0, until=lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 191)
+        heard = gcs.receive(10.0, until=lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1)
         assert heard and heard[-1].get_type() == "HEARTBEAT", "no heartbeat from the service"
         gcs.target = (LOOPBACK, port)
         # Zenoh delivers only to subscribers already connected: wait until the listener hears the
@@ -102,7 +102,7 @@ def _flight(tmp_path, seconds, endpoint, extra=(), listener_delay=None, gcs_comm
         if listener is not None:
             listener.wait_for(1, "samples of the service")
         for mode in (Mode.STANDBY, Mode.TRACKING):  # each command is answered before the next
-            gcs.send(mavlink.MAVLink_command_long_message(1, 191, 176, 0, 1, mode, 0, 0, 0, 0, 0))
+            gcs.send(mavlink.MAVLink_command_long_message(1, 1, 176, 0, 1, mode, 0, 0, 0, 0, 0))
             acks = gcs.receive(3.0, until=lambda m: m.get_type() == "COMMAND_ACK" and m.command == 176)
             assert acks and acks[-1].get_type() == "COMMAND_ACK", f"mode {mode} not acknowledged"
         if listener is not None:  # the events of both commands have reached the listener

@@ -29,7 +29,7 @@ from pathlib import Path
 from airship_fc.analysis.flightlog import LogError, mavlink_flight, rerun_tlog
 from airship_fc.console import add_verbosity_arguments, fail, setup_logging
 from airship_fc.errors import AirshipFcError
-from airship_fc.mavlink.enums import COMP_ID_ONBOARD_COMPUTER, NON_VEHICLE_TYPES
+from airship_fc.mavlink.enums import NON_VEHICLE_TYPES
 from airship_fc.mavlink.link import MavlinkEndpoint
 from airship_fc.mavlink.state import StateAssembler
 from airship_fc.scenario import load_scenario
@@ -105,7 +105,7 @@ def tlog_samples(path: Path, vehicle_id: str):
     t0 = flight.messages[0][0] if flight.messages else 0.0
     note = None if flight.is_airship in (None, True) else f"not an airship: MAV_TYPE {flight.vehicle_type}"
     for t, m, s in flight.vehicle_states(asm):
-        if m.get_type() == "HEARTBEAT" and m.get_srcComponent() != COMP_ID_ONBOARD_COMPUTER \
+        if m.get_type() == "HEARTBEAT" and m.get_srcComponent() != flight.controller_component \
                 and m.type not in NON_VEHICLE_TYPES:
             fields = payloads.status(mode=f"custom {m.custom_mode}", failsafe_flags=[], lockstep=False,
                                      state_source=asm.best_source(t), replayed_from=str(path), note=note)

@@ -105,10 +105,14 @@ def mav_type_name(mav_type: int) -> str:
     """``MAV_TYPE_QUADROTOR`` for 2: the name the MAVLink spec gives a HEARTBEAT type."""
     entry = mavlink.enums["MAV_TYPE"].get(mav_type)
     return entry.name if entry is not None else f"unknown type {mav_type}"
-#: The control service's component: a companion computer beside the autopilot.
+#: The control service's component beside another autopilot: a companion computer.
 COMP_ID_ONBOARD_COMPUTER = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
-#: The vehicle's own component (the SITL is an autopilot).
+#: The autopilot's component: the control service when it is the airship's flight controller
+#: (docs/decisions.md §30), a vehicle's own autopilot (ArduPilot, PX4) when the service is its companion.
 COMP_ID_AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1
+#: The SITL airframe's component (its sensors and actuators, under the flight controller): "a
+#: generic autopilot peripheral", which HEARTBEATs as no autopilot (MAV_AUTOPILOT_INVALID).
+COMP_ID_PERIPHERAL = mavlink.MAV_COMP_ID_PERIPHERAL
 #: The system id ground stations use by convention (the default command source).
 GCS_SYSTEM_ID = 255
 #: HEARTBEAT types that are never "the vehicle": GCS, onboard controller, gimbal, ADS-B, camera.

@@ -55,11 +55,11 @@ def _base_mode(mode: int, armed: bool) -> int:
 
 
 def service_heartbeat(mode: Mode, armed: bool = True):
-    """HEARTBEAT of the service, the airship's flight controller (component 191): MAV_TYPE_AIRSHIP,
-    a generic autopilot, custom mode = AIRSHIP_MODE (numbered as ArduPilot Blimp's), so that a
-    ground station addressing component 191 (MAVProxy ``--target-component 191``) takes it for
-    the autopilot it commands and names its mode. It was MAV_TYPE_ONBOARD_CONTROLLER, which
-    pymavlink and MAVProxy skip as "not a vehicle": no mode was ever shown."""
+    """HEARTBEAT of the service, the airship's flight controller (component 1, the autopilot; 191
+    as a companion): MAV_TYPE_AIRSHIP, a generic autopilot, custom mode = AIRSHIP_MODE (numbered
+    as ArduPilot Blimp's), so that a ground station takes it for the autopilot it commands and
+    names its mode. It was MAV_TYPE_ONBOARD_CONTROLLER, which pymavlink and MAVProxy skip as "not
+    a vehicle": no mode was ever shown."""
     return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_AIRSHIP, mavlink.MAV_AUTOPILOT_GENERIC,
                                              _base_mode(mode, armed), int(mode), _SYSTEM_STATUS[mode], 3)
 
@@ -184,6 +184,15 @@ def vehicle_heartbeat(controller_mode: int | None = None, armed: bool = False):
                                              _base_mode(mode, armed), mode, mavlink.MAV_STATE_ACTIVE, 3)
 
 
+def airframe_heartbeat():
+    """HEARTBEAT of the SITL airframe (component 158, under the flight controller): an airship,
+    no autopilot (MAV_AUTOPILOT_INVALID: MAVSDK, QGroundControl and pymavlink do not take it for
+    the vehicle), no mode of its own (base_mode 0, custom_mode 0: the flight controller's
+    HEARTBEAT is the vehicle's mode)."""
+    return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_AIRSHIP, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                             mavlink.MAV_STATE_ACTIVE, 3)
+
+
 #: what the SITL airship carries (SYS_STATUS onboard_control_sensors_*): IMU, magnetometer,
 #: GNSS, static and differential pressure (air data), its AHRS, and motor outputs
 SITL_SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -287,14 +296,17 @@ def autopilot_version(version: str):
                                                      0, 0, 0)
 
 
-def service_sys_status(prearm_ok: bool, state_ok: bool):
+def service_sys_status(prearm_ok: bool, state_ok: bool, autopilot: bool = False):
     """SYS_STATUS of the service: its pre-arm checks (QGroundControl reads arming readiness from
     the MAV_SYS_STATUS_PREARM_CHECK health bit) and its state estimate (AHRS: a fresh valid
-    state) present and enabled, healthy when they are; the geofence healthy (none to breach),
-    as the SITL's; no battery, load or link measures."""
-    present = mavlink.MAV_SYS_STATUS_PREARM_CHECK | mavlink.MAV_SYS_STATUS_AHRS
+    state) present and enabled, healthy when they are; as the vehicle's ``autopilot`` the
+    airframe's sensors too (:data:`SITL_SENSORS`: the one SYS_STATUS of the system, MAVSDK's
+    health from it), healthy while the state they make is; the geofence healthy (none to
+    breach), as the SITL's; no battery, load or link measures."""
+    sensors = SITL_SENSORS if autopilot else 0
+    present = mavlink.MAV_SYS_STATUS_PREARM_CHECK | mavlink.MAV_SYS_STATUS_AHRS | sensors
     health = mavlink.MAV_SYS_STATUS_GEOFENCE | (mavlink.MAV_SYS_STATUS_PREARM_CHECK if prearm_ok else 0) \
-        | (mavlink.MAV_SYS_STATUS_AHRS if state_ok else 0)
+        | ((mavlink.MAV_SYS_STATUS_AHRS | sensors) if state_ok else 0)
     return mavlink.MAVLink_sys_status_message(present, present, health, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0)
 
 

@@ -111,6 +111,9 @@ class TlogFlight:
     vehicle_system: int | None = None
     vehicle_type: int | None = None
     note: str | None = None  # what the log left out (an MCAP log's decimated streams)
+    #: the control service's component: the one that sent AIRSHIP_CONTROL_STATUS (1 when it is the
+    #: autopilot, 191 beside another; docs/decisions.md §30), 191 if none did
+    controller_component: int = COMP_ID_ONBOARD_COMPUTER
 
     @classmethod
     def read(cls, path) -> "TlogFlight":
@@ -134,7 +137,12 @@ class TlogFlight:
     def _of(cls, path, messages, damage) -> "TlogFlight":
         flight = cls(str(path), messages, damage)
         for _, m in messages:
-            if m.get_type() == "HEARTBEAT" and m.type not in NON_VEHICLE_TYPES:
+            if m.get_type() == "AIRSHIP_CONTROL_STATUS":
+                flight.controller_component = m.get_srcComponent()
+                break
+        for _, m in messages:
+            if m.get_type() == "HEARTBEAT" and m.type not in NON_VEHICLE_TYPES \
+                    and m.get_srcComponent() != flight.controller_component:
                 flight.vehicle_system, flight.vehicle_type = m.get_srcSystem(), m.type
                 break
         return flight
@@ -144,10 +152,10 @@ class TlogFlight:
         return None if self.vehicle_type is None else self.vehicle_type == MAV_TYPE_AIRSHIP
 
     def of_vehicle(self) -> Iterator[tuple[float, object]]:
-        """The messages the vehicle itself sent (its system, not a companion computer on it)."""
+        """The messages the vehicle itself sent (its system, not the control service on it)."""
         for t, m in self.messages:
             if ((self.vehicle_system is None or m.get_srcSystem() == self.vehicle_system)
-                    and m.get_srcComponent() != COMP_ID_ONBOARD_COMPUTER):
+                    and m.get_srcComponent() != self.controller_component):
                 yield t, m
 
     def vehicle_states(self, assembler: StateAssembler | None = None) -> Iterator[tuple[float, object, VehicleState | None]]:
@@ -186,7 +194,7 @@ class TlogFlight:
             elif name == "AIRSHIP_WRENCH_SETPOINT":
                 rec.setpoints[int(m.step)] = (list(m.force) + list(m.torque), m.valid_mask)
             elif (name == "STATUSTEXT" and rec.observer is None
-                  and m.get_srcComponent() == COMP_ID_ONBOARD_COMPUTER):
+                  and m.get_srcComponent() == self.controller_component):
                 found = _BANNER.match(m.text)
                 if found:
                     rec.observer = found.group(1)

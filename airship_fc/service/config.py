@@ -13,7 +13,6 @@ from airship_fc.core.laws import LAWS
 from airship_fc.core.observers import OBSERVERS
 from airship_fc.errors import ConfigError
 from airship_fc.files import read_toml
-from airship_fc.mavlink.enums import COMP_ID_ONBOARD_COMPUTER
 from airship_fc.runtime.realtime import check_priority
 from airship_fc.service.state_filter import MODES as STATE_FILTER_MODES
 from airship_fc.telemetry.config import TelemetryConfig
@@ -81,7 +80,9 @@ class ServiceConfig:
     #: re-arm the prescribed bound after this many periods outside it (docs/decisions.md §13)
     bound_recovery_periods: int = check(100, Integer(ge=1, le=100_000, why="at most ~17 min at 100 Hz"))
     system_id: int = check(1, _ID)
-    component_id: int = check(COMP_ID_ONBOARD_COMPUTER, _ID)
+    #: None (auto): 1, the autopilot, unless the vehicle has its own on component 1 (then 191, its
+    #: companion); a number: that component (docs/decisions.md §30)
+    component_id: int | None = check(None, Integer(ge=1, le=255, optional=True))
     vehicle_system_id: int | None = check(None, Integer(ge=1, le=255, optional=True))  # default: first heard
     #: control a vehicle whose HEARTBEAT type is not MAV_TYPE_AIRSHIP (a multicopter SITL, a
     #: test rig); off: such a vehicle is refused, never sent a setpoint

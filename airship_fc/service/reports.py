@@ -49,8 +49,10 @@ class StatusReport:
                                        self.intake.age_s(time.monotonic()), *self._actuator_masks(have))
 
     def sys_status(self):
-        """SYS_STATUS: arming readiness (QGroundControl's), the state estimate's health."""
-        return messages.service_sys_status(not self.arming.failures(), self.intake.fresh(time.monotonic()))
+        """SYS_STATUS: arming readiness (QGroundControl's), the state estimate's health; as the
+        vehicle's autopilot also the airframe's sensors it flies on (the vehicle's one SYS_STATUS)."""
+        return messages.service_sys_status(not self.arming.failures(), self.intake.fresh(time.monotonic()),
+                                           self.link.role == "autopilot")
 
     def telemetry_status(self, publisher) -> dict:
         """The ``status`` topic's sample (``publisher`` the telemetry's)."""

@@ -57,6 +57,7 @@ from airship_fc.service.streams import Streams
 from airship_fc.service.telemetry_out import TelemetryOut, open_telemetry
 from airship_fc.service.vehicle_link import VehicleLink
 from airship_fc.service.vehicle_state import VehicleStateIntake
+from airship_fc.service.vehicle_telemetry import VehicleTelemetry
 
 log = logging.getLogger(__name__)
 START_MODES = {"tracking": Mode.TRACKING, "loiter": Mode.LOITER, "standby": Mode.STANDBY}
@@ -175,7 +176,8 @@ class ControlService:
                                                                      self.status.control_status),
                                 mavlink_ids.MISSION_CURRENT: (STREAM_INTERVAL_S, self.missions.current_message),
                                 mavlink_ids.SYS_STATUS: (STREAM_INTERVAL_S, self.status.sys_status),
-                                mavlink_ids.CURRENT_MODE: (CURRENT_MODE_INTERVAL_S, self.current_mode)}, self.dt, send)
+                                mavlink_ids.CURRENT_MODE: (CURRENT_MODE_INTERVAL_S, self.current_mode),
+                                **VehicleTelemetry(self.intake, link).streams()}, self.dt, send)
         self.commands = commands.CommandProtocol(send, say, self.set_mode, self.current_mode, self.arming,
                                                  self.missions, self.streams, self.intake)
         for names, part in ((param_protocol.MESSAGES, self.parameters), (mission_protocol.MESSAGES,

@@ -35,7 +35,9 @@ class Streams:
         """Send what is due in the ``periods_served``-th period."""
         for mid, (interval, _) in self.intervals.items():
             if interval is not None and periods_served % self.every(interval) == 0:
-                self.send(self.makers[mid]())
+                msg = self.makers[mid]()
+                if msg is not None:  # (a maker with nothing true to say yet: no state, no home)
+                    self.send(msg)
 
     # -- MAV_CMD_SET_MESSAGE_INTERVAL / GET_MESSAGE_INTERVAL ---------------------------------
     def set_interval(self, msg) -> int:

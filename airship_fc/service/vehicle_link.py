@@ -19,7 +19,13 @@ from collections import Counter
 from typing import Protocol
 
 from airship_fc.mavlink import messages
-from airship_fc.mavlink.enums import ALL_AXES_VALID, COMP_ID_AUTOPILOT, NON_VEHICLE_TYPES, Mode
+from airship_fc.mavlink.enums import (
+    ALL_AXES_VALID,
+    COMP_ID_AUTOPILOT,
+    COMP_ID_ONBOARD_COMPUTER,
+    NON_VEHICLE_TYPES,
+    Mode,
+)
 from airship_fc.mavlink.link import MavlinkEndpoint, mavlink
 from airship_fc.mavlink.signing import load_key, signing_counters
 from airship_fc.mavlink.state import Home, StateAssembler, VehicleState, sensor_output
@@ -54,7 +60,11 @@ class VehicleLink:
         self.inbox = inbox
         self.estimating = estimating
         key = load_key(config.signing_key_file) if config.signing_key_file else None
-        self.endpoint = MavlinkEndpoint(config.connection, config.system_id, config.component_id,
+        #: the service's component: fixed by the configuration, else (auto) the autopilot's until
+        #: the vehicle shows an autopilot of its own on component 1 (then the companion's)
+        self.component_fixed = config.component_id is not None
+        self.endpoint = MavlinkEndpoint(config.connection, config.system_id,
+                                        config.component_id if self.component_fixed else COMP_ID_AUTOPILOT,
                                         on_message=self._on_message, outputs=tuple(config.outputs), tlog=config.tlog,
                                         signing_key=key, accept_unsigned_telemetry=config.accept_unsigned_telemetry)
         self.vehicle_system_id = config.vehicle_system_id
@@ -65,6 +75,15 @@ class VehicleLink:
         self.not_used: Counter = Counter()  # vehicle state messages while estimating from outputs
         self._services: dict[str, object] = {}  # message name -> the microservice handling it
         self.ground = GroundQueue(self.endpoint.count_internal_error)  # what is for them, queued
+
+    @property
+    def component_id(self) -> int:
+        """The component the service is (1: the autopilot; 191: a companion)."""
+        return self.endpoint.mav.srcComponent
+
+    @property
+    def role(self) -> str:
+        return "autopilot" if self.component_id == COMP_ID_AUTOPILOT else "companion"
 
     def serve(self, names, service) -> None:
         """Hand the messages ``names`` addressed to this component to ``service.handle(msg, now_s)``."""
@@ -124,6 +143,10 @@ class VehicleLink:
         if self.vehicle_system_id is None and msg.type not in NON_VEHICLE_TYPES:
             self.vehicle_system_id = src
             self.vehicle_component_id = msg.get_srcComponent()
+            if (not self.component_fixed and src == self.config.system_id and msg.get_srcComponent() == COMP_ID_AUTOPILOT
+                    and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID):
+                # the vehicle has an autopilot of its own on component 1: be its companion
+                self.endpoint.mav.srcComponent = COMP_ID_ONBOARD_COMPUTER
         if src == self.vehicle_system_id:
             if self.vehicle_type is None and msg.type not in NON_VEHICLE_TYPES:
                 self.vehicle_type = msg.type
@@ -159,7 +182,7 @@ class VehicleLink:
         """Addressed to this component (or to all), from a listed command source (else counted and
         answered with a denial: :func:`messages.denial`); no list: any sender."""
         cfg = self.config
-        if msg.target_system not in (0, cfg.system_id) or msg.target_component not in (0, cfg.component_id):
+        if msg.target_system not in (0, cfg.system_id) or msg.target_component not in (0, self.component_id):
             return False  # for another system or component
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if cfg.command_sources and not any(s == src[0] and c in (0, src[1]) for s, c in cfg.command_sources):
@@ -209,7 +232,8 @@ class VehicleLink:
 
     def report(self) -> dict:
         ep = self.endpoint
-        return {"frames_received_by_type": dict(sorted(ep.received.items())),
+        return {"component": self.component_id, "role": self.role,
+                "frames_received_by_type": dict(sorted(ep.received.items())),
                 "frames_rejected": self.frames_rejected, "rejected_by_reason": self.rejected_by_reason(),
                 "unknown_messages": sum(ep.unknown.values()),  # well-formed, of ids this dialect lacks
                 "signing": signing_counters(ep.mav), "vehicle_state_messages_not_used": dict(self.not_used),

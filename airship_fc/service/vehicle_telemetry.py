@@ -1,0 +1,63 @@
+"""The vehicle's telemetry, as its autopilot sends it: where the airship is and how it is
+oriented (GLOBAL_POSITION_INT, ATTITUDE, from the state the service flies on: the estimate with
+sensors), that it is aloft (EXTENDED_SYS_STATE), and the sensors it flies on in SYS_STATUS.
+
+Sent only when the service is the vehicle's autopilot (component 1, docs/decisions.md §30): the
+SITL airframe under it leaves them to it, so that a ground station has one source for each (MAVSDK
+takes GLOBAL_POSITION_INT and SYS_STATUS from any component of the system). Beside a vehicle's own
+autopilot (the service its companion, 191) that autopilot sends them, and these makers send
+nothing. Each is a stream of :class:`~airship_fc.service.streams.Streams` (its interval settable
+by MAV_CMD_SET_MESSAGE_INTERVAL); a maker returns None when it has nothing true to say (no state
+yet, no home).
+"""
+
+from __future__ import annotations
+
+import time
+
+from airship_fc.core.kinematics import rot_zeta
+from airship_fc.mavlink import messages
+from airship_fc.mavlink.link import mavlink
+
+#: the default intervals, s: position and attitude at 10 Hz (a ground station's map and HUD),
+#: the landed state at 1 Hz (MAVSDK's Action plugin asks EXTENDED_SYS_STATE at 1 Hz)
+POSITION_INTERVAL_S = 0.1
+ATTITUDE_INTERVAL_S = 0.1
+EXTENDED_SYS_STATE_INTERVAL_S = 1.0
+
+
+class VehicleTelemetry:
+    """``intake`` the vehicle's state (and home), ``link`` whether the service is the autopilot."""
+
+    def __init__(self, intake, link):
+        self.intake, self.link = intake, link
+        self.t0 = time.monotonic()
+
+    def streams(self) -> dict:
+        """The makers for :class:`Streams`: message id -> (default interval s, maker)."""
+        ids = mavlink
+        return {ids.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: (POSITION_INTERVAL_S, self.global_position),
+                ids.MAVLINK_MSG_ID_ATTITUDE: (ATTITUDE_INTERVAL_S, self.attitude),
+                ids.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: (EXTENDED_SYS_STATE_INTERVAL_S, self.extended_sys_state)}
+
+    def _time_ms(self) -> int:
+        return int((time.monotonic() - self.t0) * 1e3) & 0xFFFFFFFF
+
+    def _state(self):
+        return self.intake.state if self.link.role == "autopilot" else None
+
+    def global_position(self):
+        st, home = self._state(), self.intake.home()
+        if st is None or home is None:
+            return None
+        v_ned = rot_zeta(*st.y[3:]) @ st.x[:3]
+        return messages.global_position_int(self._time_ms(), list(st.y), list(v_ned), home)
+
+    def attitude(self):
+        st = self._state()
+        return None if st is None else messages.attitude(self._time_ms(), list(st.y), list(st.x))
+
+    def extended_sys_state(self):
+        if self.link.role != "autopilot":
+            return None
+        return mavlink.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED, mavlink.MAV_LANDED_STATE_IN_AIR)
