@@ -17,11 +17,13 @@ addressing, hostile values, what the intervals do to the periods, and every FTP 
 import math
 import struct
 
+import numpy as np
 import pytest
 
 from airship_fc.mavlink import messages
 from airship_fc.mavlink.enums import Mode
 from airship_fc.mavlink.link import mavlink
+from airship_fc.mavlink.mode_codes import custom_mode
 from airship_fc.scenario import paper_scenario
 from airship_fc.service.config import ServiceConfig
 from airship_fc.service.service import ControlService
@@ -35,6 +37,7 @@ OTHER_GCS = (42, 77)  # a second listed command source (not the default 255: the
 VEHICLE = (1, 158)  # the airship's airframe (the SITL's component), under the service
 ADDR = ("127.0.0.1", 14550)  # where the datagrams "come from" (the endpoint only records it)
 NAN, INF = float("nan"), float("inf")
+HOME_47_8 = (47.0, 8.0, 0.0)
 CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 FORCE_ARM = 21196.0  # ArduPilot's magic number in MAV_CMD_COMPONENT_ARM_DISARM param2
 ACCEPTED, DENIED, FAILED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_FAILED
@@ -47,12 +50,14 @@ STREAM_DEFAULTS_US = {mavlink.MAVLINK_MSG_ID_AIRSHIP_CONTROL_STATUS: 100_000,
                       mavlink.MAVLINK_MSG_ID_CURRENT_MODE: 2_000_000,
                       mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 100_000,
                       mavlink.MAVLINK_MSG_ID_ATTITUDE: 100_000,
-                      mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1_000_000}
+                      mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1_000_000,
+                      mavlink.MAVLINK_MSG_ID_HOME_POSITION: 2_000_000}
 STREAM_NAMES = {mavlink.MAVLINK_MSG_ID_AIRSHIP_CONTROL_STATUS: "AIRSHIP_CONTROL_STATUS",
                 mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: "MISSION_CURRENT",
                 mavlink.MAVLINK_MSG_ID_SYS_STATUS: "SYS_STATUS", mavlink.MAVLINK_MSG_ID_CURRENT_MODE: "CURRENT_MODE",
                 mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: "GLOBAL_POSITION_INT",
-                mavlink.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE", mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "EXTENDED_SYS_STATE"}
+                mavlink.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE", mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "EXTENDED_SYS_STATE",
+                mavlink.MAVLINK_MSG_ID_HOME_POSITION: "HOME_POSITION"}
 
 
 # -- the bench -----------------------------------------------------------------------------
@@ -203,6 +208,7 @@ HANDLED = {
     mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: (mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,),
     mavlink.MAV_CMD_DO_REPOSITION: (-1, 0, 0, NAN, 47.0, 8.0, 19_000.0),
     mavlink.MAV_CMD_DO_SET_STANDARD_MODE: (mavlink.MAV_STANDARD_MODE_POSITION_HOLD,),
+    mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: (),
 }
 #: commands the service does not implement: a takeoff, flight termination, the largest id
 UNKNOWN = (mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_DO_FLIGHTTERMINATION, 0xFFFF)
@@ -401,7 +407,7 @@ def test_set_mode_to_a_requestable_mode_is_accepted_and_current_mode_then_says_s
     assert bench.svc.modes.mode == bench.svc.modes.requested == mode
     out = bench.deliver(command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_CURRENT_MODE))
     (now,) = of_type(out, "CURRENT_MODE")
-    assert (now.custom_mode, now.intended_custom_mode) == (mode, mode)
+    assert (now.custom_mode, now.intended_custom_mode) == (custom_mode(mode), custom_mode(mode))
 
 
 @pytest.mark.parametrize("p1, p2", [(0, Mode.LOITER), (CUSTOM, Mode.FAILSAFE), (CUSTOM, 2), (CUSTOM, 0),
@@ -435,7 +441,7 @@ def test_a_mode_asked_for_in_failsafe_is_accepted_as_where_the_service_returns()
     assert bench.svc.modes.mode == Mode.FAILSAFE and bench.svc.modes.requested == Mode.LOITER
     (now,) = of_type(bench.deliver(command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_CURRENT_MODE)),
                      "CURRENT_MODE")
-    assert (now.custom_mode, now.intended_custom_mode) == (Mode.FAILSAFE, Mode.LOITER)
+    assert (now.custom_mode, now.intended_custom_mode) == (custom_mode(Mode.FAILSAFE), custom_mode(Mode.LOITER))
 
 
 def test_a_vehicle_that_is_not_an_airship_may_be_stood_down_but_never_flown():
@@ -629,7 +635,7 @@ ONE_SHOT = [("home", mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0, "HOME_POSITION", [
             ("mission-current", mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, 0, "MISSION_CURRENT", [None]),
             ("autopilot-version", mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, "AUTOPILOT_VERSION", [None]),
             ("current-mode", mavlink.MAVLINK_MSG_ID_CURRENT_MODE, 0, "CURRENT_MODE", [None]),
-            ("all-modes", mavlink.MAVLINK_MSG_ID_AVAILABLE_MODES, 0, "AVAILABLE_MODES", [1, 2, 3, 4]),
+            ("all-modes", mavlink.MAVLINK_MSG_ID_AVAILABLE_MODES, 0, "AVAILABLE_MODES", [1, 2, 3, 4, 5]),
             ("second-mode", mavlink.MAVLINK_MSG_ID_AVAILABLE_MODES, 2, "AVAILABLE_MODES", [2])]
 
 
@@ -660,7 +666,7 @@ def test_request_message_for_a_message_not_served_is_unsupported_and_sends_nothi
     assert the_ack(out, mavlink.MAV_CMD_REQUEST_MESSAGE).result == UNSUPPORTED and len(out) == 1
 
 
-@pytest.mark.parametrize("index", [5, -1, NAN], ids=["past-the-last", "negative", "nan"])
+@pytest.mark.parametrize("index", [6, -1, NAN], ids=["past-the-last", "negative", "nan"])
 def test_request_message_for_a_mode_index_that_does_not_exist_is_denied_and_sends_nothing(index):
     """AVAILABLE_MODES by index (1..number_modes; 0 all): another index is DENIED, no message."""
     out = Bench().deliver(command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AVAILABLE_MODES, index))
@@ -799,3 +805,70 @@ def test_a_reposition_in_range_is_accepted_and_flown_in_loiter():
     for step in (1, 2, 3):
         bench.deliver(messages.airship_state(10_000 * step, step, list(y), [0.0] * 6), src=VEHICLE)
     assert bench.svc.stats.internal_errors == {} and bench.svc.modes.mode == Mode.LOITER
+
+
+# -- the modes as MAVSDK and MAVProxy encode them (docs/decisions.md §30) ------------------------
+#: MAVSDK's names for PX4-layout custom modes (MAVSDK core/flight_mode.cpp, to_flight_mode_from_px4_mode;
+#: px4_custom_mode.h: main mode in bits 16-23, AUTO's sub mode in bits 24-31)
+MAVSDK_NAMES = {(1, 0): "Manual", (4, 3): "Hold", (4, 4): "Mission", (4, 5): "ReturnToLaunch"}
+
+
+def mavsdk_name(custom: int) -> str:
+    main, sub = (custom >> 16) & 0xFF, (custom >> 24) & 0xFF
+    return MAVSDK_NAMES.get((main, sub if main == 4 else 0), "Unknown")
+
+
+@pytest.mark.parametrize("p1, p2, p3, mode, returning, name", [
+    (CUSTOM | mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 4, 3, Mode.LOITER, False, "Hold"),  # MAVSDK action.hold
+    (CUSTOM | mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 4, 4, Mode.TRACKING, False, "Mission"),  # start_mission
+    (CUSTOM | mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 4, 5, Mode.LOITER, True, "ReturnToLaunch"),  # return_to_launch
+    (CUSTOM, 1, NAN, Mode.STANDBY, False, "Manual"),  # PX4 MANUAL, sub mode left NaN
+    (CUSTOM, 1, 0, Mode.STANDBY, False, "Manual"),  # MAVProxy `mode MANUAL` (Blimp 1)
+    (CUSTOM, 3, 0, Mode.LOITER, False, "Hold"),  # MAVProxy `mode LOITER` (Blimp 3; PX4's POSCTL: a hold)
+    (CUSTOM, 5, 0, Mode.TRACKING, False, "Mission"),  # MAVProxy `mode AUTO` (Blimp 5)
+    (CUSTOM, 4, 0, Mode.LOITER, True, "ReturnToLaunch"),  # MAVProxy `mode RTL` (Blimp 4)
+], ids=["mavsdk-hold", "mavsdk-mission", "mavsdk-rtl", "px4-manual", "blimp-manual", "blimp-loiter", "blimp-auto",
+        "blimp-rtl"])
+def test_set_mode_as_mavsdk_and_mavproxy_send_it_flies_that_mode_and_the_heartbeat_names_it(p1, p2, p3, mode,
+                                                                                          returning, name):
+    """DO_SET_MODE in PX4's layout (MAVSDK for a non-ArduPilot autopilot: param2 main, param3 sub,
+    params 4-7 NaN) and with Blimp's numbers (MAVProxy for an airship): ACCEPTED, the mode flown,
+    and the HEARTBEAT's custom_mode decodes, as MAVSDK decodes it, to the mode's name; a return
+    flies to home and holds there."""
+    bench = Bench(home=HOME_47_8)
+    bench.vehicle_ready()
+    out = bench.deliver(command_long(mavlink.MAV_CMD_DO_SET_MODE, p1, p2, p3, NAN, NAN, NAN, NAN))
+    assert the_ack(out, mavlink.MAV_CMD_DO_SET_MODE).result == ACCEPTED, out
+    assert bench.svc.modes.mode == mode and bench.svc.modes.returning == returning
+    before = len(bench.sent)
+    bench.svc.link.send_heartbeat(bench.svc.modes.mode, bench.svc.modes.armed, bench.svc.modes.returning)
+    (hb,) = of_type(bench.sent[before:], "HEARTBEAT")
+    assert mavsdk_name(hb.custom_mode) == name and hb.base_mode & CUSTOM
+    if returning:
+        assert bench.svc.missions.flight.hold_target is not None
+        target, _ = bench.svc.missions.flight.hold_target  # (NED m, yaw)
+        np.testing.assert_allclose(target[:2], [0.0, 0.0], atol=0.5)  # over home, at the altitude it has
+
+
+@pytest.mark.parametrize("p2, p3", [(4, 6), (4, 2), (6, 0), (2, 0), (8, 0), (4, 9)],
+                         ids=["land", "takeoff", "offboard-or-blimp-hold", "altctl", "rattitude", "no-such-sub"])
+def test_set_mode_to_a_px4_mode_this_airship_does_not_have_is_denied(p2, p3):
+    bench = Bench()
+    before = bench.snapshot()
+    out = bench.deliver(command_long(mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, p2, p3))
+    assert the_ack(out, mavlink.MAV_CMD_DO_SET_MODE).result == DENIED
+    assert bench.snapshot() == before
+
+
+def test_every_mode_a_ground_station_can_read_is_listed_with_its_custom_mode_and_mavsdks_name():
+    """AVAILABLE_MODES (all): each mode's custom_mode is what the HEARTBEAT carries in it, and
+    MAVSDK's decoding of it names it (the failsafe, no PX4 mode, is named only here)."""
+    bench = Bench()
+    out = bench.deliver(command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AVAILABLE_MODES, 0))
+    modes = {m.mode_name: m for m in of_type(out, "AVAILABLE_MODES")}
+    assert set(modes) == {"Manual", "Hold", "Mission", "Return", "Failsafe"}
+    for name, mavsdk in (("Manual", "Manual"), ("Hold", "Hold"), ("Mission", "Mission"), ("Return", "ReturnToLaunch"),
+                         ("Failsafe", "Unknown")):
+        assert mavsdk_name(modes[name].custom_mode) == mavsdk, name
+    assert modes["Failsafe"].properties & mavlink.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE
+    assert modes["Return"].standard_mode == mavlink.MAV_STANDARD_MODE_SAFE_RECOVERY

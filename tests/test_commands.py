@@ -65,7 +65,7 @@ def test_a_ground_station_disarms_and_arms_and_the_autopilots_heartbeat_says_so(
     gcs, sitl, fc = _gcs_via_sitl()
     try:
         hb, _ = _heartbeats(gcs, lambda m: m.base_mode & ARMED)
-        assert hb[1][-1].custom_mode == Mode.TRACKING  # armed at start, tracking
+        assert hb[1][-1].custom_mode == 4 << 16 | 4 << 24  # armed at start, tracking (PX4's AUTO.MISSION)
         result, got = _command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
         assert result == mavlink.MAV_RESULT_ACCEPTED
         hb, _ = _heartbeats(gcs, lambda m: not m.base_mode & ARMED)

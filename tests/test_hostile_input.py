@@ -5,6 +5,7 @@ back). Each test is a finding of the issue that broke on main 02e189c (docs/reli
 "Hostile input on the new surfaces")."""
 
 import math
+import struct
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ import pytest
 from airship_fc.mavlink import messages
 from airship_fc.mavlink.enums import FailsafeFlag, Mode
 from airship_fc.mavlink.link import mavlink
+from airship_fc.mavlink.mode_codes import custom_mode
 from tests.test_command_protocol import ACCEPTED, DENIED, VEHICLE, Bench, command_long, of_type, the_ack
 
 pytestmark = pytest.mark.unit
@@ -34,9 +36,14 @@ class Flight(Bench):
         return self.deliver(messages.airship_state(10_000 * self.k, self.k, list(y), [0.0] * 6), src=VEHICLE)
 
     def param_set(self, name: str, value: float, param_type: int = REAL32) -> float:
-        """PARAM_SET: the value the answer says is in force."""
+        """PARAM_SET (an INT32 ``value`` that is an integer of 32 bits encoded bytewise, as MAVSDK
+        does; any other sent as its float's bytes): the value the answer says is in force."""
+        if param_type == INT32 and value == int(value) and -2**31 <= value < 2**31:
+            value = struct.unpack("<f", struct.pack("<i", int(value)))[0]
         out = self.deliver(mavlink.MAVLink_param_set_message(1, 1, name.encode(), value, param_type))
         [answer] = of_type(out, "PARAM_VALUE")
+        if answer.param_type == INT32:
+            return float(struct.unpack("<i", struct.pack("<f", answer.param_value))[0])
         return answer.param_value
 
     def setpoint(self, out) -> np.ndarray:
@@ -77,7 +84,7 @@ def test_a_wrench_past_plausibility_is_a_failsafe_that_ends_when_its_cause_is_go
     before = len(f.sent)
     f.svc.link.send_heartbeat(modes.mode, modes.armed)  # (what the heartbeat task sends each second)
     [hb] = of_type(f.sent[before:], "HEARTBEAT")
-    assert hb.custom_mode == Mode.FAILSAFE
+    assert hb.custom_mode == custom_mode(Mode.FAILSAFE) and hb.system_status == mavlink.MAV_STATE_CRITICAL
     assert f.param_set("FTSS_ALPHA1", 0.3) == pytest.approx(0.3)
     f.period()  # the probe of this period is plausible: back from the next
     assert modes.mode == Mode.TRACKING and modes.flags == FailsafeFlag(0)

@@ -72,8 +72,11 @@ class MavProxy:
                 return m
 
     def expect_mode(self, name: str, timeout_s: float = 20.0) -> None:
-        """Until MAVProxy's prompt names mode ``name`` (it shows the vehicle heartbeat's mode):
-        asks for the mode list, whose output line starts with the prompt, until it does."""
+        """Until MAVProxy's prompt shows mode ``name`` (PX4's name; it shows the vehicle
+        heartbeat's custom_mode, which pymavlink names only for ArduPilot and PX4 autopilots: for
+        this generic one the number, PX4's layout, ``Mode(N)``): asks for the mode list, whose
+        output line starts with the prompt, until it does."""
+        custom = {"MANUAL": 1 << 16, "LOITER": 4 << 16 | 3 << 24, "MISSION": 4 << 16 | 4 << 24}[name]
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
             self.send("mode")
@@ -81,7 +84,7 @@ class MavProxy:
                 self.expect(r"Available modes", timeout_s=2.0)
             except pytest.fail.Exception:
                 continue
-            if self.seen[-1].startswith(f"{name}> "):
+            if self.seen[-1].startswith(f"Mode({custom})> "):
                 return
             time.sleep(0.2)  # the next heartbeat (1 Hz) brings the new mode
         pytest.fail(f"MAVProxy never showed mode {name}; last lines: {self.seen[-10:]}")
@@ -111,26 +114,26 @@ def test_mavproxy_sets_parameters_switches_modes_by_name_and_arms(tmp_path):
         mp.expect(rf"Received {len(documented_parameters())} parameters")
         assert time.monotonic() - t0 < 4.0 and not any("FTP: request timed out" in line for line in mp.seen)
         mp.send("param show FTSS_ALPHA1")
-        assert float(mp.expect(r"^(?:\w+> )*FTSS_ALPHA1\s+(\S+)").group(1)) == pytest.approx(0.3)
+        assert float(mp.expect(r"^(?:\S+> )*FTSS_ALPHA1\s+(\S+)").group(1)) == pytest.approx(0.3)
         # a gain: set, answered, in force — the service's own event on Zenoh says so
         mp.send("param set FTSS_ALPHA1 0.5")
         mp.expect(r"AP: FTSS_ALPHA1 = 0\.5")
         mp.send("param show FTSS_ALPHA1")
-        assert float(mp.expect(r"^(?:\w+> )*FTSS_ALPHA1\s+(\S+)").group(1)) == pytest.approx(0.5)
+        assert float(mp.expect(r"^(?:\S+> )*FTSS_ALPHA1\s+(\S+)").group(1)) == pytest.approx(0.5)
         event = listener.wait_for(1, "param_set events", lambda p: p["topic"] == "events" and p["event"] == "param_set")
         assert event[0]["detail"] == "FTSS_ALPHA1 0.3 -> 0.5"
         # out of range: refused, and MAVProxy is told so
         mp.send("param set FTSS_P1 1.5")
         mp.expect(r"AP: FTSS_P1: 1\.5 refused: >= 0\.01 and < 1")
         mp.expect(r"Failed to set FTSS_P1 to 1\.5")
-        # modes by name: the service's AIRSHIP_MODE is numbered as ArduPilot Blimp's
-        mp.expect_mode("AUTO")  # tracking
+        # modes by name: MAVProxy sends Blimp's numbers for an airship (docs/decisions.md §30)
+        mp.expect_mode("MISSION")  # tracking
         mp.send("mode MANUAL")
         mp.expect(r"DO_SET_MODE: ACCEPTED")
         mp.expect_mode("MANUAL")  # standby
         mp.send("mode AUTO")
         mp.expect(r"DO_SET_MODE: ACCEPTED")
-        mp.expect_mode("AUTO")
+        mp.expect_mode("MISSION")
         mp.send("mode VELOCITY")  # not a mode of the service
         mp.expect(r"DO_SET_MODE: DENIED")
         # disarm and arm: MAVProxy reads ARMED / DISARMED from the heartbeat

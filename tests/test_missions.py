@@ -18,6 +18,8 @@ from tests.mavlink_peer import LOOPBACK, Peer, finish, free_port, mavlink, start
 
 HOME = Home(47.397742, 8.545594, 0.0)  # the SITL's default home
 FC = (1, 1)
+#: custom_mode in PX4's layout (main << 16 | sub << 24: px4_custom_mode.h), as the service sends it
+PX4_MANUAL, PX4_HOLD, PX4_MISSION, PX4_RETURN = 1 << 16, 4 << 16 | 3 << 24, 4 << 16 | 4 << 24, 4 << 16 | 5 << 24
 NAN = float("nan")
 
 
@@ -281,7 +283,7 @@ def test_reposition_moves_the_hold_point_and_is_refused_outside_loiter(link):
                     x=(int(far[0] * 1e7), int(far[1] * 1e7), 18930.0)) == mavlink.MAV_RESULT_DENIED
     assert _command(gcs, mavlink.MAV_CMD_DO_REPOSITION, -1, mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, NAN,
                     x=x) == mavlink.MAV_RESULT_ACCEPTED
-    assert gcs.wait("HEARTBEAT", where=lambda m: m.custom_mode == 3).custom_mode == 3  # LOITER (Blimp's number)
+    assert gcs.wait("HEARTBEAT", where=lambda m: m.custom_mode == PX4_HOLD).custom_mode == PX4_HOLD  # LOITER (PX4's AUTO.LOITER)
     assert _command(gcs, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 5) == \
         mavlink.MAV_RESULT_ACCEPTED  # back to AUTO for the other tests
 
@@ -309,27 +311,30 @@ def test_standard_modes_are_listed_reported_and_set(link):
     gcs, _ = link
     assert _command(gcs, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AVAILABLE_MODES, 0) == \
         mavlink.MAV_RESULT_ACCEPTED
-    modes = [gcs.wait("AVAILABLE_MODES", where=lambda m, i=i: m.mode_index == i) for i in range(1, 5)]
+    modes = [gcs.wait("AVAILABLE_MODES", where=lambda m, i=i: m.mode_index == i) for i in range(1, 6)]
     assert [(m.number_modes, m.custom_mode, m.mode_name) for m in modes] == \
-        [(4, 1, "MANUAL"), (4, 3, "LOITER"), (4, 5, "AUTO"), (4, 6, "HOLD")]  # Blimp's numbers and names
+        [(5, PX4_MANUAL, "Manual"), (5, PX4_HOLD, "Hold"), (5, PX4_MISSION, "Mission"), (5, PX4_RETURN, "Return"),
+         (5, 0, "Failsafe")]  # PX4's layout and names
     assert [m.standard_mode for m in modes] == [mavlink.MAV_STANDARD_MODE_NON_STANDARD,
                                                 mavlink.MAV_STANDARD_MODE_POSITION_HOLD,
-                                                mavlink.MAV_STANDARD_MODE_MISSION, mavlink.MAV_STANDARD_MODE_NON_STANDARD]
+                                                mavlink.MAV_STANDARD_MODE_MISSION, mavlink.MAV_STANDARD_MODE_SAFE_RECOVERY,
+                                                mavlink.MAV_STANDARD_MODE_NON_STANDARD]
     assert [bool(m.properties & mavlink.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE) for m in modes] == \
-        [False, False, False, True]  # the failsafe is entered, not chosen
+        [False, False, False, False, True]  # the failsafe is entered, not chosen
     assert _command(gcs, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_CURRENT_MODE) == \
         mavlink.MAV_RESULT_ACCEPTED
     now = gcs.wait("CURRENT_MODE")
-    assert (now.custom_mode, now.standard_mode, now.intended_custom_mode) == (5, mavlink.MAV_STANDARD_MODE_MISSION, 5)
+    assert (now.custom_mode, now.standard_mode, now.intended_custom_mode) == (PX4_MISSION, mavlink.MAV_STANDARD_MODE_MISSION,
+                                                                              PX4_MISSION)
     assert _command(gcs, mavlink.MAV_CMD_DO_SET_STANDARD_MODE, mavlink.MAV_STANDARD_MODE_POSITION_HOLD) == \
         mavlink.MAV_RESULT_ACCEPTED
-    assert gcs.wait("CURRENT_MODE", where=lambda m: m.custom_mode == 3).standard_mode == \
+    assert gcs.wait("CURRENT_MODE", where=lambda m: m.custom_mode == PX4_HOLD).standard_mode == \
         mavlink.MAV_STANDARD_MODE_POSITION_HOLD  # sent on the change, not only at 0.5 Hz
     assert _command(gcs, mavlink.MAV_CMD_DO_SET_STANDARD_MODE, mavlink.MAV_STANDARD_MODE_ALTITUDE_HOLD) == \
         mavlink.MAV_RESULT_UNSUPPORTED
     assert _command(gcs, mavlink.MAV_CMD_DO_SET_STANDARD_MODE, mavlink.MAV_STANDARD_MODE_MISSION) == \
         mavlink.MAV_RESULT_ACCEPTED
-    assert gcs.wait("CURRENT_MODE", where=lambda m: m.custom_mode == 5)
+    assert gcs.wait("CURRENT_MODE", where=lambda m: m.custom_mode == PX4_MISSION)
 
 
 @pytest.mark.e2e

@@ -16,6 +16,7 @@ atomicity) and the same protocol over real UDP through the SITL.
 import contextlib
 import math
 import re
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,7 +37,7 @@ ROOT = Path(__file__).resolve().parent.parent
 REAL32, INT32 = mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_INT32
 GCS_ID = (255, 190)  # a ground station (ServiceConfig's default command source is system 255)
 VEHICLE_ID = (1, mavlink.MAV_COMP_ID_ONBOARD_COMPUTER)  # the service (ServiceConfig's system_id, component_id)
-#: the integer parameters (control periods): MAV_PARAM_TYPE_INT32, C-cast encoding (docs/parameters.md)
+#: the integer parameters (control periods): MAV_PARAM_TYPE_INT32, encoded bytewise (docs/parameters.md)
 INTEGER_PARAMS = {"FS_PERIODS", "FS_RECOV_PER"}
 
 
@@ -139,6 +140,16 @@ def texts(msgs) -> list[str]:
     return [m.text for m in msgs if m.get_type() == "STATUSTEXT"]
 
 
+def int_of(v) -> int:
+    """An INT32 PARAM_VALUE's integer, decoded bytewise as MAVSDK does (its four bytes)."""
+    return struct.unpack("<i", struct.pack("<f", v.param_value))[0]
+
+
+def bytewise(n: int) -> float:
+    """The param_value a client sends for the INT32 ``n``, encoded bytewise."""
+    return struct.unpack("<f", struct.pack("<i", n))[0]
+
+
 def as_tuple(v) -> tuple:
     return v.param_id, v.param_value, v.param_type, v.param_count, v.param_index
 
@@ -147,8 +158,8 @@ def as_tuple(v) -> tuple:
 def test_a_list_request_sends_every_documented_parameter_once_in_index_order():
     """PARAM_REQUEST_LIST: one PARAM_VALUE per parameter, param_index 0..param_count-1 in order,
     every one with the same param_count; the names (unique, ≤ 16 ASCII characters) at the indices
-    docs/parameters.md gives them, with their documented defaults; the control periods INT32 in
-    C-cast encoding (an integral float), the rest REAL32."""
+    docs/parameters.md gives them, with their documented defaults; the control periods INT32
+    encoded bytewise (the integer's bytes, little-endian, in the float field), the rest REAL32."""
     _, gcs, _ = service()
     got = gcs.request_list()
     doc = documented_parameters()
@@ -159,11 +170,11 @@ def test_a_list_request_sends_every_documented_parameter_once_in_index_order():
     assert len(set(names)) == len(names) and all(0 < len(n) <= MAX_NAME and n.isascii() for n in names)
     assert [(v.param_index, v.param_id) for v in got] == [(i, name) for i, name, _, _ in doc]
     for v, (_, name, default, _) in zip(got, doc):
-        assert v.param_value == pytest.approx(default, rel=1e-5), name  # the doc prints 6 digits
         if name in INTEGER_PARAMS:
-            assert v.param_type == INT32 and v.param_value == round(v.param_value) >= 1, name
+            assert v.param_type == INT32 and int_of(v) == default >= 1, name
         else:
             assert v.param_type == REAL32, name
+            assert v.param_value == pytest.approx(default, rel=1e-5), name  # the doc prints 6 digits
 
 
 def test_a_list_request_is_answered_alike_every_time_and_by_every_run():
@@ -257,12 +268,17 @@ def test_a_set_gain_retunes_the_flying_law_and_is_echoed_with_the_new_value():
 
 
 def test_an_integer_set_reaches_the_mode_machine_and_is_echoed_as_int32():
-    """PARAM_SET of FS_PERIODS (INT32, C-cast: the integer as a float): the mode machine's
-    failsafe counts the new number of periods, the echo is INT32 with that value."""
+    """PARAM_SET of FS_PERIODS (INT32, bytewise, as MAVSDK sends it; and REAL32 with a whole
+    value, as pymavlink and MAVProxy send it): the mode machine's failsafe counts the new number
+    of periods, the echo is INT32 with that value, bytewise."""
     svc, gcs, _ = service()
     assert svc.modes.failsafe_periods != 80
-    echo = only_value(gcs.set("FS_PERIODS", 80.0, INT32))
-    assert (echo.param_id, echo.param_type, echo.param_value) == ("FS_PERIODS", INT32, 80.0)
+    echo = only_value(gcs.set("FS_PERIODS", bytewise(80), INT32))
+    assert (echo.param_id, echo.param_type, int_of(echo)) == ("FS_PERIODS", INT32, 80)
+    assert svc.modes.failsafe_periods == 80
+    echo = only_value(gcs.set("FS_PERIODS", 90.0, REAL32))
+    assert (echo.param_type, int_of(echo)) == (INT32, 90) and svc.modes.failsafe_periods == 90
+    echo = only_value(gcs.set("FS_PERIODS", bytewise(80), INT32))
     assert svc.modes.failsafe_periods == 80 and svc.config.failsafe_periods == 80
 
 
@@ -295,23 +311,25 @@ def test_exactly_the_parameters_documented_as_not_in_flight_are_refused_while_tr
     for _, name, _, in_flight in documented_parameters():
         old = svc.parameters.table.value(name)
         refused_before = svc.parameters.refused
-        got = gcs.set(name, old, INT32 if name in INTEGER_PARAMS else REAL32)
-        assert only_value(got).param_value == float32(old), name
+        got = gcs.set(name, bytewise(int(old)) if name in INTEGER_PARAMS else old,
+                      INT32 if name in INTEGER_PARAMS else REAL32)
+        v = only_value(got)
+        assert (int_of(v) if name in INTEGER_PARAMS else v.param_value) == float32(old), name
         assert svc.parameters.refused - refused_before == (0 if in_flight else 1), name
 
 
 REFUSALS = [  # (name, value sent, its MAV_PARAM_TYPE, what the STATUSTEXT says after the name)
     pytest.param("FTSS_P1", 1.5, REAL32, "1.5 refused: >= 0.01 and < 1", id="out-of-range"),
     pytest.param("BND_W0_N", 60.0, REAL32, "cannot change while tracking", id="not-in-flight"),
-    pytest.param("FS_PERIODS", 2.5, INT32, "must be an integer", id="not-an-integer"),
-    pytest.param("FS_PERIODS", 0.0, INT32, "refused", id="integer-out-of-range"),
+    pytest.param("FS_PERIODS", 2.5, REAL32, "must be an integer", id="not-an-integer"),
+    pytest.param("FS_PERIODS", bytewise(0), INT32, "refused", id="integer-out-of-range"),
     pytest.param("FTSS_ALPHA1", math.nan, REAL32, "nan is not a finite number", id="nan"),
     pytest.param("FTSS_ALPHA1", -math.inf, REAL32, "-inf is not a finite number", id="inf"),
     # issue 27: accepted before, and each destroyed control or the failsafe
     pytest.param("FTSS_ALPHA1", 1e38, REAL32, "<= 1000", id="absurd-gain"),
     pytest.param("AFO_L1", 1e38, REAL32, "<= 1000", id="absurd-observer-gain"),
     pytest.param("FTSS_G1", 3e38, REAL32, "<= 3", id="overflowing-exponent"),
-    pytest.param("FS_PERIODS", 2e9, INT32, "1-1000", id="failsafe-off"),
+    pytest.param("FS_PERIODS", bytewise(2_000_000_000), INT32, "1-1000", id="failsafe-off"),
     pytest.param("MIS_RADIUS", 1.4e-45, REAL32, ">= 0.1", id="denormal-radius"),
     # param_type must be the parameter's (an integer one also takes REAL32)
     pytest.param("FTSS_ALPHA1", 0.4, INT32, "param_type 6, expected REAL32", id="int-for-real"),
@@ -337,7 +355,7 @@ def test_a_refused_set_keeps_the_value_answers_with_it_and_says_why(name, value,
                 else mavlink.MAV_PARAM_ERROR_PERMISSION_DENIED if "tracking" in why
                 else mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE)
     echo = got[1]
-    assert echo.param_id == name and echo.param_value == float32(old)
+    assert echo.param_id == name and (int_of(echo) if name in INTEGER_PARAMS else echo.param_value) == float32(old)
     assert echo.param_type == (INT32 if name in INTEGER_PARAMS else REAL32)
     (said,) = texts(got)
     assert said.startswith(name) and why in said
@@ -408,12 +426,12 @@ def test_a_set_value_is_persisted_and_the_next_run_starts_with_it(tmp_path):
     path = tmp_path / "airship.parm"
     _, gcs, _ = service(params_file=str(path))
     gcs.set("FTSS_ALPHA1", 0.45)
-    gcs.set("FS_PERIODS", 80.0, INT32)
+    gcs.set("FS_PERIODS", bytewise(80), INT32)
     assert saved(gcs, path) == {"FTSS_ALPHA1": float32(0.45), "FS_PERIODS": 80.0}
     svc2, gcs2, _ = service(params_file=str(path))
     assert svc2.controller.law.gains.alpha1 == float32(0.45) and svc2.modes.failsafe_periods == 80
     assert only_value(gcs2.read("FTSS_ALPHA1")).param_value == float32(0.45)
-    assert only_value(gcs2.read("FS_PERIODS")).param_value == 80.0
+    assert int_of(only_value(gcs2.read("FS_PERIODS"))) == 80
     gcs2.set("SM_K", 3.0)
     assert saved(gcs2, path) == {"FTSS_ALPHA1": float32(0.45), "FS_PERIODS": 80.0, "SM_K": 3.0}
     assert svc2.summary()["parameters"]["file"] == str(path)

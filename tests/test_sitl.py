@@ -134,7 +134,7 @@ def test_a_ground_station_on_the_vehicle_output_sees_and_commands_the_service():
     try:
         got = gcs.receive(6.0, until=lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1)
         hb = got[-1]
-        assert hb.type == mavlink.MAV_TYPE_AIRSHIP and hb.custom_mode == Mode.TRACKING
+        assert hb.type == mavlink.MAV_TYPE_AIRSHIP and hb.custom_mode == 4 << 16 | 4 << 24  # PX4's AUTO.MISSION
         gcs.target = (LOOPBACK, port)
         gcs.send(mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, Mode.STANDBY, 0, 0, 0, 0, 0))
         acks = [m for m in gcs.receive(2.0, until=lambda m: m.get_type() == "COMMAND_ACK")

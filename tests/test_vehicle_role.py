@@ -56,7 +56,7 @@ def test_over_the_airframe_the_service_is_component_one_and_says_where_the_airsh
     assert bench.svc.link.component_id == 1 and bench.svc.link.role == "autopilot"
     periods = bench.serve_periods(200)  # 2 s at 100 Hz
     assert len(sends(periods, "GLOBAL_POSITION_INT")) == len(sends(periods, "ATTITUDE")) == 20
-    assert len(sends(periods, "EXTENDED_SYS_STATE")) == 2
+    assert len(sends(periods, "EXTENDED_SYS_STATE")) == 2 and len(sends(periods, "HOME_POSITION")) == 1
     everything = [m for _, out in periods for m in out]
     assert {m.get_srcComponent() for m in everything} == {1}
     g = next(m for m in everything if m.get_type() == "GLOBAL_POSITION_INT")
@@ -92,7 +92,7 @@ def test_beside_a_vehicle_with_its_own_autopilot_the_service_is_its_companion_an
     bench = _beside_an_autopilot()
     assert bench.svc.link.component_id == 191 and bench.svc.link.role == "companion"
     periods = bench.serve_periods(200)
-    for kind in ("GLOBAL_POSITION_INT", "ATTITUDE", "EXTENDED_SYS_STATE"):
+    for kind in ("GLOBAL_POSITION_INT", "ATTITUDE", "EXTENDED_SYS_STATE", "HOME_POSITION"):
         assert sends(periods, kind) == [], kind
     assert {m.get_srcComponent() for _, out in periods for m in out} == {191}
     out = bench.deliver(command_long(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 1,

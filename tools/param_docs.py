@@ -16,8 +16,10 @@ those of the paper's scenario with the service's default law and observer — a 
 `[gains.*]` and `[bounds]` change them, and values set over MAVLink persist in `--params FILE`.
 A value is validated exactly as the same key in a scenario file is; "in flight: no" means the
 service refuses it while tracking (switch to standby first). Integer parameters are sent as
-MAV_PARAM_TYPE_INT32 with C-cast encoding (the value as a float, as ArduPilot does), the rest
-as REAL32. Axes: N, E, D (m), R, P, Y (roll, pitch, yaw; rad).
+MAV_PARAM_TYPE_INT32 encoded bytewise (the integer's four bytes in the float field, as PX4 does and
+as MAVSDK and QGroundControl read any autopilot but ArduPilot; AUTOPILOT_VERSION announces
+PARAM_ENCODE_BYTEWISE), the rest as REAL32; a PARAM_SET of an integer parameter may also come as
+REAL32 with a whole value (pymavlink's and MAVProxy's default). Axes: N, E, D (m), R, P, Y (roll, pitch, yaw; rad).
 
 A scenario with `[limits]` (the wrench limiter) has twelve more, after these: `LIM_MAG_FX` …
 `LIM_MAG_MZ` (largest |force| N / |torque| N·m per body FRD axis) and `LIM_RATE_FX` …

@@ -9,6 +9,7 @@ units with frame and unit in the argument names. Decoding of what is received li
 from __future__ import annotations
 
 import math
+import struct
 
 from airship_fc.core.estimator import AHRS
 from airship_fc.core.kinematics import euler_to_quaternion
@@ -21,6 +22,7 @@ from airship_fc.mavlink.enums import (
     Law,
     Mode,
 )
+from airship_fc.mavlink.mode_codes import custom_mode
 from airship_fc.mavlink.state import Home, ned_to_global
 
 #: ODOMETRY covariance "unknown" (first element NaN, as the message definition says).
@@ -46,22 +48,30 @@ def time_usec(step: int, dt_s: float) -> int:
 
 
 # -- the control service ---------------------------------------------------------------------
-def _base_mode(mode: int, armed: bool) -> int:
+#: HEARTBEAT.autopilot of the service: generic — it is neither PX4 nor ArduPilot, and either name
+#: would bring their quirks (QGroundControl's PX4 plugin, MAVSDK's PX4 parameters; ArduPilot with an
+#: airship: MAVSDK cannot set a mode at all). With it MAVSDK reads custom_mode in PX4's layout and
+#: integers bytewise, QGroundControl names modes from AVAILABLE_MODES; MAVProxy 1.8.75 commands
+#: modes by Blimp's names but shows the number. PX4 was measured too: MAVProxy then shows the
+#: names but its `mode` command fails for a PX4 vehicle (it passes px4_map's tuple as a float).
+#: docs/decisions.md §30.
+AUTOPILOT = mavlink.MAV_AUTOPILOT_GENERIC
+def _base_mode(flying: bool, armed: bool) -> int:
     """HEARTBEAT.base_mode of a flight-controller mode: custom mode on, guided while the law flies,
     SAFETY_ARMED when armed (the service's and the SITL's, which mirrors it)."""
     return (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-            | (mavlink.MAV_MODE_FLAG_GUIDED_ENABLED if mode in (Mode.TRACKING, Mode.LOITER) else 0)
+            | (mavlink.MAV_MODE_FLAG_GUIDED_ENABLED if flying else 0)
             | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0))
 
 
-def service_heartbeat(mode: Mode, armed: bool = True):
+def service_heartbeat(mode: Mode, armed: bool = True, returning: bool = False):
     """HEARTBEAT of the service, the airship's flight controller (component 1, the autopilot; 191
-    as a companion): MAV_TYPE_AIRSHIP, a generic autopilot, custom mode = AIRSHIP_MODE (numbered
-    as ArduPilot Blimp's), so that a ground station takes it for the autopilot it commands and
-    names its mode. It was MAV_TYPE_ONBOARD_CONTROLLER, which pymavlink and MAVProxy skip as "not
-    a vehicle": no mode was ever shown."""
-    return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_AIRSHIP, mavlink.MAV_AUTOPILOT_GENERIC,
-                                             _base_mode(mode, armed), int(mode), _SYSTEM_STATUS[mode], 3)
+    as a companion): MAV_TYPE_AIRSHIP, autopilot :data:`AUTOPILOT`, custom mode in PX4's layout
+    (mavlink/mode_codes.py: what MAVSDK decodes; QGroundControl names it from AVAILABLE_MODES). It was
+    MAV_TYPE_ONBOARD_CONTROLLER, which pymavlink and MAVProxy skip as "not a vehicle"."""
+    return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_AIRSHIP, AUTOPILOT,
+                                             _base_mode(mode.flying, armed), custom_mode(mode, returning),
+                                             _SYSTEM_STATUS[mode], 3)
 
 
 def wrench_setpoint(step: int, dt_s: float, target_system: int, target_component: int, wrench_body,
@@ -130,12 +140,33 @@ def controller_banner(law: str, observer: str) -> str:
     return f"airship_fc: law {law}, observer {observer}"
 
 
+#: how an integer of each MAV_PARAM_TYPE sits in param_value's four bytes, encoded bytewise
+#: (mavlink.io/en/services/parameter.html, "Parameter encoding": the integer's bytes, little-endian
+#: from the first, as memcpy puts them)
+_BYTEWISE = {mavlink.MAV_PARAM_TYPE_UINT8: "<B3x", mavlink.MAV_PARAM_TYPE_INT8: "<b3x",
+             mavlink.MAV_PARAM_TYPE_UINT16: "<H2x", mavlink.MAV_PARAM_TYPE_INT16: "<h2x",
+             mavlink.MAV_PARAM_TYPE_UINT32: "<I", mavlink.MAV_PARAM_TYPE_INT32: "<i"}
+
+
+def bytewise_float(value: int, param_type: int = mavlink.MAV_PARAM_TYPE_INT32) -> float:
+    """The param_value float whose bytes are the integer ``value`` of ``param_type`` (bytewise)."""
+    return struct.unpack("<f", struct.pack(_BYTEWISE[param_type], int(value)))[0]
+
+
+def param_number(param_value: float, param_type: int) -> float:
+    """A PARAM_SET's value: REAL32 as it is; an integer type decoded bytewise (its bytes are the
+    integer's)."""
+    fmt = _BYTEWISE.get(param_type)
+    return float(param_value) if fmt is None else float(struct.unpack(fmt, struct.pack("<f", param_value))[0])
+
+
 def param_value(name: str, value: float, integer: bool, count: int, index: int):
-    """PARAM_VALUE: ``name`` (≤ 16 characters), ``value`` (an integer parameter as its float
-    value, MAV_PARAM_TYPE_INT32 with C-cast encoding, as ArduPilot does), ``count``, ``index``."""
-    return mavlink.MAVLink_param_value_message(name.encode(), float(value),
-                                               mavlink.MAV_PARAM_TYPE_INT32 if integer else mavlink.MAV_PARAM_TYPE_REAL32,
-                                               count, index)
+    """PARAM_VALUE: ``name`` (≤ 16 characters), ``value`` (an integer parameter
+    MAV_PARAM_TYPE_INT32, encoded bytewise: :data:`SERVICE_CAPABILITIES`), ``count``, ``index``."""
+    if integer:
+        return mavlink.MAVLink_param_value_message(name.encode(), bytewise_float(int(value)),
+                                                   mavlink.MAV_PARAM_TYPE_INT32, count, index)
+    return mavlink.MAVLink_param_value_message(name.encode(), float(value), mavlink.MAV_PARAM_TYPE_REAL32, count, index)
 
 
 def param_error(target_system: int, target_component: int, name: str, index: int, error: int):
@@ -174,14 +205,15 @@ def command_ack(command: int, result: int, target_system: int, target_component:
 
 # -- the vehicle (SITL) ------------------------------------------------------------------------
 def vehicle_heartbeat(controller_mode: int | None = None, armed: bool = False):
-    """HEARTBEAT of the SITL: an airship, a generic autopilot, guided by its companion. Its
-    custom mode is the flight controller's (the service's HEARTBEAT, AIRSHIP_MODE: numbered as
-    ArduPilot Blimp's, so MAVProxy and QGroundControl name it), STANDBY (MANUAL) before one is
-    heard — a ground station takes the mode it shows from the vehicle's heartbeat, not from a
-    companion's."""
-    mode = int(Mode.STANDBY if controller_mode is None else controller_mode)
+    """HEARTBEAT of the SITL playing a vehicle with its own autopilot (``--component 1``): an
+    airship, a generic autopilot, guided by its companion. Its custom mode is the companion's
+    (the service's HEARTBEAT.custom_mode), standby (MANUAL) before one is heard — a ground
+    station takes the mode it shows from the vehicle's heartbeat, not from a companion's."""
+    custom = custom_mode(Mode.STANDBY) if controller_mode is None else int(controller_mode)
     return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_AIRSHIP, mavlink.MAV_AUTOPILOT_GENERIC,
-                                             _base_mode(mode, armed), mode, mavlink.MAV_STATE_ACTIVE, 3)
+                                             _base_mode(custom not in (custom_mode(Mode.STANDBY),
+                                                                       custom_mode(Mode.FAILSAFE)), armed),
+                                             custom, mavlink.MAV_STATE_ACTIVE, 3)
 
 
 def airframe_heartbeat():
@@ -279,11 +311,12 @@ def home_position(home: Home):
 
 # -- what the service says of itself ---------------------------------------------------------
 #: AUTOPILOT_VERSION.capabilities of the service: what it really does — missions as MISSION_ITEM
-#: and MISSION_ITEM_INT, COMMAND_INT, float parameters encoded by C cast (as ArduPilot), MAVLink 2.
-#: Not FTP (answered "no such file" only), not fence or rally, no attitude or position targets.
+#: and MISSION_ITEM_INT, COMMAND_INT, integer parameters encoded bytewise (as PX4, and as MAVSDK and
+#: QGroundControl decode them for any autopilot but ArduPilot), MAVLink 2. Not FTP (answered "no
+#: such file" only), not fence or rally, no attitude or position targets.
 SERVICE_CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                         | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                        | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+                        | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
 
 
 def autopilot_version(version: str):
@@ -312,33 +345,3 @@ def service_sys_status(prearm_ok: bool, state_ok: bool, autopilot: bool = False)
 
 def message_interval(message_id: int, interval_us: int):
     return mavlink.MAVLink_message_interval_message(message_id, interval_us)
-
-
-# -- the standard modes protocol (mavlink.io/en/services/standard_modes.html) ---------------------
-#: every mode of the service: (AIRSHIP_MODE, MAV_STANDARD_MODE, its name, operator-selectable).
-#: LOITER is the standard POSITION_HOLD and AUTO the standard MISSION; MANUAL (standby: not
-#: commanding) and HOLD (the failsafe, entered on its own) have no standard equivalent.
-MODES = ((Mode.STANDBY, mavlink.MAV_STANDARD_MODE_NON_STANDARD, "MANUAL", True),
-         (Mode.LOITER, mavlink.MAV_STANDARD_MODE_POSITION_HOLD, "LOITER", True),
-         (Mode.TRACKING, mavlink.MAV_STANDARD_MODE_MISSION, "AUTO", True),
-         (Mode.FAILSAFE, mavlink.MAV_STANDARD_MODE_NON_STANDARD, "HOLD", False))
-
-
-def available_modes(index: int):
-    """AVAILABLE_MODES of the ``index``-th mode (from 1) of :data:`MODES`; the name is sent for
-    every mode (the Blimp names MAVProxy and QGroundControl show)."""
-    mode, standard, name, selectable = MODES[index - 1]
-    props = 0 if selectable else mavlink.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE
-    return mavlink.MAVLink_available_modes_message(len(MODES), index, standard, int(mode), props, name.encode())
-
-
-def current_mode(mode: Mode, requested: Mode):
-    """CURRENT_MODE: the mode now, and the one the operator asked for (they differ in failsafe)."""
-    standard = next(s for m, s, _, _ in MODES if m == mode)
-    return mavlink.MAVLink_current_mode_message(standard, int(mode), int(requested))
-
-
-def mode_of_standard(standard: int) -> Mode | None:
-    """The selectable mode for a MAV_STANDARD_MODE (MAV_CMD_DO_SET_STANDARD_MODE), or None."""
-    return next((m for m, s, _, sel in MODES if s == standard and sel and s != mavlink.MAV_STANDARD_MODE_NON_STANDARD),
-                None)

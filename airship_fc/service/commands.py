@@ -16,12 +16,11 @@ import math
 from typing import Callable
 
 from airship_fc import __version__
-from airship_fc.mavlink import messages
+from airship_fc.mavlink import messages, mode_codes
 from airship_fc.mavlink.enums import Mode
 from airship_fc.mavlink.link import mavlink
 from airship_fc.service.arming import FORCE_ARM
 from airship_fc.service.mission_items import check_yaw
-from airship_fc.service.modes import REQUESTABLE
 
 MESSAGES = frozenset({"COMMAND_LONG", "COMMAND_INT"})
 INT32_MAX = 2**31 - 1
@@ -46,7 +45,8 @@ class CommandProtocol:
                          mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: streams.set_interval,
                          mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: streams.get_interval,
                          mavlink.MAV_CMD_DO_REPOSITION: self.do_reposition,
-                         mavlink.MAV_CMD_DO_SET_STANDARD_MODE: self.do_set_standard_mode}
+                         mavlink.MAV_CMD_DO_SET_STANDARD_MODE: self.do_set_standard_mode,
+                         mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: self.return_to_launch}
 
     def handle(self, msg, now_s: float) -> None:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
@@ -68,24 +68,41 @@ class CommandProtocol:
             return mavlink.MAV_RESULT_DENIED
         return mavlink.MAV_RESULT_ACCEPTED
 
+    def _select(self, code):
+        """Fly the mode ``code`` (a :class:`~airship_fc.mavlink.mode_codes.ModeCode`); a return
+        is a loiter over home."""
+        if code.returning:
+            return self.return_to_launch(None)
+        return self._mode(code.mode)
+
     def do_set_mode(self, msg) -> int:
-        """param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = AIRSHIP_MODE (standby, tracking or loiter)."""
+        """param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED (| armed, as MAVSDK sends it), param2 / param3
+        the mode in PX4's layout (main, sub) or Blimp's number with param3 0 (MAVProxy's):
+        mavlink/mode_codes.py. Anything else DENIED."""
         p1, p2 = msg.param1, msg.param2
-        if not (math.isfinite(p1) and math.isfinite(p2) and 0 <= p1 <= 0xFF) or \
-                not int(p1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:  # param1 a MAV_MODE: uint8
+        p3 = msg.param3 if math.isfinite(msg.param3) else 0.0  # (MAVSDK: NaN for what it does not set)
+        if not (math.isfinite(p1) and math.isfinite(p2) and 0 <= p1 <= 0xFF and 0 <= p2 <= 0xFF
+                and 0 <= p3 <= 0xFF) or not int(p1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return mavlink.MAV_RESULT_DENIED
-        mode = int(round(p2))
-        if mode not in REQUESTABLE:
+        code = mode_codes.requested_by_custom(p2, p3)
+        if code is None:
             return mavlink.MAV_RESULT_DENIED
-        return self._mode(Mode(mode))
+        return self._select(code)
 
     def do_set_standard_mode(self, msg) -> int:
         """MAV_CMD_DO_SET_STANDARD_MODE, param1 = MAV_STANDARD_MODE: POSITION_HOLD is LOITER,
-        MISSION is AUTO (tracking); the others are not modes of this vehicle (UNSUPPORTED)."""
-        mode = messages.mode_of_standard(int(msg.param1)) if math.isfinite(msg.param1) else None
-        if mode is None:
+        MISSION is AUTO (tracking), SAFE_RECOVERY the return home; the others are not modes of
+        this vehicle (UNSUPPORTED)."""
+        code = mode_codes.requested_by_standard(int(msg.param1)) if math.isfinite(msg.param1) else None
+        if code is None:
             return mavlink.MAV_RESULT_UNSUPPORTED
-        return self._mode(mode)
+        return self._select(code)
+
+    def return_to_launch(self, msg):
+        """MAV_CMD_NAV_RETURN_TO_LAUNCH (and the Return mode): hold station over home
+        (:meth:`MissionControl.return_home`)."""
+        result, text = self.missions.return_home()
+        return result, [messages.statustext(text[:50])] if text else []
 
     def arm_disarm(self, msg) -> int:
         """param1 = 1 arm, 0 disarm; param2 = 21196 forces arming past failed checks (ArduPilot's
@@ -155,11 +172,11 @@ class CommandProtocol:
         if mid == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return mavlink.MAV_RESULT_ACCEPTED, [messages.autopilot_version(__version__)]
         if mid == mavlink.MAVLINK_MSG_ID_AVAILABLE_MODES:  # param2: 0 all, else the mode's index (from 1)
-            n = len(messages.MODES)
+            n = len(mode_codes.MODES)
             which = int(msg.param2) if math.isfinite(msg.param2) else -1
             if not 0 <= which <= n:
                 return mavlink.MAV_RESULT_DENIED
-            return mavlink.MAV_RESULT_ACCEPTED, [messages.available_modes(i) for i in
+            return mavlink.MAV_RESULT_ACCEPTED, [mode_codes.available_modes(i) for i in
                                                  (range(1, n + 1) if which == 0 else (which,))]
         if mid == mavlink.MAVLINK_MSG_ID_CURRENT_MODE:
             return mavlink.MAV_RESULT_ACCEPTED, [self.current_mode()]

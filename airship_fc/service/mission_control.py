@@ -140,9 +140,24 @@ class MissionControl:
         target = item_position(item, home)
         if self.modes.mode != Mode.LOITER:
             self.set_mode(Mode.LOITER)
+        self.modes.returning = False  # a hold point of its own (return_home marks its own)
         self.flight.reposition(target, yaw)
         self.publish([Event("reposition", "to NED " + " ".join(f"{v:.1f}" for v in target) + " m")])
         return ACCEPTED, "Reposition to {:.0f} {:.0f} {:.0f} m NED".format(*target)
+
+    def return_home(self) -> tuple[int, str | None]:
+        """Return to launch (MAVSDK's ``return_to_launch``, PX4's AUTO.RTL, Blimp's RTL,
+        MAV_CMD_NAV_RETURN_TO_LAUNCH): a reposition over home at the altitude the airship has (an
+        airship holds station there: nothing to land on at 19 km), the mode shown as Return until
+        another mode or hold point is asked for."""
+        home = self.intake.home()
+        if home is None:
+            return FAILED, "Return: no home position yet"
+        result, text = self.reposition(home.lat_deg, home.lon_deg, math.nan, mavlink_ids.FRAME_GLOBAL, None, True)
+        if result == ACCEPTED:
+            self.modes.returning = True
+            text = "Return to home: " + (text or "")
+        return result, text
 
     def current_message(self):
         mf = self.flight

@@ -71,6 +71,8 @@ class ModeMachine:
         self.bound_recovery_periods = bound_recovery_periods
         self.requested = requested
         self.mode = requested
+        #: a LOITER flying to and holding over home (the Return mode ground stations see)
+        self.returning = False
         self.flags = FailsafeFlag(0)
         self.restart = True
         self.invalid_streak = 0  # states rejected since the last valid one
@@ -147,6 +149,7 @@ class ModeMachine:
         events = []
         if mode != self.requested:
             events.append(Event("mode_change", f"{self.requested.label} -> {mode.label} (command)"))
+        self.returning = False  # a mode asked for ends a return (return_home sets it after)
         self.requested = mode
         if self.mode != Mode.FAILSAFE:
             if mode.flying and self.mode != mode:

@@ -157,7 +157,7 @@ class ParamProtocol:
             self._send(table.index(pid))  # the value in force, unchanged
             self.say(why[:50])
             return
-        text, error = self.set(pid, float(msg.param_value))
+        text, error = self.set(pid, messages.param_number(msg.param_value, msg.param_type))
         if error:  # the error first (a client that waits for the new value stops there), then the value
             self._error(msg, pid, -1, error)
         self._send(table.index(pid))  # then what the operator reads

@@ -27,7 +27,7 @@ from airship_fc.build import build_controller, build_estimator
 from airship_fc.core.observers import FLIGHT_DEFAULT_OBSERVER
 from airship_fc.core.wind_estimate import WindEstimator
 from airship_fc.errors import LinkError
-from airship_fc.mavlink import messages
+from airship_fc.mavlink import messages, mode_codes
 from airship_fc.mavlink.enums import MAV_TYPE_AIRSHIP, Mode, mav_type_name
 from airship_fc.mavlink.enums import MESSAGE_IDS as mavlink_ids
 from airship_fc.mavlink.state import Home, StateAssembler
@@ -227,7 +227,7 @@ class ControlService:
             self.controller.limiter.reset()  # no setpoints in standby: the vehicle goes to zero
 
     def current_mode(self):
-        return messages.current_mode(self.modes.mode, self.modes.requested)
+        return mode_codes.current_mode(self.modes.mode, self.modes.requested, self.modes.returning)
 
     # -- one control period ------------------------------------------------------------------
     def serve(self, k_ref: int, state, events: list, send: bool = True, log_period: int | None = None) -> None:
@@ -341,7 +341,7 @@ class ControlService:
 
     async def _heartbeat_loop(self) -> None:
         while not self._stop.is_set():
-            self.link.send_heartbeat(self.modes.mode, self.modes.armed)
+            self.link.send_heartbeat(self.modes.mode, self.modes.armed, self.modes.returning)
             self.mission_protocol.tick(time.monotonic())  # transfers time out even while no period is served
             try:
                 await asyncio.wait_for(self._stop.wait(), 1.0)

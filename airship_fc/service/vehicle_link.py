@@ -209,8 +209,8 @@ class VehicleLink:
     def send_statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
         self.endpoint.send(messages.statustext(text, severity))
 
-    def send_heartbeat(self, mode: Mode, armed: bool = True) -> None:
-        self.endpoint.send(messages.service_heartbeat(mode, armed))
+    def send_heartbeat(self, mode: Mode, armed: bool = True, returning: bool = False) -> None:
+        self.endpoint.send(messages.service_heartbeat(mode, armed, returning))
 
     # -- counters --------------------------------------------------------------------------
     def rejected_by_reason(self) -> dict:

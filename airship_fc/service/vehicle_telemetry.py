@@ -1,6 +1,8 @@
 """The vehicle's telemetry, as its autopilot sends it: where the airship is and how it is
 oriented (GLOBAL_POSITION_INT, ATTITUDE, from the state the service flies on: the estimate with
-sensors), that it is aloft (EXTENDED_SYS_STATE), and the sensors it flies on in SYS_STATUS.
+sensors), where home is (HOME_POSITION, as PX4 streams it at 0.5 Hz: a ground station that asked
+before home was known, and was answered FAILED, need not ask again), that it is aloft
+(EXTENDED_SYS_STATE), and the sensors it flies on in SYS_STATUS.
 
 Sent only when the service is the vehicle's autopilot (component 1, docs/decisions.md §30): the
 SITL airframe under it leaves them to it, so that a ground station has one source for each (MAVSDK
@@ -24,6 +26,7 @@ from airship_fc.mavlink.link import mavlink
 POSITION_INTERVAL_S = 0.1
 ATTITUDE_INTERVAL_S = 0.1
 EXTENDED_SYS_STATE_INTERVAL_S = 1.0
+HOME_POSITION_INTERVAL_S = 2.0
 
 
 class VehicleTelemetry:
@@ -38,7 +41,8 @@ class VehicleTelemetry:
         ids = mavlink
         return {ids.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: (POSITION_INTERVAL_S, self.global_position),
                 ids.MAVLINK_MSG_ID_ATTITUDE: (ATTITUDE_INTERVAL_S, self.attitude),
-                ids.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: (EXTENDED_SYS_STATE_INTERVAL_S, self.extended_sys_state)}
+                ids.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: (EXTENDED_SYS_STATE_INTERVAL_S, self.extended_sys_state),
+                ids.MAVLINK_MSG_ID_HOME_POSITION: (HOME_POSITION_INTERVAL_S, self.home_position)}
 
     def _time_ms(self) -> int:
         return int((time.monotonic() - self.t0) * 1e3) & 0xFFFFFFFF
@@ -56,6 +60,10 @@ class VehicleTelemetry:
     def attitude(self):
         st = self._state()
         return None if st is None else messages.attitude(self._time_ms(), list(st.y), list(st.x))
+
+    def home_position(self):
+        home = self.intake.home() if self.link.role == "autopilot" else None
+        return None if home is None else messages.home_position(home)
 
     def extended_sys_state(self):
         if self.link.role != "autopilot":
