@@ -18,7 +18,16 @@ import pytest
 
 from airship_fc.mavlink.link import mavlink
 from airship_fc.mavlink.state import Home, ned_to_global
-from airship_fc.service.mission_items import Item, MissionRules, Rejected, check_item
+from airship_fc.service.mission_items import (
+    HOME_ITEM_FLOWN,
+    HOME_ITEM_HOME,
+    Item,
+    MissionRules,
+    Rejected,
+    check_item,
+    first_flown,
+    legs_of,
+)
 from airship_fc.service.mission_protocol import ITEM_TIMEOUT_S, MAX_ITEMS, MAX_RETRIES, MissionProtocol
 
 pytestmark = pytest.mark.unit
@@ -428,13 +437,17 @@ def test_an_item_that_cannot_be_flown_ends_the_upload_with_the_result_naming_why
 
 
 def test_without_a_home_position_an_item_with_a_position_is_refused(gcs):
-    """No home yet: a waypoint cannot be placed, MAV_MISSION_ERROR; item 0 (home) is not flown and
-    passes."""
-    vehicle = Vehicle(home=None)
+    """No home yet: a waypoint cannot be placed, MAV_MISSION_ERROR. With MIS_HOME_ITEM 1 item 0
+    (home) is not flown and passes; by default (2: home only if it is the home position, which is
+    not known yet) item 0 is an item to fly and is refused the same way."""
+    vehicle = Vehicle(home=None, rules=MissionRules(home_item=HOME_ITEM_HOME))
     vehicle.receive(gcs.count(2), 0.0)
     assert only(vehicle.receive(home_item(gcs), 0.0), "MISSION_REQUEST_INT").seq == 1
     assert only(vehicle.receive(gcs.item(1), 0.0), "MISSION_ACK").type == mavlink.MAV_MISSION_ERROR
     assert vehicle.accepted == [] and vehicle.protocol.items == []
+    vehicle = Vehicle(home=None)
+    vehicle.receive(gcs.count(2), 0.0)
+    assert only(vehicle.receive(home_item(gcs), 0.0), "MISSION_ACK").type == mavlink.MAV_MISSION_ERROR
 
 
 def test_accept_raising_rejected_leaves_the_old_mission(flying, gcs):
@@ -647,27 +660,30 @@ def item(seq=1, **fields) -> Item:
     return Item(*item_fields(seq, **fields))
 
 
-def refusal(it: Item, home=HOME, rules=MissionRules()) -> int | None:
+def refusal(it: Item, home=HOME, rules=MissionRules(), home_slot=False) -> int | None:
     """The MAV_MISSION_RESULT check_item refuses ``it`` with, None when it can be flown."""
     try:
-        check_item(it, home, rules)
+        check_item(it, home, rules, home_slot)
     except Rejected as exc:
         return exc.result
     return None
 
 
-def test_item_zero_is_home_never_flown_but_well_formed():
-    """Item 0 is home (ArduPilot's convention): stored and given back, never flown, so neither
-    its distance nor a known home matters — but it must be what a ground station sends there, a
-    NAV_WAYPOINT at a position (issue 27: x = INT32_MAX, z = NaN, command 65535 were stored and
-    downloaded back)."""
-    assert refusal(item(0, p1=-1.0, x=-338_000_000, y=1_510_000_000), home=None) is None  # anywhere on Earth
-    assert refusal(item(0, command=mavlink.MAV_CMD_NAV_LAND), home=None) == mavlink.MAV_MISSION_UNSUPPORTED
-    assert refusal(item(0, command=65535), home=None) == mavlink.MAV_MISSION_UNSUPPORTED
-    assert refusal(item(0, x=2**31 - 1), home=None) == mavlink.MAV_MISSION_INVALID_PARAM5_X
-    assert refusal(item(0, z=math.nan), home=None) == mavlink.MAV_MISSION_INVALID_PARAM7
-    assert refusal(item(0, z=1e38), home=None) == mavlink.MAV_MISSION_INVALID_PARAM7
-    assert refusal(item(0, frame=99), home=None) == mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+def test_item_zero_as_home_is_never_flown_but_well_formed():
+    """Item 0 as home (ArduPilot's convention, ``home_slot``): stored and given back, never flown,
+    so neither its distance nor a known home matters — but it must be what a ground station sends
+    there, a NAV_WAYPOINT at a position (issue 27: x = INT32_MAX, z = NaN, command 65535 were
+    stored and downloaded back). As the first item (not home) it is checked as any other."""
+    def slot(it):
+        return refusal(it, home=None, home_slot=True)
+    assert slot(item(0, p1=-1.0, x=-338_000_000, y=1_510_000_000)) is None  # anywhere on Earth
+    assert slot(item(0, command=mavlink.MAV_CMD_NAV_LAND)) == mavlink.MAV_MISSION_UNSUPPORTED
+    assert slot(item(0, command=65535)) == mavlink.MAV_MISSION_UNSUPPORTED
+    assert slot(item(0, x=2**31 - 1)) == mavlink.MAV_MISSION_INVALID_PARAM5_X
+    assert slot(item(0, z=math.nan)) == mavlink.MAV_MISSION_INVALID_PARAM7
+    assert slot(item(0, z=1e38)) == mavlink.MAV_MISSION_INVALID_PARAM7
+    assert slot(item(0, frame=99)) == mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+    assert refusal(item(0, x=-338_000_000, y=1_510_000_000)) == mavlink.MAV_MISSION_INVALID  # thousands of km off
 
 
 def test_every_numeric_field_of_an_item_has_a_range():
@@ -714,3 +730,26 @@ def test_a_relative_altitude_is_above_home_and_an_absolute_one_above_sea_level()
     assert refusal(item(frame=mavlink.MAV_FRAME_GLOBAL_INT, z=500.0), home=high_home) == mavlink.MAV_MISSION_INVALID_PARAM7
     assert refusal(item(frame=mavlink.MAV_FRAME_GLOBAL_INT, z=1500.0), home=high_home) is None
     assert refusal(item(frame=mavlink.MAV_FRAME_LOCAL_NED, x=0, y=0, z=10.0)) == mavlink.MAV_MISSION_INVALID_PARAM7
+
+
+def test_item_zero_is_home_only_where_ardupilots_ground_stations_put_home():
+    """MIS_HOME_ITEM 2 (the default): item 0 is home (skipped, the mission flown from item 1) when
+    it is the home position itself — MAVProxy's wp file's home line, a NAV_WAYPOINT in
+    MAV_FRAME_GLOBAL at home — and the first item to fly otherwise: MAVSDK's first waypoint
+    (relative altitude), a waypoint in the absolute frame elsewhere. 0 and 1 force either."""
+    home_line = item(0, frame=mavlink.MAV_FRAME_GLOBAL, x=int(round(HOME.lat_deg * 1e7)),
+                     y=int(round(HOME.lon_deg * 1e7)), z=HOME.alt_m)
+    mavsdk_first = item(0)  # relative altitude, 500 m up
+    absolute_elsewhere = item(0, frame=mavlink.MAV_FRAME_GLOBAL, x=int(round(HOME.lat_deg * 1e7)) + 1000,
+                              y=int(round(HOME.lon_deg * 1e7)), z=HOME.alt_m + 500.0)
+    auto = MissionRules()
+    assert first_flown([home_line], HOME, auto) == 1
+    assert first_flown([mavsdk_first], HOME, auto) == 0
+    assert first_flown([absolute_elsewhere], HOME, auto) == 0
+    assert first_flown([home_line], None, auto) == 0  # home not known: nothing to compare with
+    assert first_flown([home_line], HOME, MissionRules(home_item=HOME_ITEM_FLOWN)) == 0
+    assert first_flown([mavsdk_first], HOME, MissionRules(home_item=HOME_ITEM_HOME)) == 1
+    legs = legs_of([home_line, item(1), item(2, north=100.0)], HOME, auto)
+    assert [leg.seq for leg in legs] == [1, 2]
+    legs = legs_of([mavsdk_first, item(1), item(2, north=100.0)], HOME, auto)
+    assert [leg.seq for leg in legs] == [0, 1, 2]  # the first item flown, MISSION_ITEM_REACHED 0 first

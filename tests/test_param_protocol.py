@@ -38,7 +38,7 @@ REAL32, INT32 = mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_INT32
 GCS_ID = (255, 190)  # a ground station (ServiceConfig's default command source is system 255)
 VEHICLE_ID = (1, mavlink.MAV_COMP_ID_ONBOARD_COMPUTER)  # the service (ServiceConfig's system_id, component_id)
 #: the integer parameters (control periods): MAV_PARAM_TYPE_INT32, encoded bytewise (docs/parameters.md)
-INTEGER_PARAMS = {"FS_PERIODS", "FS_RECOV_PER"}
+INTEGER_PARAMS = {"FS_PERIODS", "FS_RECOV_PER", "MIS_HOME_ITEM"}
 
 
 def float32(v: float) -> float:

@@ -101,6 +101,10 @@ class ServiceConfig:
     mission_yaw_accel_deg_s2: float = check(0.05, Number(ge=1e-4, le=30, why="as the yaw rate"))
     mission_radius_m: float = check(5.0, Number(ge=0.1, le=1000, why="below 0.1 m no GNSS tells it is reached; 1 km"))
     mission_max_distance_m: float = check(20_000.0, Number(ge=1, le=1_000_000, why="1 m to 1000 km from home"))
+    #: 0: item 0 is the mission's first item, flown (the mission protocol; PX4, MAVSDK, QGroundControl);
+    #: 1: item 0 is home, kept and never flown (ArduPilot's convention: MAVProxy's wp files); 2 (auto):
+    #: home when it is the home position itself (an absolute-altitude waypoint within 1 m of home)
+    mission_home_item: int = check(2, Integer(ge=0, le=2, why="0: item 0 flown; 1: item 0 is home; 2: auto"))
     #: a vehicle that streams its state (no [sensors]): auto | ekf | off (service/state_filter.py,
     #: docs/estimation.md); the measurement σ of each group (0: estimated from the stream)
     state_filter: str = check("auto", Text(choices=STATE_FILTER_MODES))

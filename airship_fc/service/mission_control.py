@@ -24,7 +24,15 @@ from airship_fc.mavlink.enums import Mode
 from airship_fc.mavlink.state import VehicleState, ned_to_global
 from airship_fc.service.background import run_off_loop
 from airship_fc.service.mission_flight import MissionFlight
-from airship_fc.service.mission_items import Item, MissionRules, Rejected, check_item, item_position, legs_of
+from airship_fc.service.mission_items import (
+    Item,
+    MissionRules,
+    Rejected,
+    check_item,
+    first_flown,
+    item_position,
+    legs_of,
+)
 from airship_fc.service.modes import Event, ModeMachine
 from airship_fc.service.settings import Settings
 from airship_fc.service.vehicle_state import VehicleStateIntake
@@ -37,7 +45,8 @@ AUTHORITY_SHARE = 0.3
 
 def mission_rules(settings: Settings) -> MissionRules:
     c = settings.current
-    return MissionRules(max_distance_m=c.mission_max_distance_m, default_radius_m=c.mission_radius_m)
+    return MissionRules(max_distance_m=c.mission_max_distance_m, default_radius_m=c.mission_radius_m,
+                        home_item=c.mission_home_item)
 
 
 class MissionControl:
@@ -88,7 +97,7 @@ class MissionControl:
         st = self.intake.state
         down = float(st.y[2]) if st is not None else 0.0
         legs = legs_of(items, self.intake.home(), self.rules, rtl_down_m=down) if items else []
-        self.flight.load(legs, len(items))
+        self.flight.load(legs, len(items), first_flown(items, self.intake.home(), self.rules))
         detail = f"{len(items)} items ({len(legs)} legs)" if items else "cleared"
         log.info("mission %s", "accepted: " + detail if items else detail)
         self.publish([Event("mission_uploaded", detail)])
@@ -189,6 +198,7 @@ class MissionControl:
                 self.send(self.current_message())
             elif kind == "done":
                 self.say("Mission complete: holding station")
+                self.send(self.current_message())  # MISSION_STATE_COMPLETE at once (MAVSDK's is_mission_finished)
                 self.publish([Event("mission_complete", f"last item {seq}")])
 
     def period(self) -> None:

@@ -23,9 +23,10 @@ class MissionFlight:
     def __init__(self, limits: Callable[[], MotionLimits]):
         self.limits = limits
         self.legs: list[Leg] = []
-        self.total = 0  # items on the vehicle, home excluded (MISSION_CURRENT.total)
+        self.total = 0  # items on the vehicle to fly, home excluded (MISSION_CURRENT.total)
         self.runner: MissionRunner | None = None
-        self.start_seq = 1
+        self.first_seq = 0  # the first item flown: 1 when item 0 is home (MissionRules.first_seq)
+        self.start_seq = 0
         self.changed = False
         self.flying = False  # the runner is what the controller follows
         self.reached: list[int] = []  # every MISSION_ITEM_REACHED sent, in order
@@ -41,22 +42,22 @@ class MissionFlight:
         self.hold_target = (tuple(target_ned_m), yaw_rad)
         self.replan_hold = True
 
-    def load(self, legs: list[Leg], n_items: int) -> None:
+    def load(self, legs: list[Leg], n_items: int, first_seq: int = 0) -> None:
         if not legs and self.flying:
             self.hold = True
         elif legs:
             self.hold = False
-        self.legs, self.total = list(legs), max(0, n_items - 1)
-        self.start_seq = 1
+        self.legs, self.total, self.first_seq = list(legs), max(0, n_items - first_seq), first_seq
+        self.start_seq = first_seq
         self.changed = True
 
     def set_current(self, seq: int) -> str | None:
         if not self.legs:
             return "no mission"
-        if seq == 0:
-            seq = 1  # ArduPilot: item 0 (home) restarts the mission
+        if seq < self.first_seq:
+            seq = self.first_seq  # ArduPilot: item 0 (home) restarts the mission
         if not any(leg.seq == seq for leg in self.legs):
-            return f"no item {seq} to fly (items 1-{self.total})"
+            return f"no item {seq} to fly (items {self.first_seq}-{self.first_seq + self.total - 1})"
         self.start_seq = seq
         self.changed = True
         return None

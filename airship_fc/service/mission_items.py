@@ -1,10 +1,12 @@
 """Mission items: what MISSION_ITEM_INT carries, whether an item can be flown, and the legs a
 checked mission flies (the items of mavlink.io/en/services/mission.html as this vehicle reads them).
 
-Item 0 is home, as in ArduPilot (MAVProxy's and QGroundControl's waypoint files start with
-it): stored and given back on download, never flown. What can be flown (docs/mavlink.md,
+Item 0 is the mission's first item, as the mission protocol, PX4, MAVSDK and QGroundControl have
+it, or home, as in ArduPilot (MAVProxy's waypoint files start with it): stored and given back on
+download, never flown. Which, says ``home_item`` (MIS_HOME_ITEM): 0 first item, 1 home, 2 (the
+default) home when it is the home position itself (:func:`first_flown`). What can be flown (docs/mavlink.md,
 "Missions"): NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH,
-DO_CHANGE_SPEED, in the global frames (with or without _INT, relative or absolute altitude:
+NAV_DELAY (MAVSDK's loiter time: a hold where the previous item is), DO_CHANGE_SPEED, in the global frames (with or without _INT, relative or absolute altitude:
 positions in 1e-7 degrees, as ArduPilot and MAVProxy encode them whatever the frame's suffix)
 and MAV_FRAME_LOCAL_NED (metres from home ×1e4 in the integer fields).
 """
@@ -25,7 +27,8 @@ GLOBAL_FRAMES = frozenset({mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_RE
 RELATIVE_ALT_FRAMES = frozenset({mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
 NAV_WITH_POSITION = frozenset({mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_UNLIM,
                                mavlink.MAV_CMD_NAV_LOITER_TIME})
-SUPPORTED = NAV_WITH_POSITION | {mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, mavlink.MAV_CMD_DO_CHANGE_SPEED}
+SUPPORTED = NAV_WITH_POSITION | {mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, mavlink.MAV_CMD_DO_CHANGE_SPEED,
+                                  mavlink.MAV_CMD_NAV_DELAY}
 
 
 class Item(NamedTuple):
@@ -69,6 +72,10 @@ class Rejected(Exception):
         self.result = result
 
 
+#: MIS_HOME_ITEM's values
+HOME_ITEM_FLOWN, HOME_ITEM_HOME, HOME_ITEM_AUTO = 0, 1, 2
+
+
 @dataclass(frozen=True)
 class MissionRules:
     """What a mission may ask: ``max_distance_m`` from home horizontally, ``max_height_m``
@@ -81,6 +88,33 @@ class MissionRules:
     min_speed_m_s: float = 0.01  # MIS_SPEED's floor
     #: 50 km above home: the stratopause; a stratospheric airship floats at 18-25 km
     max_height_m: float = 50_000.0
+    #: item 0: 0 the first item; 1 home, never flown (ArduPilot's convention); 2 home when it is
+    #: the home position itself
+    home_item: int = HOME_ITEM_AUTO
+
+
+#: how near home (m, horizontally and vertically) an item 0 is home itself, under HOME_ITEM_AUTO
+HOME_SLOT_M = 1.0
+ABSOLUTE_FRAMES = frozenset({mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT})
+
+
+def first_flown(items: list, home: Home | None, rules: MissionRules) -> int:
+    """The seq of the first item flown: 1 when item 0 is home, else 0. Under HOME_ITEM_AUTO item 0
+    is home when it is the home position itself — a NAV_WAYPOINT in an absolute-altitude frame
+    within :data:`HOME_SLOT_M` of home, what ArduPilot's ground stations put there (MAVProxy's wp
+    files: the home line); a first waypoint of MAVSDK or QGroundControl is somewhere to fly."""
+    if not items or rules.home_item == HOME_ITEM_FLOWN:
+        return 0
+    if rules.home_item == HOME_ITEM_HOME:
+        return 1
+    item = items[0]
+    if home is None or item.command != mavlink.MAV_CMD_NAV_WAYPOINT or item.frame not in ABSOLUTE_FRAMES:
+        return 0
+    try:
+        n, e, d = item_position(item, home)
+    except Rejected:
+        return 0
+    return 1 if math.hypot(n, e) <= HOME_SLOT_M and abs(d) <= HOME_SLOT_M else 0
 
 
 #: the largest |altitude| (m) an item may give in any frame, before it is turned into metres
@@ -134,10 +168,10 @@ def check_home_item(item: Item) -> None:
         raise Rejected(exc.result, f"item 0 (home): {exc}") from None
 
 
-def check_item(item: Item, home: Home | None, rules: MissionRules) -> None:
+def check_item(item: Item, home: Home | None, rules: MissionRules, home_slot: bool = False) -> None:
     """Raises :class:`Rejected` for an item that cannot be flown, naming the field out of its
-    range (item 0, home, is never flown: :func:`check_home_item`)."""
-    if item.seq == 0:
+    range (an item 0 that is home, ``home_slot``, is never flown: :func:`check_home_item`)."""
+    if item.seq == 0 and home_slot:
         check_home_item(item)
         return
     if item.command not in SUPPORTED:
@@ -151,6 +185,11 @@ def check_item(item: Item, home: Home | None, rules: MissionRules) -> None:
                            f"{rules.max_speed_m_s:g}, or -1: unchanged)")
         return
     if item.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+        return
+    if item.command == mavlink.MAV_CMD_NAV_DELAY:  # param1 s (-1: at a time of day, params 2-4: not here)
+        if not (math.isfinite(p1) and 0.0 <= p1 <= MAX_HOLD_S):
+            raise Rejected(mavlink.MAV_MISSION_INVALID_PARAM1, f"delay {p1:g} s (0-{MAX_HOLD_S:g}; a time of "
+                           f"day is not supported)")
         return
     if item.command in (mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME):
         if not (math.isfinite(p1) and 0.0 <= p1 <= MAX_HOLD_S):
@@ -174,13 +213,18 @@ def check_item(item: Item, home: Home | None, rules: MissionRules) -> None:
 
 
 def legs_of(items: list[Item], home: Home | None, rules: MissionRules, rtl_down_m: float = 0.0) -> list[Leg]:
-    """The legs a mission flies (item 0, home, skipped). Each item is checked first
+    """The legs a mission flies (item 0 skipped when it is home: :func:`first_flown`). Each item is checked first
     (:class:`Rejected`). NAV_RETURN_TO_LAUNCH flies to above home at the altitude it is
     reached at (``rtl_down_m`` for the first leg; a stratospheric airship does not descend
-    to land) and loiters there; items after it are never reached."""
+    to land) and loiters there; items after it are never reached. NAV_DELAY holds where the
+    previous item with a position is, for its param1 seconds."""
     legs: list[Leg] = []
     down = rtl_down_m
-    for item in items[1:]:
+    last = None  # the last position flown to, and its yaw: where a NAV_DELAY holds
+    first = first_flown(items, home, rules)
+    if first:
+        check_item(items[0], home, rules, home_slot=True)
+    for item in items[first:]:
         check_item(item, home, rules)
         c = item.command
         if c == mavlink.MAV_CMD_DO_CHANGE_SPEED:
@@ -190,9 +234,15 @@ def legs_of(items: list[Item], home: Home | None, rules: MissionRules, rtl_down_
         if c == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             legs.append(Leg(item.seq, "loiter", (0.0, 0.0, down), rules.default_radius_m, math.inf))
             continue
+        if c == mavlink.MAV_CMD_NAV_DELAY:
+            if last is None:
+                raise Rejected(mavlink.MAV_MISSION_UNSUPPORTED, f"item {item.seq}: NAV_DELAY before any position")
+            legs.append(Leg(item.seq, "goto", last[0], rules.default_radius_m, float(item.param1), None, last[1]))
+            continue
         target = item_position(item, home)
         down = target[2]
         yaw = None if math.isnan(item.param4) else math.radians(item.param4)
+        last = (target, yaw)
         if c == mavlink.MAV_CMD_NAV_WAYPOINT:
             legs.append(Leg(item.seq, "goto", target, item.param2 or rules.default_radius_m, float(item.param1), None,
                             yaw))

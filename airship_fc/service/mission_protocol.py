@@ -17,7 +17,7 @@ import zlib
 from typing import Callable
 
 from airship_fc.mavlink.link import mavlink
-from airship_fc.service.mission_items import MISSION, Item, Rejected, check_item, item_of
+from airship_fc.service.mission_items import MISSION, Item, Rejected, check_item, first_flown, item_of
 
 #: the spec's timeouts and retries ("Timeouts and Retries")
 ITEM_TIMEOUT_S = 0.25
@@ -142,7 +142,8 @@ class MissionProtocol:
             return  # a repeat of one already stored: ignored
         try:
             item = item_of(msg)
-            check_item(item, self.home(), self.rules())
+            home, rules = self.home(), self.rules()
+            check_item(item, home, rules, home_slot=item.seq == 0 and first_flown([item], home, rules) == 1)
         except Rejected as exc:
             self._reject(up["partner"], exc, msg.seq)
             return

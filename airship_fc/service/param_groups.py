@@ -76,7 +76,10 @@ MISSION_FIELDS = {"mission_speed_m_s": ("m/s", "peak speed of a mission's refere
                   "mission_yaw_accel_deg_s2": ("deg/s²", "peak yaw acceleration of a mission's turns (capped by "
                                                          "the actuators' authority)"),
                   "mission_radius_m": ("m", "acceptance radius of an item that gives none"),
-                  "mission_max_distance_m": ("m", "how far from home a mission item may be")}
+                  "mission_max_distance_m": ("m", "how far from home a mission item may be"),
+                  "mission_home_item": ("", "item 0: 0 the first item, flown (MAVSDK, QGroundControl); 1 home, never "
+                                            "flown (ArduPilot's, MAVProxy's wp files); 2 home if it is the home "
+                                            "position itself")}
 
 
 _RATE_WHY = "0: off; at most 100 Hz, the control rate"

@@ -38,7 +38,7 @@ _SHORT = {"nns_epsilon": "NNS_EPS", "anti_windup_rate": "AW_RATE", "decay_rate_p
           "mission_speed_m_s": "SPEED", "mission_accel_m_s2": "ACCEL", "mission_radius_m": "RADIUS",
           "mission_yaw_rate_deg_s": "YAW_RATE", "mission_yaw_accel_deg_s2": "YAW_ACCEL",
           "reference": "REF", "observer": "OBS", "magnitude": "MAG", "rate_per_s": "RATE",
-          "mission_max_distance_m": "MAX_DIST", "plausible_accel_m_s2": "ACC_MAX",
+          "mission_max_distance_m": "MAX_DIST", "mission_home_item": "HOME_ITEM", "plausible_accel_m_s2": "ACC_MAX",
           "axis_rate": "AX_RATE", "velocity_scale": "V_SCALE",
           "state_pos_std_m": "POS_STD", "state_vel_std_m_s": "VEL_STD", "state_att_std_rad": "ATT_STD",
           "state_rate_std_rad_s": "RATE_STD"}
