@@ -127,6 +127,18 @@ def finish(proc, timeout=60):
     return proc.returncode, out, err
 
 
+def stop_flight(fc, sitl=None):
+    """Terminate the service (then the SITL) and wait for both: the service's (returncode,
+    stdout, stderr), its stderr's tail printed (pytest shows it when the test fails)."""
+    fc.terminate()
+    rc, out, err = finish(fc)
+    if sitl is not None:
+        sitl.terminate()
+        finish(sitl)
+    print("service stderr:", err[-2000:])
+    return rc, out, err
+
+
 def summary(out: str) -> dict:
     return json.loads(out)
 

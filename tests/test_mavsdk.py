@@ -26,7 +26,7 @@ from mavsdk.plugins.mission_raw import MissionItem
 from mavsdk.plugins.telemetry import FlightMode
 
 from airship_fc.mavlink.state import Home, ned_to_global
-from tests.mavlink_peer import LOOPBACK, finish, free_port, start, start_service, start_sitl, summary
+from tests.mavlink_peer import LOOPBACK, free_port, start, start_service, start_sitl, stop_flight, summary
 
 pytestmark = pytest.mark.e2e
 
@@ -159,11 +159,7 @@ def test_mavsdk_operates_the_airship_on_the_sitls_output():
         asyncio.run(session())
         print("MAVSDK calls (s):", log)
     finally:
-        fc.terminate()
-        rc, out, err = finish(fc)
-        sitl.terminate()
-        finish(sitl)
-        print("service stderr:", err[-2000:])
+        rc, out, err = stop_flight(fc, sitl)
     assert rc == 0, err[-2000:]
     mission = summary(out)["mission"]
     assert mission["reached"] == [0, 1, 2] and mission["items"] == 3  # every item, in order, item 0 first
@@ -217,7 +213,5 @@ def test_mavsdk_operates_run_sitl_out_and_flies_a_high_level_mission_upload():
         asyncio.run(session())
         print("MAVSDK calls (s):", log)
     finally:
-        fc.terminate()
-        rc, out, err = finish(fc)
-        print("service stderr:", err[-2000:])
+        rc, out, err = stop_flight(fc)
     assert rc == 0, err[-2000:]

@@ -10,7 +10,7 @@ MAVLink 2; it creates the vehicle from a HEARTBEAT of component 1 and addresses 
 
 import pytest
 
-from tests.mavlink_peer import LOOPBACK, Peer, finish, free_port, mavlink, start_service, start_sitl
+from tests.mavlink_peer import LOOPBACK, Peer, free_port, mavlink, start_service, start_sitl, stop_flight
 
 pytestmark = pytest.mark.e2e
 
@@ -125,9 +125,5 @@ def test_qgroundcontrols_initial_connect_runs_through_every_step_without_a_timeo
                                                                                      ack.target_component) == QGC
     finally:
         qgc.close()
-        fc.terminate()
-        rc, out, err = finish(fc)
-        sitl.terminate()
-        finish(sitl)
-        print("service stderr:", err[-2000:])
+        rc, out, err = stop_flight(fc, sitl)
     assert rc == 0, err[-2000:]
