@@ -75,14 +75,13 @@ def test_over_the_airframe_the_service_is_component_one_and_says_where_the_airsh
 
 def test_the_vehicles_one_sys_status_has_the_sensors_it_flies_on_healthy_while_the_state_is():
     """As the autopilot, SYS_STATUS has gyro, accel, magnetometer and GNSS present, enabled and
-    healthy while the state is fresh (what MAVSDK's health_all_ok reads); as a companion only its
-    own pre-arm and estimate bits (the vehicle's autopilot reports its sensors)."""
+    healthy while the state is fresh (what MAVSDK's health_all_ok reads); a companion sends none
+    (the vehicle's autopilot's is the system's one)."""
     status = _sent(_over_the_airframe(), "SYS_STATUS")[-1]
     for field in ("onboard_control_sensors_present", "onboard_control_sensors_enabled",
                   "onboard_control_sensors_health"):
         assert getattr(status, field) & MAVSDK_HEALTH == MAVSDK_HEALTH, field
-    companion = _sent(_beside_an_autopilot(), "SYS_STATUS")[-1]
-    assert companion.onboard_control_sensors_present & MAVSDK_HEALTH == 0
+    assert _sent(_beside_an_autopilot(), "SYS_STATUS") == []
 
 
 def test_beside_a_vehicle_with_its_own_autopilot_the_service_is_its_companion_and_leaves_the_telemetry_to_it():
@@ -92,7 +91,7 @@ def test_beside_a_vehicle_with_its_own_autopilot_the_service_is_its_companion_an
     bench = _beside_an_autopilot()
     assert bench.svc.link.component_id == 191 and bench.svc.link.role == "companion"
     periods = bench.serve_periods(200)
-    for kind in ("GLOBAL_POSITION_INT", "ATTITUDE", "EXTENDED_SYS_STATE", "HOME_POSITION"):
+    for kind in ("GLOBAL_POSITION_INT", "ATTITUDE", "EXTENDED_SYS_STATE", "HOME_POSITION", "SYS_STATUS"):
         assert sends(periods, kind) == [], kind
     assert {m.get_srcComponent() for _, out in periods for m in out} == {191}
     out = bench.deliver(command_long(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 1,

@@ -49,10 +49,13 @@ class StatusReport:
                                        self.intake.age_s(time.monotonic()), *self._actuator_masks(have))
 
     def sys_status(self):
-        """SYS_STATUS: arming readiness (QGroundControl's), the state estimate's health; as the
-        vehicle's autopilot also the airframe's sensors it flies on (the vehicle's one SYS_STATUS)."""
-        return messages.service_sys_status(not self.arming.failures(), self.intake.fresh(time.monotonic()),
-                                           self.link.role == "autopilot")
+        """SYS_STATUS, as the vehicle's autopilot: arming readiness (QGroundControl's), the state
+        estimate's health, the airframe's sensors it flies on — the system's one SYS_STATUS. A
+        companion sends none (the vehicle's autopilot's is the system's: MAVSDK reads health from
+        any component's, two would contradict each other)."""
+        if self.link.role != "autopilot":
+            return None
+        return messages.service_sys_status(not self.arming.failures(), self.intake.fresh(time.monotonic()), True)
 
     def telemetry_status(self, publisher) -> dict:
         """The ``status`` topic's sample (``publisher`` the telemetry's)."""
