@@ -167,8 +167,10 @@ def test_mavsdk_operates_the_airship_on_the_sitls_output():
 
 def test_mavsdk_operates_run_sitl_out_and_flies_a_high_level_mission_upload():
     """``airship-fc run --sitl --out`` (one command): the same discovery, the vehicle's position
-    (the service's estimate of it, not only its own messages), the named flight mode, parameters,
-    hold and return; a high-level ``mission`` plan uploaded and downloaded back item for item."""
+    (the service's state of it, not only its own messages), home, health, the named flight mode,
+    the version, parameters, disarm/arm/hold/return; a mission_raw mission uploaded, downloaded
+    identical and started; a high-level ``mission`` plan uploaded and downloaded back item for
+    item."""
     gcs, port = free_port(), free_port()
     fc = start(["airship_fc.cli", "run", "--sitl", "--connect", f"udpout:{LOOPBACK}:{port}", "--out",
                 f"udp:{LOOPBACK}:{gcs}", "--duration", "120", "--no-telemetry"])
@@ -177,11 +179,17 @@ def test_mavsdk_operates_run_sitl_out_and_flies_a_high_level_mission_upload():
     async def session():
         m, system = await connect(gcs, log)
         try:
-            tel, par, act, mission = TelemetryAsync(system), ParamAsync(system), ActionAsync(system), \
-                MissionAsync(system)
+            tel, par, act, mission, raw, info = (TelemetryAsync(system), ParamAsync(system), ActionAsync(system),
+                                                 MissionAsync(system), MissionRawAsync(system), InfoAsync(system))
             pos = await timed(log, "telemetry.position", first(tel.subscribe_position()))
             assert abs(pos.relative_altitude_m - 18930.0) < 100.0  # the paper's airship, about home
             await timed(log, "telemetry.home", first(tel.subscribe_home()))
+            assert await timed(log, "telemetry.health_all_ok", first(tel.subscribe_health_all_ok())) is True
+            await timed(log, "info.get_version", info.get_version())
+            await timed(log, "action.disarm", act.disarm())
+            await timed(log, "disarmed in telemetry", first(tel.subscribe_armed(), lambda a: a is False))
+            await timed(log, "action.arm", act.arm())
+            await timed(log, "armed in telemetry", first(tel.subscribe_armed(), lambda a: a is True))
             assert await timed(log, "telemetry.flight_mode", first(tel.subscribe_flight_mode(),
                                                                     lambda f: f == FlightMode.MISSION)) == \
                 FlightMode.MISSION  # tracking the paper's reference
@@ -192,6 +200,13 @@ def test_mavsdk_operates_run_sitl_out_and_flies_a_high_level_mission_upload():
             await timed(log, "action.return_to_launch", act.return_to_launch())
             await timed(log, "RTL in telemetry", first(tel.subscribe_flight_mode(),
                                                        lambda f: f == FlightMode.RETURN_TO_LAUNCH))
+            items = raw_items()
+            await timed(log, "mission_raw.upload_mission", raw.upload_mission(items))
+            back = await timed(log, "mission_raw.download_mission", raw.download_mission())
+            assert [as_tuple(b) for b in back] == [as_tuple(i) for i in items]
+            await timed(log, "mission_raw.start_mission", raw.start_mission())
+            await timed(log, "MISSION in telemetry", first(tel.subscribe_flight_mode(),
+                                                           lambda f: f == FlightMode.MISSION))
             plan = []
             for n, e, d in POINTS:
                 lat, lon, alt = ned_to_global(n, e, d, HOME)
