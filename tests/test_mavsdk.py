@@ -80,6 +80,17 @@ def as_tuple(item) -> tuple:
             item.x, item.y, item.z, item.mission_type)
 
 
+async def mission_raw_round_trip(log: list, raw, tel) -> None:
+    """The three waypoints uploaded with mission_raw, downloaded back identical, started, and the
+    flight mode Mission in telemetry."""
+    items = raw_items()
+    await timed(log, "mission_raw.upload_mission", raw.upload_mission(items))
+    back = await timed(log, "mission_raw.download_mission", raw.download_mission())
+    assert [as_tuple(b) for b in back] == [as_tuple(i) for i in items]
+    await timed(log, "mission_raw.start_mission", raw.start_mission())
+    await timed(log, "MISSION in telemetry", first(tel.subscribe_flight_mode(), lambda f: f == FlightMode.MISSION))
+
+
 async def connect(port: int, log: list):
     """MAVSDK as a ground station with its defaults, listening on ``port``: the first autopilot."""
     m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
@@ -139,13 +150,7 @@ def test_mavsdk_operates_the_airship_on_the_sitls_output():
                                                        lambda f: f == FlightMode.RETURN_TO_LAUNCH))
             await timed(log, "action.hold", act.hold())
             await timed(log, "HOLD in telemetry", first(tel.subscribe_flight_mode(), lambda f: f == FlightMode.HOLD))
-            items = raw_items()
-            await timed(log, "mission_raw.upload_mission", raw.upload_mission(items))
-            back = await timed(log, "mission_raw.download_mission", raw.download_mission())
-            assert [as_tuple(b) for b in back] == [as_tuple(i) for i in items]
-            await timed(log, "mission_raw.start_mission", raw.start_mission())
-            await timed(log, "MISSION in telemetry", first(tel.subscribe_flight_mode(),
-                                                           lambda f: f == FlightMode.MISSION))
+            await mission_raw_round_trip(log, raw, tel)
             progress = []
             await timed(log, "mission flown", first(raw.subscribe_mission_progress(),
                                                     lambda p: progress.append(p.current) or p.current == p.total == 3),
@@ -200,13 +205,7 @@ def test_mavsdk_operates_run_sitl_out_and_flies_a_high_level_mission_upload():
             await timed(log, "action.return_to_launch", act.return_to_launch())
             await timed(log, "RTL in telemetry", first(tel.subscribe_flight_mode(),
                                                        lambda f: f == FlightMode.RETURN_TO_LAUNCH))
-            items = raw_items()
-            await timed(log, "mission_raw.upload_mission", raw.upload_mission(items))
-            back = await timed(log, "mission_raw.download_mission", raw.download_mission())
-            assert [as_tuple(b) for b in back] == [as_tuple(i) for i in items]
-            await timed(log, "mission_raw.start_mission", raw.start_mission())
-            await timed(log, "MISSION in telemetry", first(tel.subscribe_flight_mode(),
-                                                           lambda f: f == FlightMode.MISSION))
+            await mission_raw_round_trip(log, raw, tel)
             plan = []
             for n, e, d in POINTS:
                 lat, lon, alt = ned_to_global(n, e, d, HOME)
