@@ -91,6 +91,18 @@ async def mission_raw_round_trip(log: list, raw, tel) -> None:
     await timed(log, "MISSION in telemetry", first(tel.subscribe_flight_mode(), lambda f: f == FlightMode.MISSION))
 
 
+def run_session(session, log: list, fc, sitl=None) -> str:
+    """Run the MAVSDK ``session`` (its call times printed), then stop the flight's processes;
+    the service must exit cleanly: its stdout (the summary)."""
+    try:
+        asyncio.run(session())
+        print("MAVSDK calls (s):", log)
+    finally:
+        rc, out, err = stop_flight(fc, sitl)
+    assert rc == 0, err[-2000:]
+    return out
+
+
 async def connect(port: int, log: list):
     """MAVSDK as a ground station with its defaults, listening on ``port``: the first autopilot."""
     m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
@@ -160,12 +172,7 @@ def test_mavsdk_operates_the_airship_on_the_sitls_output():
         finally:
             m.destroy()
 
-    try:
-        asyncio.run(session())
-        print("MAVSDK calls (s):", log)
-    finally:
-        rc, out, err = stop_flight(fc, sitl)
-    assert rc == 0, err[-2000:]
+    out = run_session(session, log, fc, sitl)
     mission = summary(out)["mission"]
     assert mission["reached"] == [0, 1, 2] and mission["items"] == 3  # every item, in order, item 0 first
 
@@ -223,9 +230,4 @@ def test_mavsdk_operates_run_sitl_out_and_flies_a_high_level_mission_upload():
         finally:
             m.destroy()
 
-    try:
-        asyncio.run(session())
-        print("MAVSDK calls (s):", log)
-    finally:
-        rc, out, err = stop_flight(fc)
-    assert rc == 0, err[-2000:]
+    run_session(session, log, fc)

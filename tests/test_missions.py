@@ -381,8 +381,10 @@ def test_an_uploaded_mission_is_checked_against_the_actuators_and_flown_into_the
         assert gcs.upload(mission)[0].type == mavlink.MAV_MISSION_ACCEPTED
         verdict = gcs.wait("STATUSTEXT", 60.0, where=lambda m: m.text.startswith("Mission "))
         assert verdict.text == "Mission fits the actuators" and verdict.severity == mavlink.MAV_SEVERITY_INFO
-        for seq in (1, 2):
-            gcs.wait("MISSION_ITEM_REACHED", 600.0, where=lambda m, s=seq: m.seq == s)
+        # the mission's end, from MISSION_CURRENT (streamed at 1 Hz, so one lost datagram is not the
+        # end of the wait, as a lost MISSION_ITEM_REACHED was when a loaded machine's socket overflowed);
+        # which items were reached, and in what order, is the service's own record below
+        gcs.wait("MISSION_CURRENT", 600.0, where=lambda m: m.mission_state == mavlink.MISSION_STATE_COMPLETE)
     s = summary(flight["out"])
     check = s["mission"]["check"]
     assert check["feasible"] is True and "fits the actuators" in check["detail"] and check["duration_s"] > 30.0
