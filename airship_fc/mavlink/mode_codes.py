@@ -26,7 +26,7 @@ from airship_fc.mavlink import airship_dialect as mavlink
 from airship_fc.mavlink.enums import Mode
 
 #: PX4's main and AUTO sub modes (px4_custom_mode.h)
-PX4_MAIN_MANUAL, PX4_MAIN_POSCTL, PX4_MAIN_AUTO = 1, 3, 4
+PX4_MAIN_MANUAL, PX4_MAIN_AUTO = 1, 4
 PX4_SUB_LOITER, PX4_SUB_MISSION, PX4_SUB_RTL = 3, 4, 5
 #: ArduPilot Blimp's custom modes (pymavlink's mode_mapping_blimp) that MAVProxy sends
 BLIMP_MANUAL, BLIMP_LOITER, BLIMP_RTL, BLIMP_AUTO = 1, 3, 4, 5
