@@ -30,9 +30,13 @@ def test_sigkill_mid_flight_loses_at_most_one_second_of_either_log(tmp_path):
     tlog, tel = tmp_path / "f.tlog", tmp_path / "t.mcap"
     port = free_port()
     sitl = start_sitl(port, "--duration", "60")
-    fc = start_service(port, "--duration", "30", "--tlog", str(tlog), "--telemetry-log", str(tel))
+    # the flight log's chunks closed every half second: the other half of the second is what its
+    # hand-off (the publisher thread, behind the control loop on a loaded machine) may still hold
+    cfg = tmp_path / "fc.toml"
+    cfg.write_text("[telemetry]\nlog_flush_s = 0.5\n")
+    fc = start_service(port, "--duration", "30", "--config", str(cfg), "--tlog", str(tlog), "--telemetry-log", str(tel))
     wait_ready(fc, "open on")
-    # flying: setpoints at 100 Hz, telemetry at its default rates, flushed to disk at least every second
+    # flying: setpoints at 100 Hz, telemetry at its default rates; the tlog flushed at least every second
     wait_until(lambda: _setpoints_on_disk(tlog) >= 300, "300 setpoints in the tlog", poll_s=0.2)
     t_kill = time.time()
     os.kill(fc.pid, signal.SIGKILL)
@@ -58,7 +62,7 @@ def test_sigkill_mid_flight_loses_at_most_one_second_of_either_log(tmp_path):
     except LogFileError as exc:
         torn_tel = exc
     assert torn_tel is not None and "not finished" in str(torn_tel)
-    assert samples and t_kill - max(p["wall_time_unix_s"] for p in samples) < 1.0 + 0.1
+    assert samples and t_kill - max(p["wall_time_unix_s"] for p in samples) < 1.0
     rate = os.path.getsize(tlog) / max(1e-9, records[-1][0] - records[0][0])  # bytes per second written
     print(f"tlog: ~{rate * (t_kill - records[-1][0]):.0f} bytes lost (the {1e3 * (t_kill - records[-1][0]):.0f} ms "
           f"after the last record at {rate:.0f} B/s); {len(records)} records, last setpoint {1e3 * (t_kill - setpoints[-1]):.0f} ms before the kill, "

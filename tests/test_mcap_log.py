@@ -124,6 +124,27 @@ def test_a_writer_killed_mid_chunk_leaves_every_closed_chunk_readable(tmp_path):
 
 
 @pytest.mark.unit
+def test_the_configured_flush_interval_is_what_a_kill_loses_and_a_bad_one_is_named(tmp_path):
+    """``[telemetry] log_flush_s`` reaches the writer: with 0.25 s, a file read while still open
+    (as after a SIGKILL) holds every sample up to a quarter second before the writer stopped."""
+    from airship_fc.errors import ConfigError
+    from airship_fc.service.config import load_config
+
+    cfg = tmp_path / "fc.toml"
+    cfg.write_text("[telemetry]\nlog_flush_s = 0.25\n")
+    clock = Clock()
+    w = LogWriter(tmp_path / "f.mcap", PERIOD_NS, clock=clock, policy=load_config(cfg).telemetry.log_policy())
+    _fly(w, clock, range(0, 1000, 4))  # 10 s: the last sample at step 996
+    w._fh.flush()
+    steps = [json.loads(m.data)["step"] for m in LogReader.open(tmp_path / "f.mcap").messages()]
+    assert steps == list(range(0, len(steps) * 4, 4)) and 996 - steps[-1] <= 25 + 4
+    w.close()
+    cfg.write_text("[telemetry]\nlog_flush_s = 0\n")
+    with pytest.raises(ConfigError, match="log_flush_s"):
+        load_config(cfg)
+
+
+@pytest.mark.unit
 def test_seeking_uses_the_index_not_a_scan(tmp_path):
     """Chunks before the start are never read: overwrite them with garbage in a finished file
     and seeking past them still works (a scan would fail on them)."""

@@ -65,12 +65,13 @@ class TelemetryConfig:
     log_max_total_mb: float = check(4096.0, Number(ge=0))
     log_mavlink: str = check("streams", Text(choices=("all", "streams", "off")))
     log_stream_hz: float = check(0.2, Number(gt=0))
+    log_flush_s: float = check(1.0, Number(gt=0))
 
     def log_policy(self):
         from airship_fc.telemetry.mcap_log import LogPolicy
 
         return LogPolicy(rotate_mb=self.log_rotate_mb, rotate_s=self.log_rotate_s, max_total_mb=self.log_max_total_mb,
-                         mavlink=self.log_mavlink, stream_hz=self.log_stream_hz)
+                         mavlink=self.log_mavlink, stream_hz=self.log_stream_hz, flush_s=self.log_flush_s)
 
     def __post_init__(self) -> None:
         check_fields(self, "telemetry.")

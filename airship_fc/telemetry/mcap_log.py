@@ -24,7 +24,7 @@ next file's metadata.
 
 **Crash**: the chunk in progress is closed (compressed, written, handed to the OS) at least
 every ``flush_s`` wall seconds, so a SIGKILL leaves every closed chunk readable and loses at
-most ~``flush_s``; :class:`~airship_fc.telemetry.mcap_read.LogReader` reads a file without its summary by scanning it and
+most ~``flush_s`` of what reached the writer (plus what its caller's queue held); :class:`~airship_fc.telemetry.mcap_read.LogReader` reads a file without its summary by scanning it and
 says where it stopped.
 """
 
@@ -79,7 +79,7 @@ class LogFileError(AirshipFcError, ValueError):
 
 @dataclass(frozen=True)
 class LogPolicy:
-    """Rotation, disk use and flushing (``[log]`` in the service's configuration)."""
+    """Rotation, disk use and flushing (``[telemetry] log_*`` in the service's configuration)."""
 
     rotate_mb: float = 64.0        # a new file after this many bytes in the open one
     rotate_s: float = 3600.0       # ... or this much log time
