@@ -205,8 +205,11 @@ def test_in_real_time_the_loop_keeps_its_period_while_a_failure_is_rechecked(tmp
     assert check["seconds"] > 3 * dt, check  # the check is slower than a period: on the loop it would stall it
     assert check["verdict_step"] > check["began_step"], check  # the loop went on while it ran
     window = [t for t in summary["overrun_times_s"] if check["began_step"] * dt <= t <= check["verdict_step"] * dt]
-    # (in a worker thread the check held the GIL: 8 gaps, 20 of its 37 periods lost; measured)
-    assert len(window) <= max(1, 0.1 * (check["verdict_step"] - check["began_step"])), (check, window)
+    # In a worker thread the check held the GIL: 8 gaps, 20 of its 37 periods (54 %) lost, idle
+    # (measured). In the worker process the loop loses only what the machine's cores cannot give
+    # it: none idle; beside a CPU hog, the hog, the worker, the SITL and the service share two
+    # cores, and 18 of 134 periods (13 %) were lost (measured). A quarter tells the two apart.
+    assert len(window) <= max(1, 0.25 * (check["verdict_step"] - check["began_step"])), (check, window)
     assert summary["internal_errors"] == {}
 
 
