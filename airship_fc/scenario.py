@@ -55,7 +55,8 @@ _SECTIONS = {
     "wind": None,  # checked by sim.wind.make_wind
     "sensors": None,  # checked by sim.sensors.make_sensors
     "estimator": None,  # checked by core.estimator.EstimatorSpec
-    "actuators": {"enabled", "fault", "bound_governor", "governor_time_constant_s", "governor_threshold", "smoothing"},
+    "actuators": {"enabled", "fault", "bound_governor", "governor_time_constant_s", "governor_threshold", "smoothing",
+                  "tilt_time_constant_s"},
 }
 _TRAJECTORY_KEYS = {
     "rose": {"amplitude_m", "omega1_rad_s", "omega2_rad_s", "altitude0_m", "climb_rate_m_s"},
@@ -92,6 +93,7 @@ class Scenario:
     governor: BoundGovernor | None = None
     weathervane: Weathervane | None = None
     allocation_smoothing: tuple = (0.0, 0.0)
+    tilt_time_constant_s: float = 0.0
     source: str | None = None
     #: what the gain rule derived (core/gain_rule.py), and for which laws: those of an actuated
     #: scenario without a ``[gains.<law>]`` table, or with ``rule = "authority"`` in it
@@ -332,6 +334,7 @@ def scenario_from_dict(doc: dict, base_dir: Path | None = None, source: str | No
         allocation_smoothing=tuple(numbers(act.get("smoothing", [0.0, 0.0]), "actuators.smoothing", 2, ge=0, le=100,
                                            error=ScenarioError,
                                            expected="2 numbers >= 0: the propellers' and the fins' smoothing")),
+        tilt_time_constant_s=_num(act, "tilt_time_constant_s", "actuators", 0.0, ge=0, le=600),
         source=source,
     )
     validate_scenario(scenario)

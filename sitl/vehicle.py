@@ -95,7 +95,8 @@ class SimVehicle:
         self.plant = build_plant(scenario)
         self.vehicle = build_actuated_plant(scenario, self.plant)  # None: the airship takes a wrench
         self.onboard = None if self.vehicle is None else Actuation(scenario.actuators, self.dt,
-                                                                  smoothing=scenario.allocation_smoothing)
+                                                                  smoothing=scenario.allocation_smoothing,
+                                                                  tilt_time_constant_s=scenario.tilt_time_constant_s)
         self.commands = None if self.vehicle is None else np.zeros(self.vehicle.actuators.n_commands)
         self.command_source = "wrench"  # or "actuators": what the last setpoint was
         self.lockstep = lockstep

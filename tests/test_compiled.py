@@ -131,12 +131,13 @@ def test_an_actuated_compiled_flight_is_the_readable_flight(law, heading):
 def test_the_authority_settings_compiled_are_the_readable_flight(law):
     """The authority settings of issue 28 on the realistic scenario: the heading filtered into
     the estimated relative wind, the FTSS's rates per axis (the PID's from the gain rule), the
-    smoothed allocation with the swivels' hold and side — every array bit for bit, and the
-    reference's heading is the weathervane's (not the forecast's)."""
+    smoothed allocation with the swivels' hold and side and their tilt filter — every array bit
+    for bit, and the reference's heading is the weathervane's (not the forecast's)."""
     doc = resolve_files(read_toml(WIND_SCENARIO, ScenarioError, "scenario"), WIND_SCENARIO.parent)
     doc["controller"]["weathervane"] = {"bandwidth_rad_s": 0.1}
     doc["gains"]["ftss"]["axis_rate"] = [0.25, 0.25, 0.25, 0.5, 0.5, 1.0]
     doc["actuators"]["smoothing"] = [0.01, 0.01]
+    doc["actuators"]["tilt_time_constant_s"] = 1.0
     doc["wind"]["mean"]["velocity_ned_m_s"] = [1.5, -7.0, 0.0]  # off the forecast: the vane has work
     s = scenario_from_dict(doc)
     a = simulate(s, law=law, duration_s=20.0, engine="python")
@@ -293,13 +294,16 @@ def test_the_actuator_and_allocation_equations_compiled_alone_equal_the_readable
     dyn = ActuatorState(acts)
     state = (np.zeros(0), np.zeros(0), np.zeros(0), 0)
     pos = np.zeros(acts.n_commands)
+    tau = np.zeros(6)
     for k in range(300):
-        tau = rng.normal(0.0, 1.0, 6) * acts.authority(8.0) * rng.uniform(0.1, 1.5)
+        last, tau = tau, rng.normal(0.0, 1.0, 6) * acts.authority(8.0) * rng.uniform(0.1, 1.5)
+        tau_box = tau if k % 3 else 0.5 * (tau + last)  # the box stage on a tilt filter's demand, every third
         va = float(rng.uniform(0.0, 12.0))
         alloc = allocs[k % 2]
         r = alloc.record
         args = (tau, alloc.effectiveness(va), r.scale, r.lo, r.hi, r.axis_weights, r.damping, r.smoothing, r.tolerance, True,
-                r.tilt_every, r.layout, r.prop_vi, r.prop_ci, r.thrust_lo, r.thrust_hi, r.fin_v, r.fin_c, pos, *state)
+                r.tilt_every, r.layout, r.prop_vi, r.prop_ci, r.thrust_lo, r.thrust_hi, r.fin_v, r.fin_c, pos, *state,
+                tau_box)
         ref, got = allocate_wrench(*args), fns[allocate_wrench](*args)
         for a, b in zip(ref, got):
             np.testing.assert_array_equal(a, b)

@@ -55,7 +55,7 @@ def actuation_off() -> ActuationRecord:
     e, b, i = np.zeros(0), np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.int64)
     ei, eb = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.bool_)
     alloc = AllocatorRecord(np.zeros((6, 0)), np.zeros((6, 0)), 0.0, e, e, e, np.ones(6), 0.0, e, 0.0, 1, False,
-                            (ei, e, e, e, e), ei, ei, e, e, 0, 0, e, b, e, b, e, b, i)
+                            (ei, e, e, e, e), ei, ei, e, e, 0, 0, e, b, e, b, e, b, i, 0.0, e, b)
     return ActuationRecord(False, alloc, ActuatorRecord(e, e, e, e, e, eb, e), 0.0, e, np.zeros(6, dtype=np.bool_), i,
                            i, e, ei, 1, ei, eb)
 
@@ -121,9 +121,10 @@ class Actuation:
     its :class:`ActuationRecord` (``record``)."""
 
     def __init__(self, actuators: ActuatorSet, dt: float, fault_fraction: float = 0.1,
-                 fault_periods: int = 50, smoothing=(0.0, 0.0)):
+                 fault_periods: int = 50, smoothing=(0.0, 0.0), tilt_time_constant_s: float = 0.0):
         self.actuators = actuators
-        self.allocator = Allocator(actuators, smoothing=smoothing)
+        tilt_gain = dt / (tilt_time_constant_s + dt) if tilt_time_constant_s > 0 else 0.0
+        self.allocator = Allocator(actuators, smoothing=smoothing, tilt_gain=tilt_gain)
         self.predicted = ActuatorState(actuators)
         self.dt = float(dt)
         self.fault_fraction = float(fault_fraction)

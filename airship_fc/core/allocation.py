@@ -151,19 +151,21 @@ def thrust_stage(B, tau, w, commands, positions, vectored, prop_vi, prop_ci, thr
 
 
 def allocate_wrench(tau, B, scale, lo, hi, axis_weights, damping, smoothing, tolerance, staged, tilt_every, layout, prop_vi,
-                    prop_ci, thrust_lo, thrust_hi, fin_v, fin_c, positions, z, z2, tilt_commands, since_tilt):
+                    prop_ci, thrust_lo, thrust_hi, fin_v, fin_c, positions, z, z2, tilt_commands, since_tilt, tau_box):
     """One :meth:`Allocator.allocate` on arrays: the effectiveness ``B`` at this airspeed, the
     allocator's bounds and settings, the set's ``layout`` (ActuatorSet.layout), its state
     (warm starts ``z``, ``z2``, the tilts' targets, periods since the box stage; empty arrays:
-    none yet). Returns (commands, virtual inputs or empty, achieved wrench, the axes missed,
-    iterations, and the new state z, z2, tilt targets, periods since)."""
+    none yet). ``tau_box`` the wrench the box stage (the tilts' targets) solves for: ``tau``, or
+    when staged with a tilt filter its low-passed form (the thrust stage always meets ``tau``).
+    Returns (commands, virtual inputs or empty, achieved wrench, the axes missed, iterations,
+    and the new state z, z2, tilt targets, periods since)."""
     auth = np.abs(B) @ scale
     w = axis_weights / np.maximum(auth, 1e-9)
     it = 0
     u = NO_START
     if not staged or tilt_commands.shape[0] == 0 or since_tilt >= tilt_every:
         near = virtual_inputs(positions, layout[0]) / scale if staged and smoothing.shape[0] > 0 else NO_START
-        z, it = box_stage(B, lo, hi, scale, tau, w, damping, z, smoothing, near)
+        z, it = box_stage(B, lo, hi, scale, tau_box, w, damping, z, smoothing, near)
         u = z * scale
         commands = commands_from_virtual_inputs(u, layout[0], layout[1], layout[2], layout[3], layout[4],
                                                 positions if smoothing.shape[0] > 0 else positions[:0])
@@ -215,6 +217,9 @@ class AllocatorRecord(NamedTuple):
     tilt: np.ndarray
     has_tilt: np.ndarray
     since: np.ndarray  # (1,) int
+    tilt_gain: float  # the tilt filter's gain per period, dt / (T + dt); 0: off
+    tau_slow: np.ndarray  # (6,) the demand low-passed for the box stage (valid when has_slow)
+    has_slow: np.ndarray  # (1,) bool
 
 
 def allocate(a: AllocatorRecord, tau, airspeed_m_s: float, positions, staged: bool):
@@ -224,12 +229,19 @@ def allocate(a: AllocatorRecord, tau, airspeed_m_s: float, positions, staged: bo
     actuators' present positions (used when ``staged``)."""
     # the state's arrays taken out once, before any branch (docs/performance.md)
     a_z, has_z, a_z2, has_z2, a_tilt, has_tilt, a_since = a.z, a.has_z, a.z2, a.has_z2, a.tilt, a.has_tilt, a.since
+    tau_slow, has_slow, k = a.tau_slow, a.has_slow, a.tilt_gain
     B = effectiveness_matrix(a.props, a.fins, a.q_half * airspeed_m_s * airspeed_m_s)
+    tau_box = tau
+    if staged and k > 0.0:  # the swivels follow the demand's slow part; the thrusts meet all of it
+        for i in range(6):
+            tau_slow[i] = tau_slow[i] + k * (tau[i] - tau_slow[i]) if has_slow[0] else tau[i]
+        has_slow[0] = True
+        tau_box = tau_slow
     commands, u, achieved, miss, it, z, z2, tilt, since = allocate_wrench(
         tau, B, a.scale, a.lo, a.hi, a.axis_weights, a.damping, a.smoothing, a.tolerance, staged, a.tilt_every, a.layout,
         a.prop_vi, a.prop_ci, a.thrust_lo, a.thrust_hi, a.fin_v, a.fin_c, positions if staged else positions[:0],
         a_z if has_z[0] else a_z[:0], a_z2 if has_z2[0] else a_z2[:0], a_tilt if has_tilt[0] else a_tilt[:0],
-        a_since[0])
+        a_since[0], tau_box)
     for dst, has, src in ((a_z, has_z, z), (a_z2, has_z2, z2), (a_tilt, has_tilt, tilt)):
         if src.shape[0] == dst.shape[0]:
             dst[:] = src
@@ -284,7 +296,7 @@ class Allocator:
     """
 
     def __init__(self, actuators: ActuatorSet, axis_weights=ATTITUDE_FIRST, damping: float = 1e-6,
-                 tolerance: float = 0.01, tilt_every: int = 10, smoothing=(0.0, 0.0)):
+                 tolerance: float = 0.01, tilt_every: int = 10, smoothing=(0.0, 0.0), tilt_gain: float = 0.0):
         self.actuators = actuators
         lo, hi = actuators.virtual_bounds()
         props, fins = actuators.unit_columns()
@@ -306,7 +318,8 @@ class Allocator:
             np.array(prop_ci, dtype=np.int64), np.array([p.thrust_range_n[0] for p in actuators.propellers], dtype=float),
             np.array([p.thrust_range_n[1] for p in actuators.propellers], dtype=float), vi, ci,
             np.zeros(nv), np.zeros(1, dtype=np.bool_), np.zeros(n2), np.zeros(1, dtype=np.bool_), np.zeros(nc),
-            np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.int64))
+            np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.int64), float(tilt_gain), np.zeros(6),
+            np.zeros(1, dtype=np.bool_))
 
     @property
     def lo(self) -> np.ndarray:
@@ -334,7 +347,7 @@ class Allocator:
         for n, p in enumerate(acts.propellers):
             if p.name == name:
                 r.thrust_lo[n] = r.thrust_hi[n] = fixed[idx[0]]
-        r.has_z[0] = r.has_z2[0] = r.has_tilt[0] = False
+        r.has_z[0] = r.has_z2[0] = r.has_tilt[0] = r.has_slow[0] = False
 
     def _virtual_index(self, name: str) -> list[int]:
         i = 0
