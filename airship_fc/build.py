@@ -49,6 +49,7 @@ def build_controller(scenario: Scenario, law: str | None = None, observer: str |
         governor=None if scenario.governor is None else BoundGovernor(scenario.governor.time_constant_s,
                                                                          scenario.governor.threshold),
         weathervane=scenario.weathervane,
+        trim=scenario.trim,
     )
 
 

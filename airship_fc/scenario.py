@@ -31,6 +31,7 @@ from airship_fc.core.limits import WrenchLimits
 from airship_fc.core.model import AirshipParams
 from airship_fc.core.observers import OBSERVERS
 from airship_fc.core.reference import RoseTrajectory, SplineTrajectory, Trajectory
+from airship_fc.core.trim import Trim
 from airship_fc.core.weathervane import Weathervane
 from airship_fc.errors import ConfigError, ParameterError, ScenarioError
 from airship_fc.files import read_text, read_toml
@@ -48,7 +49,7 @@ _SECTIONS = {
     "initial": {"position_ned_m", "attitude_rad", "velocity_frd_m_s", "rates_frd_rad_s"},
     "bounds": {"initial", "final", "decay_rate_per_s"},
     "disturbance": None,  # checked by sitl.disturbance
-    "controller": {"law", "observer", "weathervane"},
+    "controller": {"law", "observer", "weathervane", "trim"},
     "gains": {*LAWS, "observer"},
     "model": {"params", "truth_params", "truth_scale"},
     "limits": None,  # checked by WrenchLimits.from_table
@@ -92,6 +93,7 @@ class Scenario:
     faults: tuple = ()
     governor: BoundGovernor | None = None
     weathervane: Weathervane | None = None
+    trim: Trim | None = None
     allocation_smoothing: tuple = (0.0, 0.0)
     tilt_time_constant_s: float = 0.0
     source: str | None = None
@@ -330,7 +332,8 @@ def scenario_from_dict(doc: dict, base_dir: Path | None = None, source: str | No
         truth_actuators=acts[1] if acts else None,
         faults=make_faults(act.get("fault"), acts[1] if acts else None) if enabled else (),
         governor=_governor(act) if enabled else None,
-        weathervane=_weathervane(ctrl.get("weathervane")),
+        weathervane=_controller_option(Weathervane, ctrl.get("weathervane"), "weathervane"),
+        trim=_controller_option(Trim, ctrl.get("trim"), "trim"),
         allocation_smoothing=tuple(numbers(act.get("smoothing", [0.0, 0.0]), "actuators.smoothing", 2, ge=0, le=100,
                                            error=ScenarioError,
                                            expected="2 numbers >= 0: the propellers' and the fins' smoothing")),
@@ -393,13 +396,14 @@ def _governor(table: dict) -> BoundGovernor | None:
         number(table.get("governor_threshold", 0.5), "actuators.governor_threshold", ge=0, lt=1, error=ScenarioError))
 
 
-def _weathervane(table) -> Weathervane | None:
-    """``[controller.weathervane]``: present, the heading follows the estimated relative wind
-    (core/weathervane.py); absent, the reference's heading is flown."""
+def _controller_option(cls, table, name: str):
+    """``[controller.<name>]`` as ``cls``: present, on (``[controller.weathervane]``: the heading
+    into the estimated relative wind, core/weathervane.py; ``[controller.trim]``: roll where the
+    pendulum holds the estimated moment, core/trim.py); absent, None: the reference as it is."""
     if table is None:
         return None
     try:
-        return from_table(Weathervane, table, "controller.weathervane")
+        return from_table(cls, table, f"controller.{name}")
     except ConfigError as exc:
         raise ScenarioError(exc.message, key=exc.key) from None
 
@@ -435,6 +439,9 @@ def validate_scenario(s: Scenario) -> None:
     if abs(s.y0[4]) >= MAX_PITCH_RAD:
         raise ScenarioError(f"initial pitch {s.y0[4]} rad is beyond the model's domain "
                             f"(|pitch| < {math.degrees(MAX_PITCH_RAD):.0f}°)", key="initial.attitude_rad")
+    if s.trim is not None and s.nominal_params.cg_offset_frd_m[2] <= 0.0:
+        raise ScenarioError(f"a trim needs the centre of gravity below the centre of volume (a pendulum); the model's "
+                            f"is {s.nominal_params.cg_offset_frd_m[2]:g} m below it", key="controller.trim")
     y_c = s.trajectory.evaluate(0.0)[0]
     e1 = s.y0 - y_c
     e1[3:] = wrap_angle(e1[3:])

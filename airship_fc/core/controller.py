@@ -36,6 +36,7 @@ from airship_fc.core.step import (
     step_flags,
     step_work,
 )
+from airship_fc.core.trim import Trim, trim_record, trim_reset
 from airship_fc.core.weathervane import Weathervane, vane_record, vane_reset
 from airship_fc.errors import InvalidStateError
 
@@ -156,7 +157,8 @@ class Controller:
     def __init__(self, model: AirshipModel, reference: Trajectory, bound: PrescribedBound,
                  law: ControlLaw, observer: DisturbanceObserver, dt: float,
                  limiter: WrenchLimiter | None = None, actuation: Actuation | None = None,
-                 governor: BoundGovernor | None = None, weathervane: Weathervane | None = None):
+                 governor: BoundGovernor | None = None, weathervane: Weathervane | None = None,
+                 trim: Trim | None = None):
         self.model = model
         self.reference = reference
         self.law = law
@@ -167,6 +169,8 @@ class Controller:
         self.governor = governor
         self.weathervane = weathervane
         self._vane = vane_record() if weathervane is None else weathervane.record()
+        p = model.params
+        self._trim = trim_record() if trim is None else trim.record(p.weight_n, p.cg_offset_frd_m[2])
         self._work, self._flags, self._bound = step_work(), step_flags(), bound_record()
         self.base_bound = bound
         self.bound = bound
@@ -221,12 +225,13 @@ class Controller:
         return ControllerRecord(self.dt, self.model.record, self._bound, self._governor_record, self.law.record,
                                 self.observer.record, self._no_limiter if self.limiter is None else self.limiter.record,
                                 self._no_actuation if self.actuation is None else self.actuation.record, self._work,
-                                self._flags, self._vane)
+                                self._flags, self._vane, self._trim)
 
     def reset(self) -> None:
         self.law.reset()
         self.observer.reset()
         vane_reset(self._vane)
+        trim_reset(self._trim)
         self._work.delta_hat[:] = 0.0
         self._work.deficit[:] = 0.0
         self._flags.saturated[0] = False

@@ -25,6 +25,7 @@ from airship_fc.core.laws import LawRecord, law_acceleration
 from airship_fc.core.limits import LimiterRecord, limit_wrench
 from airship_fc.core.model import ModelRecord, forces_trig
 from airship_fc.core.observers import ObserverRecord, observer_advance, observer_estimate
+from airship_fc.core.trim import TrimRecord, pendulum_trim
 from airship_fc.core.weathervane import VaneRecord, weathervane
 
 #: a bound restarted around an error puts it at 1/MARGIN of the new bound (eq. 33 needs |e1| < ϖ)
@@ -128,6 +129,7 @@ class ControllerRecord(NamedTuple):
     work: StepWork
     flags: StepFlags
     vane: VaneRecord
+    trim: TrimRecord
 
 
 def step_work() -> StepWork:
@@ -167,10 +169,10 @@ def control_step(C: ControllerRecord, k: int, y, x, air_known: bool, ur: float, 
     and aerodynamic terms and the fins use (else still air, v_r = v, as in the paper). The
     applied wrench is left in ``C.work.tau``, what the step found in ``C.flags``."""
     step_parts(C.dt, C.model, C.bound, C.governor, C.law, C.observer, C.limiter, C.actuation, C.work, C.flags, C.vane,
-               k, y, x, air_known, ur, vr, wr)
+               C.trim, k, y, x, air_known, ur, vr, wr)
 
 
-def step_parts(dt, M, B, G, law, observer, lim, act, W, fl, V, k, y, x, air_known, ur, vr, wr) -> None:
+def step_parts(dt, M, B, G, law, observer, lim, act, W, fl, V, T, k, y, x, air_known, ur, vr, wr) -> None:
     """:func:`control_step` on the record's parts (what a loop that takes them apart once calls:
     compiled, taking a record apart costs a reference count per array in it)."""
     # every array bound once: compiled, each field taken from a record in a loop costs a
@@ -183,6 +185,8 @@ def step_parts(dt, M, B, G, law, observer, lim, act, W, fl, V, k, y, x, air_know
     sf, cf, st, ct = frame_terms(y[3], y[4], y[5], x[0], x[1], x[2], x[3], x[4], x[5], W.R, W.R_inv, y_dot, rdot_x)
     if V.on and air_known:  # the heading reference into the estimated relative wind
         weathervane(V, ref, W.R, x, ur, vr, wr, dt)
+    if T.on:  # roll where the pendulum holds the moment δ̂ (the last period's) finds
+        pendulum_trim(T, ref, dh, dt)
     for i in range(6):
         e1[i] = y[i] - ref[0, i]
     e1[3], e1[4], e1[5] = wrap_angle(e1[3]), wrap_angle(e1[4]), wrap_angle(e1[5])

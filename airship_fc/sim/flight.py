@@ -149,8 +149,8 @@ def fly_periods(k0: int, k1: int, row0: int, F: FlightRecord, rows: FlightRows) 
     tracking, start_step, start_initial, pending_air, newly_failed = F.tracking, F.start_step, F.start_initial, \
         F.pending_air, F.newly_failed
     C, plant, A, S, E, wind = F.controller, F.plant, F.truth, F.sensors, F.estimator, F.wind
-    M, B, G, law, observer, lim, act, W, fl, V = C.model, C.bound, C.governor, C.law, C.observer, C.limiter, \
-        C.actuation, C.work, C.flags, C.vane
+    M, B, G, law, observer, lim, act, W, fl, V, T = C.model, C.bound, C.governor, C.law, C.observer, C.limiter, \
+        C.actuation, C.work, C.flags, C.vane, C.trim
     q, disturbance, eq, ref, tau, dh = plant.q, plant.disturbance, E.q, W.ref, W.tau, W.delta_hat
     out_kind, out_time_ms, out_values, air_time_ms, air, has_air = S.out_kind, S.out_time_ms, S.out_values, \
         S.air_time_ms, S.air, S.has_air
@@ -189,7 +189,7 @@ def fly_periods(k0: int, k1: int, row0: int, F: FlightRecord, rows: FlightRows) 
                 air_known = has_air[0]
                 if air_known:
                     ur, vr, wr = air_relative(wind, y, x)
-            step_parts(C.dt, M, B, G, law, observer, lim, act, W, fl, V, k, y, x, air_known, ur, vr, wr)
+            step_parts(C.dt, M, B, G, law, observer, lim, act, W, fl, V, T, k, y, x, air_known, ur, vr, wr)
             _record_control(rows, r, W, fl.violation[0])
             if sensed:
                 rows.y_est[r, :] = y
