@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+from scipy.stats import theilslopes
 from mcap.reader import make_reader
 
 from airship_fc.analysis.flightlog import load_flight
@@ -223,7 +224,7 @@ def _replay(log, *args, expect=None, where=lambda p: True):
 
 @pytest.mark.realtime
 def test_replay_onto_zenoh_reproduces_the_samples_in_order_and_on_time(tmp_path):
-    _flight(tmp_path, 2.0, zenoh_endpoint())
+    _flight(tmp_path, 6.0, zenoh_endpoint())  # 60 bursts: the drift's slope is read through all of them
     recorded = list(read_samples(tmp_path / "t.mcap"))
     rc, err, samples = _replay(tmp_path / "t.mcap", expect=len(recorded))
     assert rc == 0, err
@@ -233,17 +234,19 @@ def test_replay_onto_zenoh_reproduces_the_samples_in_order_and_on_time(tmp_path)
     t_rx = np.array([t for _, _, t in samples])
     lag = (t_rx - t_rx[0]) - (t_rec - t_rec[0])
     # timing (docs/telemetry.md): the median deviation from the recorded spacing < 5 ms, and no
-    # drift — the first and the last third of the replay on the same clock within 5 ms. A replay
+    # drift: the lag's robust (Theil–Sen) slope against the recorded time under 0.25 %. A replay
     # with no timing (everything at once: ~0.5 s) or at twice the speed (~0.25 s) fails the
-    # first; one 0.5 % off in speed fails the second (~7 ms over the 2 s). Scheduling on a busy
-    # machine moves single samples, not the median of thirds: idle the median deviation is
-    # ~0.3 ms; beside a CPU hog and the suite on 2 cores 2.2 ms was measured. A stall of this
-    # shared VM delays only the samples due during it (seen: 3 samples 34 ms late), which neither
-    # a median nor a comparison of thirds notices — nor should: it is the machine, not the replay
+    # first; one 0.5 % off in speed fails the second. The samples come in bursts (4 topics every
+    # 0.1 s), and a burst is delivered up to ~10 ms early or late as a whole. Comparing the
+    # medians of the first and the last third of a 2 s replay, as this test once did, read ~7
+    # bursts a side and failed idle at 6.9 ms with no drift; a slope through 2 s scattered by up to
+    # 0.26 %. Through 6 s (~250 samples) it measured 0.000–0.040 % idle. A stall of this shared VM
+    # delays only the samples due during it (seen: 3 samples 34 ms late), which neither a median
+    # nor a Theil–Sen slope notices, nor should: it is the machine, not the replay
     dev = np.abs(lag - np.median(lag))
     assert np.median(dev) < 0.005, np.median(dev)
-    third = len(lag) // 3
-    assert abs(np.median(lag[-third:]) - np.median(lag[:third])) < 0.005, (lag[:third], lag[-third:])
+    slope = theilslopes(lag, t_rec - t_rec[0])[0]
+    assert abs(slope) < 0.0025, (slope, lag)
 
 
 @pytest.mark.e2e
