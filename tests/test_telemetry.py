@@ -8,8 +8,8 @@ import time
 
 import numpy as np
 import pytest
-from scipy.stats import theilslopes
 from mcap.reader import make_reader
+from scipy.stats import theilslopes
 
 from airship_fc.analysis.flightlog import load_flight
 from airship_fc.errors import LinkError
