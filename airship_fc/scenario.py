@@ -4,8 +4,7 @@ A scenario file is TOML (``schema = "airship_fc.scenario/1"``, format in docs/sc
 :func:`load_scenario` validates it into a frozen :class:`Scenario`. Unknown keys, wrong
 types, a physics rate that is not an integer multiple of the control rate, or an initial
 error outside its bound raise :class:`~airship_fc.errors.ScenarioError` naming the key.
-What a scenario describes is built by :mod:`airship_fc.build`.
-"""
+What a scenario describes is built by :mod:`airship_fc.build`."""
 
 from __future__ import annotations
 
@@ -31,7 +30,7 @@ from airship_fc.core.limits import WrenchLimits
 from airship_fc.core.model import AirshipParams
 from airship_fc.core.observers import OBSERVERS
 from airship_fc.core.reference import RoseTrajectory, SplineTrajectory, Trajectory
-from airship_fc.core.trim import Trim
+from airship_fc.core.trim import Trim, pendulum_stiffness
 from airship_fc.core.weathervane import Weathervane
 from airship_fc.errors import ConfigError, ParameterError, ScenarioError
 from airship_fc.files import read_text, read_toml
@@ -397,9 +396,7 @@ def _governor(table: dict) -> BoundGovernor | None:
 
 
 def _controller_option(cls, table, name: str):
-    """``[controller.<name>]`` as ``cls``: present, on (``[controller.weathervane]``: the heading
-    into the estimated relative wind, core/weathervane.py; ``[controller.trim]``: roll where the
-    pendulum holds the estimated moment, core/trim.py); absent, None: the reference as it is."""
+    """``[controller.<name>]`` as ``cls`` (core/weathervane.py, core/trim.py); absent: None, off."""
     if table is None:
         return None
     try:
@@ -439,9 +436,8 @@ def validate_scenario(s: Scenario) -> None:
     if abs(s.y0[4]) >= MAX_PITCH_RAD:
         raise ScenarioError(f"initial pitch {s.y0[4]} rad is beyond the model's domain "
                             f"(|pitch| < {math.degrees(MAX_PITCH_RAD):.0f}°)", key="initial.attitude_rad")
-    if s.trim is not None and s.nominal_params.cg_offset_frd_m[2] <= 0.0:
-        raise ScenarioError(f"a trim needs the centre of gravity below the centre of volume (a pendulum); the model's "
-                            f"is {s.nominal_params.cg_offset_frd_m[2]:g} m below it", key="controller.trim")
+    if s.trim is not None:
+        pendulum_stiffness(s.nominal_params.weight_n, s.nominal_params.cg_offset_frd_m[2])
     y_c = s.trajectory.evaluate(0.0)[0]
     e1 = s.y0 - y_c
     e1[3:] = wrap_angle(e1[3:])

@@ -41,6 +41,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from airship_fc.errors import ScenarioError
 from airship_fc.validate import Number, check, check_fields
 
 
@@ -90,6 +91,14 @@ def pendulum_trim(t: TrimRecord, ref, delta_hat, dt: float) -> None:
     ref[2, 3] += acc
 
 
+def pendulum_stiffness(weight_n: float, cg_below_cv_m: float) -> float:
+    """``W z_G`` (N·m/rad), the pendulum's roll stiffness; a CG not below the CV has none."""
+    if cg_below_cv_m <= 0.0:
+        raise ScenarioError(f"a trim needs the centre of gravity below the centre of volume (a pendulum); the "
+                            f"model's is {cg_below_cv_m:g} m below it", key="controller.trim")
+    return weight_n * cg_below_cv_m
+
+
 @dataclass(frozen=True)
 class Trim:
     """``[controller.trim]`` of a scenario: the filter's ``bandwidth_rad_s`` ω and ``damping`` ζ,
@@ -104,4 +113,5 @@ class Trim:
         check_fields(self, "controller.trim.")
 
     def record(self, weight_n: float, cg_below_cv_m: float) -> TrimRecord:
-        return trim_record(True, self.bandwidth_rad_s, self.damping, self.max_rad, weight_n * cg_below_cv_m)
+        return trim_record(True, self.bandwidth_rad_s, self.damping, self.max_rad,
+                           pendulum_stiffness(weight_n, cg_below_cv_m))
