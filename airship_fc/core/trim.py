@@ -41,6 +41,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from airship_fc.core.weathervane import command_filter
 from airship_fc.errors import ScenarioError
 from airship_fc.validate import Number, check, check_fields
 
@@ -78,13 +79,10 @@ def pendulum_trim(t: TrimRecord, ref, delta_hat, dt: float) -> None:
     if not t.has[0]:
         t.moment[0], t.angle[0], t.rate[0] = 0.0, 0.0, 0.0
         t.has[0] = True
-    w, z, top = t.bandwidth_rad_s, t.damping, t.max_rad
+    w, top = t.bandwidth_rad_s, t.max_rad
     m = t.moment[0] + dt * w * (delta_hat[3] - t.moment[0])
     target = min(max(m / t.stiffness, -top), top)
-    a, r = t.angle[0], t.rate[0]
-    acc = w * w * (target - a) - 2.0 * z * w * r
-    r = r + dt * acc  # semi-implicit Euler, as the weathervane's: ω dt ≪ 1
-    a = a + dt * r
+    a, r, acc = command_filter(t.angle[0], t.rate[0], target - t.angle[0], w, t.damping, dt)
     t.moment[0], t.angle[0], t.rate[0] = m, a, r
     ref[0, 3] += a
     ref[1, 3] += r

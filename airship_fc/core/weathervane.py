@@ -62,6 +62,15 @@ def vane_reset(v: VaneRecord) -> None:
     v.has[0] = False
 
 
+def command_filter(value: float, rate: float, error: float, w: float, z: float, dt: float):
+    """One period of the critically damped second-order command filter ``ẍ = ω² e − 2 ζ ω ẋ``
+    (``error`` e = target − value): returns (x, ẋ, ẍ). Semi-implicit Euler: stable for ω dt < 2
+    (ω ≤ 1 rad/s at 100 Hz: ω dt ≤ 0.01). The weathervane's and the roll trim's (core/trim.py)."""
+    acc = w * w * error - 2.0 * z * w * rate
+    rate = rate + dt * acc
+    return value + dt * rate, rate, acc
+
+
 def weathervane(v: VaneRecord, ref, R, x, ur: float, vr: float, wr: float, dt: float) -> None:
     """One period: the heading row of ``ref`` (3, 6: y_c, ẏ_c, ÿ_c) replaced by the filter's
     (ψ, ψ̇, ψ̈) (module docstring). ``R`` the step's R (its top-left 3×3 is R_ζ, body → NED),
@@ -75,11 +84,8 @@ def weathervane(v: VaneRecord, ref, R, x, ur: float, vr: float, wr: float, dt: f
         v.has[0] = True
     if hn * hn + he * he >= v.min_airspeed_m_s * v.min_airspeed_m_s:
         v.target[0] = math.atan2(he, hn)
-    w, z = v.bandwidth_rad_s, v.damping
-    psi, rate = v.psi[0], v.rate[0]
-    acc = w * w * wrap_angle(v.target[0] - psi) - 2.0 * z * w * rate
-    rate = rate + dt * acc  # semi-implicit Euler: stable for ω dt < 2 (ω ≤ 1 rad/s at 100 Hz: ω dt ≤ 0.01)
-    psi = psi + dt * rate
+    psi, rate, acc = command_filter(v.psi[0], v.rate[0], wrap_angle(v.target[0] - v.psi[0]), v.bandwidth_rad_s,
+                                    v.damping, dt)
     v.psi[0], v.rate[0] = psi, rate
     ref[0, 5], ref[1, 5], ref[2, 5] = psi, rate, acc
 
