@@ -7,6 +7,7 @@ import asyncio
 import json
 import math
 import re
+import signal
 import struct
 
 import jsonschema
@@ -15,6 +16,7 @@ import pytest
 import websockets
 from scipy.spatial.transform import Rotation
 
+from airship_fc.errors import AirshipFcError
 from tests.mavlink_peer import finish, free_port, start, start_service, start_sitl, wait_ready, zenoh_endpoint
 from tools.foxglove_bridge import NED_IN_WORLD
 
@@ -67,7 +69,12 @@ def test_the_bridge_serves_every_channel_of_a_live_flight_to_a_foxglove_client()
         # idle the line comes 0.3-0.6 s after the start; once, beside a CPU hog in the whole suite,
         # over 20 s after foxglove's own "Started server" (not reproduced alone beside a hog, 5 runs:
         # 6-7 s each): a hang bound, not a pace
-        line = wait_ready(bridge, "serving ws://", timeout=120.0)
+        try:
+            line = wait_ready(bridge, "serving ws://", timeout=120.0)
+        except AirshipFcError as exc:  # seen once idle (CI, ef006da): its threads' stacks say where it waits
+            bridge.send_signal(signal.SIGUSR1)
+            bridge.terminate()
+            raise AssertionError(f"{exc}\nthe bridge's stacks:\n{finish(bridge, timeout=10)[2]}") from None
         url = re.search(r"ws://\S+", line).group(0)
         channels = asyncio.run(_listen(url, TELEMETRY | DRAWN))
     finally:

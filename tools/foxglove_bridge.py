@@ -25,9 +25,11 @@ client asks again, as Foxglove does.
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import json
 import logging
 import math
+import signal
 import sys
 import threading
 import time
@@ -170,6 +172,8 @@ def main(argv: list[str] | None = None) -> int:
     add_verbosity_arguments(p)
     args = p.parse_args(argv)
     setup_logging("airship-foxglove", args.verbose, args.quiet)
+    if hasattr(signal, "SIGUSR1"):  # `kill -USR1`: every thread's Python stack on stderr (a hang, diagnosed)
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
     try:
         import foxglove
     except ImportError:
