@@ -9,6 +9,7 @@ import math
 import re
 import signal
 import struct
+import subprocess
 
 import jsonschema
 import numpy as np
@@ -73,6 +74,10 @@ def test_the_bridge_serves_every_channel_of_a_live_flight_to_a_foxglove_client()
             line = wait_ready(bridge, "serving ws://", timeout=120.0)
         except AirshipFcError as exc:  # seen once idle (CI, ef006da): its threads' stacks say where it waits
             bridge.send_signal(signal.SIGUSR1)
+            try:  # the dump is written in the signal's handler; a SIGTERM on its heels could cut it
+                bridge.communicate(timeout=3)
+            except subprocess.TimeoutExpired:  # still hung, as expected: a retry loses no output
+                pass
             bridge.terminate()
             raise AssertionError(f"{exc}\nthe bridge's stacks:\n{finish(bridge, timeout=10)[2]}") from None
         url = re.search(r"ws://\S+", line).group(0)
