@@ -87,8 +87,11 @@ def test_the_bridge_serves_every_channel_of_a_live_flight_to_a_foxglove_client()
             p.terminate()
             finish(p)
     for topic, (ch, messages) in channels.items():
-        assert messages, f"{topic} advertised but never delivered"
         name = topic.rsplit("/", 1)[1]
+        # every periodic channel delivers; `events` is sent once per event, and a channel is
+        # advertised with its first message, which a client subscribing after that never gets
+        # (foxglove channels do not latch; 2 of 12 runs, idle): checked where it did deliver
+        assert messages or name == "events", f"{topic} advertised but never delivered"
         if name in TELEMETRY | {"events"}:  # the sample as published, valid against the schema advertised
             assert ch["encoding"] == "json" and ch["schemaEncoding"] == "jsonschema"
             schema = json.loads(ch["schema"])
