@@ -292,3 +292,96 @@ def test_the_wind_estimate_is_settled_after_one_time_constant_and_converges_to_t
     assert np.linalg.norm(first - wind) == pytest.approx(3.0)  # the bad first sample, taken as it is
     # after 20 s (two time constants) e^-2 of the first error is left
     assert np.linalg.norm(np.array(est.wind_ned) - wind) == pytest.approx(3.0 * math.exp(-2.0), rel=1e-6)
+
+
+def _push_in_wind(spec: EstimatorSpec, force_body_n, seconds: float = 90.0):
+    """An airship adrift in a steady 8 m/s easterly (the wind told to the EKF), pushed by a
+    constant body force the filter is not told of (an unmodelled force: a heavier hull, more
+    drag); white GNSS and AHRS errors only. Returns the mean and RMS velocity error (body, m/s)
+    and the mean bias estimate over the last 30 s, and the filter."""
+    from airship_fc.core.kinematics import ned_to_frd
+    from airship_fc.scenario import load_scenario
+    from airship_fc.sim.wind import MeanWind, WindSpec
+
+    wind_ned = (0.0, -8.0, 0.0)
+    sc = load_scenario("airship_fc/data/stratosphere_wind.toml")
+    sc = sc.with_overrides(wind=WindSpec(mean=MeanWind(velocity_ned_m_s=wind_ned, reference_altitude_m=19000.0)),
+                           y0=np.array([4.0, -3.0, -18998.0, 0.0, 0.0, 0.0]),
+                           bound=sc.bound.containing(np.array([50, 50, 50, 0.5, 0.5, 1.6])),
+                           x0=np.array([*ned_to_frd(0.0, 0.0, 0.0, wind_ned), 0.0, 0.0, 0.0]))
+    sensors = SensorSpec(seed=4, gnss=GnssSpec(position_bias_std_m=(0, 0, 0)),
+                         ahrs=AhrsSpec(attitude_bias_std_rad=(0, 0, 0), rate_bias_std_rad_s=(0, 0, 0)))
+    dt = sc.control_dt
+    plant = build_plant(sc)
+    ekf = ModelEkf(spec.with_sensor_noise(sensors), AirshipModel(sc.nominal_params), dt)
+    suite = sensors.suite(dt)
+    push = np.array([*force_body_n, 0.0, 0.0, 0.0])
+    errors, biases = [], []
+    for k in range(int(round(seconds / dt))):
+        q = plant.q
+        for m in suite.sample(k, q):
+            ekf.add(m)
+        e = ekf.estimate(k)
+        ekf.applied(k, np.zeros(6), None, wind_ned)
+        if e is not None and k * dt >= seconds - 30.0:
+            errors.append(e[1][:3] - q[6:9])
+            biases.append(ekf.accel_bias if ekf.accel_bias is not None else np.zeros(3))
+        plant.advance(push, sc.substeps)
+    errors = np.array(errors)
+    return errors.mean(axis=0), np.sqrt((errors ** 2).mean(axis=0)), np.mean(biases, axis=0), ekf, sc
+
+
+@pytest.mark.sim
+def test_the_bias_states_find_an_unmodelled_force_and_take_the_lag_out_of_the_velocity():
+    """A constant body force the model does not know (400 N forward, 600 N down: a hull half a
+    per cent heavy is ~2.5 kN) is, to the 12-state filter, a constant acceleration its random
+    walk must follow: with a small process noise the velocity estimate lags behind the truth.
+    With the acceleration-bias states the filter estimates that acceleration, M⁻¹ applied to the
+    force (within 15 %), and the velocity's steady error falls below the 12-state filter's."""
+    force = (400.0, 0.0, 600.0)
+    low = dict(accel_std_m_s2=(0.005, 0.005, 0.005))
+    mean12, rms12, _, ekf12, sc = _push_in_wind(EstimatorSpec(**low), force)
+    mean15, rms15, bias, ekf15, _ = _push_in_wind(EstimatorSpec(**low, accel_bias_std_m_s2=(0.002,) * 3), force)
+    assert ekf12.q.shape == (12,) and ekf12.accel_bias is None and ekf15.q.shape == (15,)
+    expected = (np.linalg.inv(AirshipModel(sc.nominal_params).M) @ np.array([*force, 0, 0, 0]))[:3]
+    np.testing.assert_allclose(bias[[0, 2]], expected[[0, 2]], rtol=0.15)
+    assert abs(bias[1]) < 0.15 * np.abs(expected).max()
+    assert abs(mean15[0]) < 0.5 * abs(mean12[0]) and abs(mean15[2]) < 0.5 * abs(mean12[2]), (mean12, mean15)
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize("n_bias", [3, 6])
+def test_the_bias_enters_the_body_acceleration_and_nothing_else(n_bias):
+    """∂f/∂b of the prediction model is the identity on ν̇ (and zero elsewhere): the
+    transition's bias columns are dt·I in the body-velocity (and, with six, the body-rate)
+    rows, the bias rows the identity; the 12 states' own columns are the 12-state model's."""
+    from airship_fc.core.ekf_equations import ekf_transition
+
+    sc = paper_scenario()
+    m = AirshipModel(sc.nominal_params).record
+    q = np.array([1.0, -2.0, -19000.0, 0.02, -0.01, 0.4, 5.0, 0.3, -0.1, 0.001, -0.002, 0.003,
+                  0.01, -0.02, 0.03, 1e-4, -2e-4, 3e-4][:12 + n_bias])
+    dt = 0.01
+    F = ekf_transition(m.consts, m.minv, m.air_consts, q, np.zeros(6), False, (0.0, 0.0, 0.0), dt)
+    expected = np.zeros((12 + n_bias, n_bias))
+    expected[6:6 + n_bias] = dt * np.eye(n_bias)
+    expected[12:] = np.eye(n_bias)
+    np.testing.assert_allclose(F[:, 12:], expected, atol=1e-6 * dt)
+    F12 = ekf_transition(m.consts, m.minv, m.air_consts, q[:12], np.zeros(6), False, (0.0, 0.0, 0.0), dt)
+    np.testing.assert_allclose(F[:12, :12], F12, rtol=1e-6, atol=1e-9)  # the 12 states' model as it was
+
+
+@pytest.mark.unit
+def test_the_bias_settings_choose_the_states_and_what_of_the_observer_the_prediction_takes():
+    """No bias σ: the 12-state filter, δ̂ whole in the prediction; linear bias σ: 15 states and
+    only δ̂'s moments (the states carry the force); angular bias σ: 18, nothing of δ̂."""
+    sensors = SensorSpec(seed=1)
+    model = AirshipModel(paper_scenario().nominal_params)
+    wrench, dh = np.arange(1.0, 7.0), np.full(6, 100.0)
+    for extra, n, added in (({}, 12, 6), (dict(accel_bias_std_m_s2=(0.0, 0.0, 0.01)), 15, 3),
+                            (dict(angular_accel_bias_std_rad_s2=(1e-5, 0.0, 0.0)), 18, 0)):
+        ekf = ModelEkf(EstimatorSpec(**extra).with_sensor_noise(sensors), model, 0.01)
+        assert ekf.record.q.shape == (n,) and ekf.record.P.shape == (n, n) and ekf.record.p.P0.shape == (n, n)
+        ekf.applied(7, wrench, dh)
+        got = ekf.record.in_w[7 % ekf.record.in_w.shape[0]]
+        np.testing.assert_array_equal(got, wrench + np.where(np.arange(6) >= 6 - added, dh, 0.0))

@@ -1,7 +1,10 @@
 """The state estimator's filter: delayed, multi-rate, noisy measurements -> one state per step.
 
 :class:`ModelEkf` is an extended Kalman filter on the controller's own 12-state
-``q = [η; ν]`` (NED position m, roll/pitch/yaw rad; body FRD velocity m/s, rates rad/s):
+``q = [η; ν]`` (NED position m, roll/pitch/yaw rad; body FRD velocity m/s, rates rad/s), and
+optionally three or six more, the unmodelled body acceleration ``b`` (linear m/s², then angular
+rad/s²; a random walk; ``ν̇ += b``: the force and moment the model lacks, estimated from the
+measurements rather than the observer's δ̂):
 
 - **prediction** with the nominal model of eq. (16) (one Heun step per control period) under
   the wrench the service applied over that period — the filter knows what it commanded, so
@@ -83,8 +86,9 @@ def ekf_applied(e: EkfRecord, k: int, wrench, delta_hat, with_delta_hat: bool, h
     slot = k % e.in_step.shape[0]
     e.in_step[slot] = k
     add = with_delta_hat and e.p.use_dist
+    first = e.q.shape[0] - 12  # with the bias states δ̂'s force (and moment) is theirs to carry
     for i in range(6):
-        e.in_w[slot, i] = wrench[i] + delta_hat[i] if add else wrench[i]
+        e.in_w[slot, i] = wrench[i] + delta_hat[i] if add and i >= first else wrench[i]
     e.in_has_air[slot] = has_air
     e.in_wind[slot, 0], e.in_wind[slot, 1], e.in_wind[slot, 2] = wind_ned[0], wind_ned[1], wind_ned[2]
 
@@ -128,7 +132,7 @@ def _initialize(e: EkfRecord) -> bool:
     if not (e.first_ok[KIND_GNSS] and e.first_ok[KIND_AHRS]):
         return False
     k0 = e.first_step[KIND_GNSS]
-    e.q[:] = initial_state(e.first_values[KIND_GNSS], e.first_values[KIND_AHRS])
+    e.q[:] = initial_state(e.first_values[KIND_GNSS], e.first_values[KIND_AHRS], e.q.shape[0])
     e.P[:, :] = e.p.P0
     e.k[0], e.has[0], e.replay_from[0] = k0 - 1, True, k0  # no posterior yet: replayed from the prior at k0
     e.hist_step[:] = -1
@@ -250,7 +254,7 @@ def _raw_estimate(e: EkfRecord, k: int) -> int:
     e.n_new[0] = 0
     if not (e.first_ok[KIND_GNSS] and e.first_ok[KIND_AHRS]):
         return 0
-    e.q[:] = initial_state(e.first_values[KIND_GNSS], e.first_values[KIND_AHRS])
+    e.q[:] = initial_state(e.first_values[KIND_GNSS], e.first_values[KIND_AHRS], e.q.shape[0])
     e.k[0], e.has[0] = k, True
     return 1
 
@@ -295,13 +299,21 @@ class ModelEkf:
 
     @property
     def q(self) -> np.ndarray | None:
-        """The current estimate [η; ν] (12,), None before the first."""
+        """The current estimate [η; ν] (12,), then the acceleration bias b (3 or 6) when the
+        filter carries it; None before the first."""
         return self.record.q if self.record.has[0] else None
 
     @property
     def P(self) -> np.ndarray | None:
-        """Its covariance (12, 12), None before the first."""
+        """Its covariance (n, n), None before the first."""
         return self.record.P if self.record.has[0] else None
+
+    @property
+    def accel_bias(self) -> np.ndarray | None:
+        """The estimated unmodelled acceleration b (body FRD: linear m/s², then angular rad/s²
+        with six bias states; (3,) or (6,)), None without the bias states or before the first
+        estimate."""
+        return self.record.q[12:].copy() if self.record.has[0] and self.record.q.shape[0] > 12 else None
 
     def step_of(self, time_ms: int) -> int:
         """The control step a measurement stamped ``time_ms`` is fused at."""
@@ -334,7 +346,7 @@ class ModelEkf:
         if status == 0:
             return None
         q = self.record.q
-        return q[:6].copy(), q[6:].copy()
+        return q[:6].copy(), q[6:12].copy()
 
 
 class RawEstimator(ModelEkf):

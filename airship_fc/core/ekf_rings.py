@@ -49,11 +49,11 @@ class EkfRecord(NamedTuple):
     the air mass then), the queue of measurements arrived since the last estimate."""
 
     p: EkfParams
-    q: np.ndarray  # (12,) the estimate at step k
-    P: np.ndarray  # (12, 12)
+    q: np.ndarray  # (n,) the estimate at step k: [η; ν] (12), then the acceleration bias b (3 or 6) if carried
+    P: np.ndarray  # (n, n)
     k: np.ndarray  # the step of the estimate
     has: np.ndarray  # bool: an estimate exists
-    F: np.ndarray  # (12, 12) the transition in use
+    F: np.ndarray  # (n, n) the transition in use
     f_age: np.ndarray
     f_ok: np.ndarray  # bool
     replay_from: np.ndarray  # NO_STEP or the step to replay from at the next estimate
@@ -70,8 +70,8 @@ class EkfRecord(NamedTuple):
     new_values: np.ndarray  # (QUEUE, 6)
     n_new: np.ndarray
     hist_step: np.ndarray  # (C,)
-    hist_q: np.ndarray  # (C, 12)
-    hist_P: np.ndarray  # (C, 12, 12)
+    hist_q: np.ndarray  # (C, n)
+    hist_P: np.ndarray  # (C, n, n)
     hist_n: np.ndarray  # (C,)
     hist_kind: np.ndarray  # (C, PER_STEP)
     hist_time: np.ndarray  # (C, PER_STEP)
@@ -84,13 +84,14 @@ class EkfRecord(NamedTuple):
 
 def ekf_record(p: EkfParams, queue: int = QUEUE, per_step: int = PER_STEP) -> EkfRecord:
     C = p.window + SPARE
+    n = p.Q.shape[0]  # 12, or 15 / 18 with the acceleration-bias states
     i1 = lambda v: np.full(1, v, dtype=np.int64)  # noqa: E731
-    return EkfRecord(p, np.zeros(12), np.zeros((12, 12)), i1(NO_STEP), np.zeros(1, dtype=np.bool_),
-                     np.zeros((12, 12)), i1(0), np.zeros(1, dtype=np.bool_), i1(NO_STEP), i1(NO_STEP), i1(NO_STEP),
+    return EkfRecord(p, np.zeros(n), np.zeros((n, n)), i1(NO_STEP), np.zeros(1, dtype=np.bool_),
+                     np.zeros((n, n)), i1(0), np.zeros(1, dtype=np.bool_), i1(NO_STEP), i1(NO_STEP), i1(NO_STEP),
                      i1(0), np.zeros(2, dtype=np.int64), np.zeros(2, dtype=np.int64), np.zeros(2, dtype=np.bool_),
                      np.zeros((2, 6)), np.zeros(queue, dtype=np.int64), np.zeros(queue, dtype=np.int64),
                      np.zeros(queue, dtype=np.int64), np.zeros((queue, 6)), i1(0), np.full(C, -1, dtype=np.int64),
-                     np.zeros((C, 12)), np.zeros((C, 12, 12)), np.zeros(C, dtype=np.int64),
+                     np.zeros((C, n)), np.zeros((C, n, n)), np.zeros(C, dtype=np.int64),
                      np.zeros((C, per_step), dtype=np.int64), np.zeros((C, per_step), dtype=np.int64),
                      np.zeros((C, per_step, 6)), np.full(C, NO_STEP, dtype=np.int64), np.zeros((C, 6)),
                      np.zeros(C, dtype=np.bool_), np.zeros((C, 3)))
@@ -117,12 +118,18 @@ def ekf_params(spec: EstimatorSpec, model: AirshipModel, dt: float, raw: bool = 
     acc = np.array(spec.accel_std_m_s2 + spec.angular_accel_std_rad_s2)
     # white acceleration noise over one period: velocity gets σ²dt, position ~σ²dt³/3
     Q = np.diag(np.concatenate([(acc**2) * dt**3 / 3.0, (acc**2) * dt]))
+    nb = spec.bias_states
+    if nb:  # the bias's random walk: σ_b² dt per period (what it adds to ν over one period is left out: ~σ_b² dt³/3)
+        walk = np.square(np.array(spec.accel_bias_std_m_s2 + spec.angular_accel_bias_std_rad_s2)[:nb])
+        Q = np.diag(np.concatenate([np.diag(Q), walk * dt]))
     if spec.gnss_position_std_m is None:
         R_gnss = R_ahrs = np.eye(6)  # the raw estimator fuses nothing
     else:
         R_gnss = np.diag(np.square(spec.gnss_position_std_m + spec.gnss_velocity_std_m_s))
         R_ahrs = np.diag(np.square(spec.ahrs_attitude_std_rad + spec.ahrs_rate_std_rad_s))
-    P0 = np.diag(np.concatenate([np.diag(R_gnss)[:3], np.diag(R_ahrs)[:3], np.diag(R_gnss)[3:], np.diag(R_ahrs)[3:]]))
+    P0 = np.diag(np.concatenate([np.diag(R_gnss)[:3], np.diag(R_ahrs)[:3], np.diag(R_gnss)[3:], np.diag(R_ahrs)[3:],
+                                 np.square(np.array(spec.accel_bias_initial_std_m_s2
+                                                    + spec.angular_accel_bias_initial_std_rad_s2))[:nb]]))
     m = model.record
     return EkfParams(window, Q, R_gnss, R_ahrs, int(spec.relinearize_steps), bool(spec.use_disturbance_estimate),
                      float(dt), m.consts, m.minv, m.air_consts, P0, raw)

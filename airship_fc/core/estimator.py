@@ -8,6 +8,7 @@ A measurement is ``(kind, time_ms, values)``; time ``time_ms`` maps to control s
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -38,7 +39,11 @@ class EstimatorSpec:
     """[estimator]: ``kind`` ekf | raw; process noise (1-σ unmodelled accelerations, per
     √s: body linear m/s², angular rad/s²); measurement 1-σ (default: the sensors' total error,
     white and bias together); the history window s; re-linearization period (control steps);
-    whether the prediction adds the observer's δ̂ to the applied wrench (docs/decisions.md §16)."""
+    whether the prediction adds the observer's δ̂ to the applied wrench (docs/decisions.md §16);
+    the acceleration-bias states: their random walk (body FRD m/s² per √s; all zero: none, the
+    12-state filter) and their initial 1-σ (m/s²), and the angular ones likewise (rad/s²; any
+    non-zero: six bias states) (docs/decisions.md §32). With them the prediction adds only δ̂'s
+    moments (or nothing of δ̂, with six): the states carry the unmodelled force (and moment)."""
 
     kind: str = check("ekf", Text(choices=ESTIMATORS))
     accel_std_m_s2: tuple = check((0.05, 0.05, 0.05), Numbers(3, gt=0))
@@ -50,6 +55,10 @@ class EstimatorSpec:
     window_s: float = check(0.5, Number(gt=0))
     relinearize_steps: int = check(10, Number(ge=1))
     use_disturbance_estimate: bool = check(True, Flag())
+    accel_bias_std_m_s2: tuple = check((0.0, 0.0, 0.0), Numbers(3, ge=0))
+    accel_bias_initial_std_m_s2: tuple = check((0.05, 0.05, 0.05), Numbers(3, gt=0))
+    angular_accel_bias_std_rad_s2: tuple = check((0.0, 0.0, 0.0), Numbers(3, ge=0))
+    angular_accel_bias_initial_std_rad_s2: tuple = check((1e-3, 1e-3, 1e-3), Numbers(3, gt=0))
 
     def __post_init__(self):
         check_fields(self, "estimator.", ConfigError)
@@ -61,12 +70,16 @@ class EstimatorSpec:
             return tuple(math.sqrt(sum(p[i] ** 2 for p in parts)) or 1e-9 for i in range(3))
 
         g, a = sensors.gnss, sensors.ahrs
-        return EstimatorSpec(
-            kind=self.kind, accel_std_m_s2=self.accel_std_m_s2, angular_accel_std_rad_s2=self.angular_accel_std_rad_s2,
-            gnss_position_std_m=self.gnss_position_std_m or total(g.position_white_std_m, g.position_bias_std_m),
+        return dataclasses.replace(
+            self, gnss_position_std_m=self.gnss_position_std_m or total(g.position_white_std_m, g.position_bias_std_m),
             gnss_velocity_std_m_s=self.gnss_velocity_std_m_s or total(g.velocity_std_m_s),
             ahrs_attitude_std_rad=self.ahrs_attitude_std_rad or total(a.attitude_white_std_rad,
                                                                       a.attitude_bias_std_rad),
-            ahrs_rate_std_rad_s=self.ahrs_rate_std_rad_s or total(a.rate_white_std_rad_s, a.rate_bias_std_rad_s),
-            window_s=self.window_s, relinearize_steps=self.relinearize_steps,
-            use_disturbance_estimate=self.use_disturbance_estimate)
+            ahrs_rate_std_rad_s=self.ahrs_rate_std_rad_s or total(a.rate_white_std_rad_s, a.rate_bias_std_rad_s))
+
+    @property
+    def bias_states(self) -> int:
+        """The acceleration-bias states the filter carries: 0, 3 (linear) or 6 (linear, then angular)."""
+        if any(v > 0 for v in self.angular_accel_bias_std_rad_s2):
+            return 6
+        return 3 if any(v > 0 for v in self.accel_bias_std_m_s2) else 0

@@ -178,7 +178,7 @@ def fly_periods(k0: int, k1: int, row0: int, F: FlightRecord, rows: FlightRows) 
         if reference_rows(reference, k * dt, ref):
             return REFERENCE, k
         if have:  # the controller's period, on the truth (exact state) or on the estimate
-            y, x = (eq[:6], eq[6:]) if sensed else (q[:6], q[6:])
+            y, x = (eq[:6], eq[6:12]) if sensed else (q[:6], q[6:])
             if sensed and not tracking[0]:
                 _take_over(B, G, ref, y, k, tracking, start_step, start_initial)
             air_known = actuated
