@@ -225,22 +225,29 @@ def test_an_unknown_estimator_key_in_a_scenario_is_named():
     assert exc.value.key == "estimator.gain"
 
 
-
-def _drift_in_wind(wind_known: bool, seconds: float = 120.0):
-    """An unpowered airship carried by a steady 8 m/s easterly at 19 km (at rest in the air,
-    8 m/s over the ground); white GNSS and AHRS errors only. Returns the EKF's largest position
-    error (m, per axis) after the first 10 s, the wind given to it or not."""
+def _adrift(bound_initial, sensor_seed: int):
+    """stratosphere_wind.toml's airship unpowered in a steady 8 m/s easterly at 19 km (at rest
+    in the air, 8 m/s over the ground, nose north: the wind from the side), its bound widened to
+    hold ``bound_initial``; white GNSS and AHRS errors only. Returns (scenario, sensors, wind)."""
     from airship_fc.core.kinematics import ned_to_frd
     from airship_fc.scenario import load_scenario
     from airship_fc.sim.wind import MeanWind, WindSpec
 
     wind_ned = (0.0, -8.0, 0.0)
     sc = load_scenario("airship_fc/data/stratosphere_wind.toml")
-    y0 = np.array([4.0, -3.0, -18998.0, 0.0, 0.0, 0.0])  # nose north: the wind from the side
     sc = sc.with_overrides(wind=WindSpec(mean=MeanWind(velocity_ned_m_s=wind_ned, reference_altitude_m=19000.0)),
-                           y0=y0, bound=sc.bound.containing(np.array([0, 0, 0, 0, 0, 1.6])), x0=np.array([*ned_to_frd(0.0, 0.0, 0.0, wind_ned), 0.0, 0.0, 0.0]))
-    sensors = SensorSpec(seed=2, gnss=GnssSpec(position_bias_std_m=(0, 0, 0)),
+                           y0=np.array([4.0, -3.0, -18998.0, 0.0, 0.0, 0.0]),
+                           bound=sc.bound.containing(np.array(bound_initial)),
+                           x0=np.array([*ned_to_frd(0.0, 0.0, 0.0, wind_ned), 0.0, 0.0, 0.0]))
+    sensors = SensorSpec(seed=sensor_seed, gnss=GnssSpec(position_bias_std_m=(0, 0, 0)),
                          ahrs=AhrsSpec(attitude_bias_std_rad=(0, 0, 0), rate_bias_std_rad_s=(0, 0, 0)))
+    return sc, sensors, wind_ned
+
+
+def _drift_in_wind(wind_known: bool, seconds: float = 120.0):
+    """The airship adrift (:func:`_adrift`). Returns the EKF's largest position error (m, per
+    axis) after the first 10 s, the wind given to it or not."""
+    sc, sensors, wind_ned = _adrift([0, 0, 0, 0, 0, 1.6], 2)
     dt = sc.control_dt
     plant = build_plant(sc)
     ekf = ModelEkf(EstimatorSpec().with_sensor_noise(sensors), AirshipModel(sc.nominal_params), dt)
@@ -295,22 +302,11 @@ def test_the_wind_estimate_is_settled_after_one_time_constant_and_converges_to_t
 
 
 def _push_in_wind(spec: EstimatorSpec, force_body_n, seconds: float = 90.0):
-    """An airship adrift in a steady 8 m/s easterly (the wind told to the EKF), pushed by a
-    constant body force the filter is not told of (an unmodelled force: a heavier hull, more
-    drag); white GNSS and AHRS errors only. Returns the mean and RMS velocity error (body, m/s)
-    and the mean bias estimate over the last 30 s, and the filter."""
-    from airship_fc.core.kinematics import ned_to_frd
-    from airship_fc.scenario import load_scenario
-    from airship_fc.sim.wind import MeanWind, WindSpec
-
-    wind_ned = (0.0, -8.0, 0.0)
-    sc = load_scenario("airship_fc/data/stratosphere_wind.toml")
-    sc = sc.with_overrides(wind=WindSpec(mean=MeanWind(velocity_ned_m_s=wind_ned, reference_altitude_m=19000.0)),
-                           y0=np.array([4.0, -3.0, -18998.0, 0.0, 0.0, 0.0]),
-                           bound=sc.bound.containing(np.array([50, 50, 50, 0.5, 0.5, 1.6])),
-                           x0=np.array([*ned_to_frd(0.0, 0.0, 0.0, wind_ned), 0.0, 0.0, 0.0]))
-    sensors = SensorSpec(seed=4, gnss=GnssSpec(position_bias_std_m=(0, 0, 0)),
-                         ahrs=AhrsSpec(attitude_bias_std_rad=(0, 0, 0), rate_bias_std_rad_s=(0, 0, 0)))
+    """The airship adrift (:func:`_adrift`, the wind told to the EKF), pushed by a constant body
+    force the filter is not told of (an unmodelled force: a heavier hull, more drag). Returns the
+    mean and RMS velocity error (body, m/s) and the mean bias estimate over the last 30 s, and
+    the filter."""
+    sc, sensors, wind_ned = _adrift([50, 50, 50, 0.5, 0.5, 1.6], 4)
     dt = sc.control_dt
     plant = build_plant(sc)
     ekf = ModelEkf(spec.with_sensor_noise(sensors), AirshipModel(sc.nominal_params), dt)
